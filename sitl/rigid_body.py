@@ -1,0 +1,76 @@
+"""Rigid-body attitude dynamics, eqs. (5)-(6).
+
+    q_dot = 1/2 Xi(q) omega                      (5)
+    J omega_dot = -omega x J omega + Gamma       (6)
+
+State ``[q0, q1, q2, q3, w1, w2, w3]`` (quaternion body FRD to NED, body rates in rad/s);
+``J`` is any symmetric positive-definite inertia matrix (kg m^2).  The components may be
+floats or numpy arrays (a batch of vehicles).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+Mat3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
+
+
+class RigidBody:
+    """Eqs. (5)-(6) for one inertia matrix; :meth:`derivative` is the right-hand side."""
+
+    Q = slice(0, 4)
+    OMEGA = slice(4, 7)
+    SIZE = 7
+
+    def __init__(self, inertia_kg_m2: Mat3 | np.ndarray) -> None:
+        j = np.asarray(inertia_kg_m2, dtype=float)
+        self.inertia_kg_m2 = j
+        self._j = tuple(float(x) for x in j.ravel())
+        self._jinv = tuple(float(x) for x in np.linalg.inv(j).ravel())
+        self._diagonal = bool(np.count_nonzero(j - np.diag(np.diag(j))) == 0)
+
+    def angular_acceleration(
+        self, w1: Any, w2: Any, w3: Any, t1: Any, t2: Any, t3: Any
+    ) -> tuple[Any, Any, Any]:
+        """``J^-1 (-omega x J omega + torque)`` (rad/s^2), torque in N m, body axes."""
+        j11, j12, j13, j21, j22, j23, j31, j32, j33 = self._j
+        if self._diagonal:
+            h1, h2, h3 = j11 * w1, j22 * w2, j33 * w3
+        else:
+            h1 = j11 * w1 + j12 * w2 + j13 * w3
+            h2 = j21 * w1 + j22 * w2 + j23 * w3
+            h3 = j31 * w1 + j32 * w2 + j33 * w3
+        r1 = t1 - (w2 * h3 - w3 * h2)
+        r2 = t2 - (w3 * h1 - w1 * h3)
+        r3 = t3 - (w1 * h2 - w2 * h1)
+        i11, i12, i13, i21, i22, i23, i31, i32, i33 = self._jinv
+        if self._diagonal:
+            return (i11 * r1, i22 * r2, i33 * r3)
+        return (
+            i11 * r1 + i12 * r2 + i13 * r3,
+            i21 * r1 + i22 * r2 + i23 * r3,
+            i31 * r1 + i32 * r2 + i33 * r3,
+        )
+
+    def derivative(self, y: Sequence[Any], torque_nm: Sequence[Any]) -> list[Any]:
+        """Time derivative of the state under a body torque (N m)."""
+        q0, q1, q2, q3, w1, w2, w3 = y
+        t1, t2, t3 = torque_nm
+        a1, a2, a3 = self.angular_acceleration(w1, w2, w3, t1, t2, t3)
+        return [
+            -0.5 * (q1 * w1 + q2 * w2 + q3 * w3),
+            0.5 * (q0 * w1 + q2 * w3 - q3 * w2),
+            0.5 * (q0 * w2 + q3 * w1 - q1 * w3),
+            0.5 * (q0 * w3 + q1 * w2 - q2 * w1),
+            a1,
+            a2,
+            a3,
+        ]
+
+    def kinetic_energy(self, omega_rad_s: Sequence[float]) -> float:
+        """``1/2 omega^T J omega`` (J), the V of eq. (12)."""
+        w = np.asarray(omega_rad_s, dtype=float)
+        return float(0.5 * w @ self.inertia_kg_m2 @ w)
