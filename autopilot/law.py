@@ -55,6 +55,7 @@ class Gains:
         rho_rad_s: rho_i of eq. (11) (rad/s), ``> 0``.  By Corollary 1 this is the slew-rate
             limit ``|omega_i max|`` of each axis.
         gamma_max_nm: torque bounds Gamma_bar_i of eq. (10) (N m), ``> 0``.
+
     """
 
     kappa: float

@@ -56,6 +56,7 @@ class QuadrotorGeometry:
         thrust_coeff_n_s2: b, thrust per rotor speed squared (N s^2/rad^2).
         drag_coeff_nm_s2: k, reactive torque per rotor speed squared (N m s^2/rad^2).
         max_speed_rad_s: s_max, the rotor speed at full voltage (rad/s).
+
     """
 
     arm_length_m: float

@@ -1,0 +1,1 @@
+"""Software-in-the-loop quadrotor simulator: models, AHRS, disturbances, scenarios."""

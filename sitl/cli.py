@@ -9,7 +9,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import NoReturn
 
-from autopilot.law import Gains, GainError, make_law
+from autopilot.law import GainError, Gains, make_law
 from sitl.metrics import summarize
 from sitl.scenarios import SCENARIOS, Scenario
 from sitl.simulation import Model, Trajectory, simulate
@@ -29,7 +29,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def floats(count: int, unit: str) -> Callable[[str], tuple[float, ...]]:
-    """argparse type for ``count`` comma-separated finite numbers."""
+    """Argparse type for ``count`` comma-separated finite numbers."""
 
     def parse(text: str) -> tuple[float, ...]:
         parts = text.split(",")
@@ -48,7 +48,7 @@ def floats(count: int, unit: str) -> Callable[[str], tuple[float, ...]]:
 
 
 def finite_float(text: str) -> float:
-    """argparse type for one finite number."""
+    """Argparse type for one finite number."""
     try:
         value = float(text)
     except ValueError:
@@ -59,7 +59,7 @@ def finite_float(text: str) -> float:
 
 
 def positive_float(text: str) -> float:
-    """argparse type for a finite number > 0."""
+    """Argparse type for a finite number > 0."""
     value = finite_float(text)
     if value <= 0.0:
         raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
