@@ -1,0 +1,395 @@
+"""Generate, cache and load the pymavlink bindings of the dialect.
+
+The dialect XML includes ``common.xml``; the copy shipped with the installed
+pymavlink (and the files it includes) is staged next to our XML in a temporary
+directory, because mavgen resolves ``<include>`` relative to the including
+file. The generated Python module is cached under a key hashing every staged
+XML file, the pymavlink version and this module's cache format, so editing
+any input regenerates it. Writes go to a temporary file in the cache directory
+followed by :func:`os.replace`, so concurrent importers never see a partial
+file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import importlib.util
+import io
+import os
+import sys
+import tempfile
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+
+DIALECT_NAME = "bounded_attitude"
+"""Dialect name: XML stem, generated module's ``DIALECT`` and pymavlink name."""
+
+MODULE_NAME = "mavlink_dialect.mavlink"
+"""Import name of the generated module."""
+
+MSG_ID_RANGE = range(61000, 61100)
+"""Message ids reserved for the messages of this dialect (see README.md)."""
+
+COMPAT_XML = f"{DIALECT_NAME}_compat.xml"
+"""Our copies of upstream messages missing from pymavlink's bundled XML."""
+
+CACHE_DIR_ENV = "MAVLINK_DIALECT_CACHE_DIR"
+"""Environment variable overriding the cache directory."""
+
+# Bump when the staging or generation logic changes the generated output.
+_CACHE_FORMAT = "1"
+_KEEP_STALE = 2  # stale cache entries kept (other pymavlink versions, ...)
+_XML_DIR = Path(__file__).resolve().parent / "xml"
+_PACKAGE_CACHE = Path(__file__).resolve().parent / "_generated"
+
+
+class DialectError(RuntimeError):
+    """The dialect could not be staged, validated or generated."""
+
+
+def xml_dir() -> Path:
+    """Directory holding the dialect's own XML files."""
+    return _XML_DIR
+
+
+def xml_path() -> Path:
+    """Path of the dialect's main XML file."""
+    return _XML_DIR / f"{DIALECT_NAME}.xml"
+
+
+def pymavlink_version() -> str:
+    """Version of the installed pymavlink."""
+    import pymavlink
+
+    version = getattr(pymavlink, "__version__", None)
+    if version is None:  # pragma: no cover - very old pymavlink
+        from importlib.metadata import version as dist_version
+
+        version = dist_version("pymavlink")
+    return str(version)
+
+
+def definitions_dir() -> Path:
+    """Directory of the MAVLink XML shipped with pymavlink (has common.xml).
+
+    ``$MDEF/v1.0`` (the variable mavgen also honours) wins if set; then the
+    ``message_definitions/v1.0`` of a source install, then ``dialects/v20``
+    of a wheel install.
+    """
+    import pymavlink
+
+    base = Path(pymavlink.__file__).resolve().parent
+    candidates = [
+        base / "message_definitions" / "v1.0",
+        base.parent / "message_definitions" / "v1.0",
+        base / "dialects" / "v20",
+    ]
+    mdef = os.environ.get("MDEF")
+    if mdef:
+        candidates.insert(0, Path(mdef) / "v1.0")
+    for candidate in candidates:
+        if (candidate / "common.xml").is_file():
+            return candidate
+    raise DialectError(
+        "common.xml not found in pymavlink; looked in " + ", ".join(str(c) for c in candidates)
+    )
+
+
+def _includes(root: ET.Element, where: Path) -> list[str]:
+    names = []
+    for element in root.findall("include"):
+        name = (element.text or "").strip()
+        if not name or Path(name).name != name:
+            raise DialectError(f"{where}: unsupported include {name!r} (bare file names only)")
+        names.append(name)
+    return names
+
+
+@dataclass(frozen=True)
+class Inputs:
+    """Staged XML inputs of one generation and their cache key."""
+
+    files: dict[str, bytes]
+    """Staged file name -> content; all files live in one directory."""
+    key: str
+    """Hex digest naming the cache entry."""
+    with_compat: bool
+    """Whether our copy of PROTOCOL_VERSION (compat XML) is used."""
+
+
+def collect_inputs(definitions: Path | None = None) -> Inputs:
+    """Resolve the include tree of the dialect and compute its cache key.
+
+    Includes are looked up in our XML directory first, then in *definitions*
+    (default :func:`definitions_dir`). If the shipped definitions already
+    define PROTOCOL_VERSION, the compat include is dropped so that mavgen does
+    not see the message id twice.
+    """
+    definitions = definitions if definitions is not None else definitions_dir()
+    main = xml_path()
+    files: dict[str, bytes] = {}
+    shipped_messages: dict[int, str] = {}
+    pending: list[tuple[str, Path]] = [(main.name, main)]
+    while pending:
+        name, path = pending.pop()
+        if name in files:
+            continue
+        try:
+            data = path.read_bytes()
+            root = ET.fromstring(data)
+        except (OSError, ET.ParseError) as exc:
+            raise DialectError(f"cannot read {path}: {exc}") from exc
+        files[name] = data
+        if path.parent != _XML_DIR:
+            for message in root.iter("message"):
+                shipped_messages[int(message.get("id", "-1"))] = message.get("name", "")
+        for include in _includes(root, path):
+            ours = _XML_DIR / include
+            if ours.is_file() and path.parent == _XML_DIR:
+                pending.append((include, ours))
+            elif (definitions / include).is_file():
+                pending.append((include, definitions / include))
+            else:
+                raise DialectError(f"{path}: included file {include} not found")
+
+    with_compat = COMPAT_XML in files
+    shipped_pv = shipped_messages.get(300)
+    if with_compat and shipped_pv is not None:
+        if shipped_pv != "PROTOCOL_VERSION":
+            raise DialectError(f"shipped definitions use message id 300 for {shipped_pv}")
+        include = f"<include>{COMPAT_XML}</include>".encode()
+        if files[main.name].count(include) != 1:
+            raise DialectError(f"{main}: expected exactly one {include.decode()}")
+        files[main.name] = files[main.name].replace(include, b"")
+        del files[COMPAT_XML]
+        with_compat = False
+
+    digest = hashlib.sha256()
+    for part in (_CACHE_FORMAT, pymavlink_version(), "2.0"):
+        digest.update(part.encode() + b"\0")
+    for name in sorted(files):
+        digest.update(name.encode() + b"\0" + hashlib.sha256(files[name]).digest())
+    return Inputs(files=files, key=digest.hexdigest()[:20], with_compat=with_compat)
+
+
+def run_mavgen(
+    inputs: Inputs, output: Path, *, validate: bool = True, strict_units: bool = False
+) -> str:
+    """Stage *inputs* in a temporary directory and run mavgen (Python, MAVLink 2).
+
+    Writes the module to *output*, which must be named ``<DIALECT_NAME>.py``
+    (mavgen derives the module's ``DIALECT`` from it), and returns mavgen's
+    console output. Raises :class:`DialectError` with that output on failure.
+    """
+    if output.name != f"{DIALECT_NAME}.py":
+        raise ValueError(f"output must be named {DIALECT_NAME}.py, not {output.name}")
+    from pymavlink.generator import mavgen, mavparse
+
+    with tempfile.TemporaryDirectory(prefix="mavlink-dialect-xml-") as tmp:
+        for name, data in inputs.files.items():
+            (Path(tmp) / name).write_bytes(data)
+        opts = mavgen.Opts(
+            str(output),
+            wire_protocol=mavparse.PROTOCOL_2_0,
+            language="Python3",
+            validate=validate,
+            strict_units=strict_units,
+        )
+        log = io.StringIO()
+        try:
+            with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+                ok = mavgen.mavgen(opts, [str(Path(tmp) / xml_path().name)])
+        except SystemExit as exc:  # mavgen calls exit() on some errors
+            ok = False
+            if exc.code not in (None, 0, 1):
+                log.write(f"{exc.code}\n")
+        except mavparse.MAVParseError as exc:
+            ok = False
+            log.write(f"{exc}\n")
+        # Report staged files by name rather than by their temporary path.
+        text = log.getvalue().replace(str(Path(tmp)) + os.sep, "")
+    if not ok or not output.is_file() or output.stat().st_size == 0:
+        raise DialectError(f"mavgen failed for {xml_path()}:\n{text}")
+    return text
+
+
+def _user_cache_dir() -> Path:
+    if sys.platform == "win32":  # pragma: no cover
+        base = Path(os.environ.get("LOCALAPPDATA", Path.home() / "AppData" / "Local"))
+    elif sys.platform == "darwin":  # pragma: no cover
+        base = Path.home() / "Library" / "Caches"
+    else:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "mavlink_dialect"
+
+
+def cache_dirs() -> list[Path]:
+    """Return the cache directories to try, in order.
+
+    ``$MAVLINK_DIALECT_CACHE_DIR`` alone if set, else the package's
+    ``_generated/`` then the user cache directory (``~/.cache/mavlink_dialect``).
+    """
+    env = os.environ.get(CACHE_DIR_ENV)
+    if env:
+        return [Path(env)]
+    return [_PACKAGE_CACHE, _user_cache_dir()]
+
+
+def module_path(cache_dir: Path, inputs: Inputs) -> Path:
+    """Location of the generated module for *inputs* in *cache_dir*."""
+    return cache_dir / inputs.key / f"{DIALECT_NAME}.py"
+
+
+def _prune(cache_dir: Path, keep: str, keep_stale: int = _KEEP_STALE) -> None:
+    """Remove cache entries other than *keep*, except the *keep_stale* newest.
+
+    Stale entries are kept for other environments (pymavlink versions) that
+    share the cache directory, so they do not regenerate on every import.
+    """
+    try:
+        stale = [
+            p
+            for p in cache_dir.iterdir()
+            if p.is_dir() and p.name != keep and (p / f"{DIALECT_NAME}.py").exists()
+        ]
+        stale.sort(key=lambda p: p.stat().st_mtime, reverse=True)
+    except OSError:
+        return
+    for entry in stale[keep_stale:]:
+        for child in sorted(entry.rglob("*"), reverse=True):
+            with contextlib.suppress(OSError):
+                child.rmdir() if child.is_dir() else child.unlink()
+        with contextlib.suppress(OSError):
+            entry.rmdir()
+
+
+def _generate_into(cache_dir: Path, inputs: Inputs, *, validate: bool) -> Path:
+    target = module_path(cache_dir, inputs)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if cache_dir == _PACKAGE_CACHE:
+        ignore = cache_dir / ".gitignore"
+        if not ignore.exists():
+            ignore.write_text("# generated by mavlink_dialect; never commit\n*\n")
+    # mavgen derives the module's DIALECT from the file name, so the temporary
+    # file gets the final name inside a private directory next to the target.
+    with tempfile.TemporaryDirectory(prefix=".tmp-", dir=target.parent) as tmp:
+        staged = Path(tmp) / target.name
+        run_mavgen(inputs, staged, validate=validate)
+        os.replace(staged, target)
+    _prune(cache_dir, inputs.key)
+    return target
+
+
+def generate(
+    cache_dir: Path | str | None = None,
+    *,
+    definitions: Path | str | None = None,
+    force: bool = False,
+    validate: bool = True,
+) -> Path:
+    """Return the path of the generated module, generating it if needed.
+
+    *cache_dir* defaults to :func:`cache_dirs` (the first writable one is
+    used). *definitions* overrides the directory of the shipped MAVLink XML.
+    With *force* the module is regenerated even if cached.
+    """
+    inputs = collect_inputs(Path(definitions) if definitions is not None else None)
+    dirs = [Path(cache_dir)] if cache_dir is not None else cache_dirs()
+    if not force:
+        for directory in dirs:
+            path = module_path(directory, inputs)
+            if path.is_file():
+                return path
+    errors = []
+    for directory in dirs:
+        try:
+            return _generate_into(directory, inputs, validate=validate)
+        except OSError as exc:
+            errors.append(f"{directory}: {exc}")
+    raise DialectError("no writable cache directory: " + "; ".join(errors))
+
+
+def load(
+    cache_dir: Path | str | None = None,
+    *,
+    definitions: Path | str | None = None,
+    module_name: str = MODULE_NAME,
+) -> ModuleType:
+    """Generate the bindings if needed and import them as *module_name*.
+
+    The module is not registered in :data:`sys.modules`; the caller decides.
+    """
+    path = generate(cache_dir, definitions=definitions)
+    spec = importlib.util.spec_from_file_location(module_name, path)
+    if spec is None or spec.loader is None:  # pragma: no cover
+        raise DialectError(f"cannot import {path}")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def check(definitions: Path | str | None = None) -> list[str]:
+    """Validate the dialect; return a list of problems (empty when valid).
+
+    Runs mavgen with XSD validation and strict MAVLink units (needs lxml),
+    then checks the generated module: our message ids lie in
+    :data:`MSG_ID_RANGE` and PROTOCOL_VERSION has id 300 and CRC_EXTRA 217.
+    """
+    try:
+        import lxml.etree  # noqa: F401
+    except ImportError:
+        return ["lxml is required for XML schema validation"]
+    try:
+        inputs = collect_inputs(Path(definitions) if definitions is not None else None)
+    except DialectError as exc:
+        return [str(exc)]
+    problems = []
+    with tempfile.TemporaryDirectory(prefix="mavlink-dialect-check-") as tmp:
+        output = Path(tmp) / f"{DIALECT_NAME}.py"
+        try:
+            log = run_mavgen(inputs, output, validate=True, strict_units=True)
+        except DialectError as exc:
+            return [str(exc)]
+        ours = {
+            element.get("name")
+            for name, data in inputs.files.items()
+            if (_XML_DIR / name).is_file()
+            for element in ET.fromstring(data).iter()
+        } - {None}
+        problems += [
+            line for line in log.splitlines() if "invalid" in line and line.split()[0] in ours
+        ]
+        spec = importlib.util.spec_from_file_location(f"_{DIALECT_NAME}_check", output)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    root = ET.fromstring(inputs.files[xml_path().name])
+    for message in root.iter("message"):
+        msg_id = int(message.get("id", "-1"))
+        if msg_id not in MSG_ID_RANGE:
+            problems.append(
+                f"{message.get('name')}: id {msg_id} outside "
+                f"{MSG_ID_RANGE.start}-{MSG_ID_RANGE.stop - 1}"
+            )
+    pv = module.mavlink_map.get(300)
+    if pv is None or pv.msgname != "PROTOCOL_VERSION":
+        problems.append("PROTOCOL_VERSION (id 300) missing")
+    elif pv.crc_extra != 217:
+        problems.append(f"PROTOCOL_VERSION CRC_EXTRA is {pv.crc_extra}, expected 217")
+    return problems
+
+
+def clean(cache_dir: Path | str | None = None) -> list[Path]:
+    """Remove cache entries other than the current one; return those removed."""
+    inputs = collect_inputs()
+    removed = []
+    for directory in [Path(cache_dir)] if cache_dir is not None else cache_dirs():
+        if not directory.is_dir():
+            continue
+        before = {p for p in directory.iterdir() if p.is_dir()}
+        _prune(directory, inputs.key, keep_stale=0)
+        removed += sorted(p for p in before if not p.exists())
+    return removed

@@ -1,0 +1,85 @@
+<?xml version="1.0"?>
+<mavlink>
+  <!--
+    bounded_attitude: MAVLink dialect of the bounded quaternion attitude autopilot,
+    its quadrotor SITL and ground station.
+
+    Message id range: 61000 - 61099 (private, MAVLink 2 only).
+    Why this range: the MAVLink guide ("Message Id Ranges") and the comments of
+    all.xml allocate ids per dialect: common.xml 300-10000 (plus OpenDroneID
+    12900-12920), uAvionix 10001-10999, loweheiser 10150-10199, ardupilotmega
+    11000-11999, test/python_array_test 17000-17158, marsh 24400-24499,
+    icarous 42000-42999, cubepilot 50000-50099, ras_a 51000-51999,
+    csAirLink 52000-52099, stemstudios 52600-52609, storm32 60000-60049,
+    AVSSUAS 60050-60099; development.xml uses ids inside the common range and
+    52100-59999 is the window from which the next public ranges are allocated.
+    61000-61099 is above all of these, and below 65536 so the ids still fit the
+    uint16 message_id fields of common messages such as MESSAGE_INTERVAL.
+
+    bounded_attitude_compat.xml carries PROTOCOL_VERSION (id 300), which the
+    common.xml bundled with pymavlink 2.4.50 lacks. The generator in this
+    package drops that include when the bundled definitions already have it.
+  -->
+  <include>common.xml</include>
+  <include>bounded_attitude_compat.xml</include>
+  <enums>
+    <enum name="BA_DISTURBANCE_FRAME">
+      <description>Frame in which the torque and force of a BA_DISTURBANCE are expressed.</description>
+      <entry value="0" name="BA_DISTURBANCE_FRAME_BODY_FRD">
+        <description>Body frame, Forward-Right-Down, rotating with the vehicle.</description>
+      </entry>
+      <entry value="1" name="BA_DISTURBANCE_FRAME_WORLD_NED">
+        <description>World frame, North-East-Down, fixed.</description>
+      </entry>
+    </enum>
+    <enum name="BA_AXIS_SATURATION" bitmask="true">
+      <description>Bitmask of the body axes (FRD) on which the control torque was saturated. Bit i is axis i of gamma_nm.</description>
+      <entry value="1" name="BA_AXIS_SATURATION_X">
+        <description>Body x (roll) torque saturated.</description>
+      </entry>
+      <entry value="2" name="BA_AXIS_SATURATION_Y">
+        <description>Body y (pitch) torque saturated.</description>
+      </entry>
+      <entry value="4" name="BA_AXIS_SATURATION_Z">
+        <description>Body z (yaw) torque saturated.</description>
+      </entry>
+    </enum>
+    <enum name="BA_CONTROLLER_FAULT" bitmask="true">
+      <description>Bitmask of controller fault conditions.</description>
+      <entry value="1" name="BA_CONTROLLER_FAULT_NONFINITE_INPUT">
+        <description>A non-finite (NaN or infinite) input was rejected by the controller.</description>
+      </entry>
+      <entry value="2" name="BA_CONTROLLER_FAULT_AHRS_WATCHDOG">
+        <description>The AHRS watchdog expired: no fresh attitude estimate within its timeout.</description>
+      </entry>
+    </enum>
+  </enums>
+  <messages>
+    <message id="61000" name="BA_DISTURBANCE">
+      <description>Disturbance command to the simulator: apply a constant torque and force to the rigid body for duration_s seconds, starting at start_time_usec of simulated time. Units not in the MAVLink unit list are given in the field descriptions. Private bounded_attitude dialect message; ids 61000-61099 are reserved for this dialect because no published MAVLink dialect range covers them (see the comment at the top of this file).</description>
+      <field type="uint8_t" name="target_system">System ID</field>
+      <field type="uint8_t" name="target_component">Component ID</field>
+      <field type="uint64_t" name="start_time_usec" units="us">Simulated time since simulation start at which to apply the disturbance. 0: apply now.</field>
+      <field type="float" name="duration_s" units="s">Duration of the disturbance.</field>
+      <field type="float[3]" name="torque_nm">Torque [x, y, z] in frame, unit N.m.</field>
+      <field type="float[3]" name="force_n">Force [x, y, z] in frame, applied at the centre of mass, unit N.</field>
+      <field type="uint8_t" name="frame" enum="BA_DISTURBANCE_FRAME">Frame of torque_nm and force_n.</field>
+    </message>
+    <message id="61001" name="BA_CONTROLLER_STATUS">
+      <description>Status of the bounded attitude controller, sent at the control loop rate or lower. Loop timing fields cover the loops since the previous BA_CONTROLLER_STATUS. Units not in the MAVLink unit list are given in the field descriptions. Private bounded_attitude dialect message; ids 61000-61099 are reserved for this dialect because no published MAVLink dialect range covers them (see the comment at the top of this file).</description>
+      <field type="uint64_t" name="time_usec" units="us">Timestamp (time since autopilot start).</field>
+      <field type="float[3]" name="gamma_unsat_nm">Control torque [x, y, z] (body FRD) output by the law before saturation, unit N.m.</field>
+      <field type="float[3]" name="gamma_nm">Control torque [x, y, z] (body FRD) after saturation, as commanded, unit N.m.</field>
+      <field type="uint8_t" name="saturated" enum="BA_AXIS_SATURATION" display="bitmask">Axes on which the torque was saturated (bit i: axis i).</field>
+      <field type="uint8_t" name="fault" enum="BA_CONTROLLER_FAULT" display="bitmask">Active fault conditions.</field>
+      <field type="float" name="kappa">Parameter kappa of the bounded control law currently in use.</field>
+      <field type="float" name="lyapunov_w">Lyapunov function value W (eq. (16)/(27) of the paper), computed with the configured inertia.</field>
+      <field type="float" name="period_mean_s" units="s">Mean control loop period.</field>
+      <field type="float" name="period_min_s" units="s">Minimum control loop period.</field>
+      <field type="float" name="period_max_s" units="s">Maximum control loop period.</field>
+      <field type="float" name="period_rms_s" units="s">Root mean square of (period - nominal period), i.e. the RMS period error (jitter and bias) about the nominal period, not about the mean.</field>
+      <field type="uint32_t" name="late_count">Number of loops whose period exceeded 1.2 nominal periods.</field>
+      <field type="uint32_t" name="loop_count">Number of loops executed since the autopilot started.</field>
+    </message>
+  </messages>
+</mavlink>
