@@ -2,18 +2,15 @@
 
 Each control period ``T = 1 / rate_hz`` (1/76 s): the AHRS samples the true state at
 ``t_k = k T``, the controller (:class:`autopilot.controller.AttitudeController`, or the law
-alone on the rigid body) computes its command, and the dynamics are integrated over
-``[t_k, t_k + T)`` in ``physics_substeps`` RK4 steps with that command and the
-disturbances active at ``t_k`` held.  Time is the simulated clock alone; wall time is only
-measured for the real-time factor.
+alone on the rigid body) computes its command, and the :class:`~sitl.plant.Plant` is
+advanced over ``[t_k, t_k + T)`` with that command and the disturbances active at ``t_k``.
+Time is the simulated clock alone; wall time is only measured for the real-time factor.
 """
 
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import dataclass, field
-from enum import StrEnum
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,22 +18,11 @@ from numpy.typing import NDArray
 from autopilot import quaternion as quat
 from autopilot.controller import AttitudeController
 from autopilot.law import AttitudeLaw
-from sitl.ahrs import Ahrs
-from sitl.disturbance import ZERO3, resultant
-from sitl.integrator import renormalise_quaternion, rk4_step
-from sitl.quadrotor import Quadrotor
-from sitl.rigid_body import RigidBody
+from sitl.plant import Model, Plant
 from sitl.scenarios import Scenario
 from sitl.vehicle import Vehicle
 
 Array = NDArray[np.float64]
-
-
-class Model(StrEnum):
-    """Which dynamics close the loop."""
-
-    RIGID_BODY = "rigid-body"  # eqs. (5)-(6), the law's torque applied exactly
-    QUADROTOR = "quadrotor"  # eqs. (32)-(42) with mixer, rotor limits and motor lag
 
 
 @dataclass(slots=True)
@@ -78,13 +64,6 @@ class Trajectory:
         return float(self.t_s[-1] - self.t_s[0]) if len(self.t_s) else 0.0
 
 
-def initial_attitude(scenario: Scenario) -> quat.Quat:
-    """Initial quaternion of a scenario from its ZYX Euler angles."""
-    r, p, y = (math.radians(a) for a in scenario.init_euler_deg)
-    q = quat.from_euler_zyx(r, p, y)
-    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
-
-
 def simulate(
     scenario: Scenario,
     law: AttitudeLaw,
@@ -96,79 +75,48 @@ def simulate(
     altitude_m: float = 10.0,
 ) -> Trajectory:
     """Fly ``scenario`` in process and return the sampled trajectory."""
-    ahrs_params = vehicle.ahrs if noise else vehicle.ahrs.without_noise()
+    ahrs = vehicle.ahrs
     if scenario.rate_range_deg_s is not None:
-        from dataclasses import replace
-
-        ahrs_params = replace(ahrs_params, rate_range_deg_s=scenario.rate_range_deg_s)
-    ahrs = Ahrs(ahrs_params, np.random.default_rng(seed))
-    period = vehicle.control_period_s
-    steps = max(1, round(scenario.duration_s / period))
-    h = period / vehicle.physics_substeps
-    substeps = range(vehicle.physics_substeps)
+        ahrs = replace(ahrs, rate_range_deg_s=scenario.rate_range_deg_s)
+    plant = Plant(vehicle, model=model, init_euler_deg=scenario.init_euler_deg,
+                  init_rates_deg_s=scenario.init_rates_deg_s, altitude_m=altitude_m,
+                  ahrs=ahrs, seed=seed, noise=noise)
+    steps = max(1, round(scenario.duration_s / plant.period_s))
     geometry = vehicle.geometry
     controller = AttitudeController(law, geometry)
     thrust_n = vehicle.hover_thrust_n
-    q_init = initial_attitude(scenario)
-    w_init = tuple(math.radians(w) for w in scenario.init_rates_deg_s)
     reference = scenario.reference
     constant_ref = reference.is_identity
     disturbances = scenario.disturbances
-
-    quad = model is Model.QUADROTOR
-    if quad:
-        dyn = Quadrotor(vehicle)
-        s_hover = geometry.hover_speed_rad_s(thrust_n)
-        y: list[float] = [0.0, 0.0, -altitude_m, 0.0, 0.0, 0.0, *q_init, *w_init, *([s_hover] * 4)]
-        qs, ws = Quadrotor.Q, Quadrotor.OMEGA
-        q_start = Quadrotor.Q_START
-    else:
-        body = RigidBody(vehicle.inertia_kg_m2)
-        y = [*q_init, *w_init]
-        qs, ws = RigidBody.Q, RigidBody.OMEGA
-        q_start = 0
+    quad = plant.quadrotor
 
     rows: list[tuple] = []
     append = rows.append
     zero4 = (0.0, 0.0, 0.0, 0.0)
     wall0 = time.perf_counter()
     for k in range(steps + 1):
-        t = k * period
-        q_true = y[qs]
-        w_true = y[ws]
-        sample = ahrs.sample(q_true, w_true)
+        t = plant.t_s
+        q_true = plant.q
+        sample = plant.sample()
         q_d = quat.IDENTITY if constant_ref else reference.quaternion(t)
-        if disturbances:
-            dist_torque, dist_force = resultant(disturbances, t, q_true)
-        else:
-            dist_torque, dist_force = ZERO3, ZERO3
+        dist_torque, dist_force = plant.disturbance(disturbances)
         if quad:
             out = controller.step(sample.q, sample.omega_rad_s, q_d, thrust_n)
             law_out = out.law
             commands = out.motor_commands
-            speed_cmd = geometry.speeds_from_commands(commands)
-            rotors = y[Quadrotor.ROTORS]
-            applied = dyn.rotor_wrench(y)[0:3]
-            pos = y[Quadrotor.POS]
+            command = geometry.speeds_from_commands(commands)
+            rotors = plant.rotor_speeds_rad_s
+            applied = plant.rotor_wrench()[0:3]
         else:
             law_out = law.torque(sample.q, sample.omega_rad_s, q_d)
             commands = rotors = zero4
-            applied = law_out.gamma_nm
-            pos = ZERO3
-        append((t, *q_true, *w_true, *q_d, *sample.q, *sample.omega_rad_s, *law_out.demand_nm,
-                *law_out.gamma_nm, *applied, *dist_torque, law_out.fault, *commands, *rotors,
-                *pos))
+            command = applied = law_out.gamma_nm
+        append((t, *q_true, *plant.omega_rad_s, *q_d, *sample.q, *sample.omega_rad_s,
+                *law_out.demand_nm, *law_out.gamma_nm, *applied, *dist_torque, law_out.fault,
+                *commands, *rotors, *plant.position_m))
         if k == steps:
             break
-        if quad:
-            for _ in substeps:
-                y = renormalise_quaternion(
-                    rk4_step(dyn.derivative, y, h, speed_cmd, dist_torque, dist_force), q_start)
-        else:
-            g1, g2, g3 = law_out.gamma_nm
-            torque = (g1 + dist_torque[0], g2 + dist_torque[1], g3 + dist_torque[2])
-            for _ in substeps:
-                y = renormalise_quaternion(rk4_step(body.derivative, y, h, torque), q_start)
+        plant.advance(command, dist_torque, dist_force)
     wall = time.perf_counter() - wall0
 
     data = np.array(rows, dtype=float)

@@ -1,0 +1,242 @@
+"""MAVLink 2 over asyncio: a TCP stream link and a UDP link with a set of peers.
+
+Frames are parsed with pymavlink's parser of our dialect (``parse_buffer``), never by
+polling: the sockets are asyncio transports and every decoded message is handed to the
+caller as it arrives.  Each link owns one ``MAVLink`` object for its sequence numbers and
+one parser per peer stream.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import time
+from collections.abc import Callable
+from typing import Any
+
+from mavlink_dialect import mavlink
+
+Address = tuple[str, int]
+MessageHandler = Callable[[Any, "Link", Address | None], None]
+
+#: A UDP peer that has sent nothing for this long (s) is dropped (the default remote stays).
+PEER_TIMEOUT_S = 10.0
+
+
+def make_codec(system_id: int, component_id: int) -> Any:
+    """A pymavlink ``MAVLink`` object of our dialect, MAVLink 2, robust parsing on."""
+    mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+    mav.robust_parsing = True
+    return mav
+
+
+class Link:
+    """Common part of the links: encoding with our system and component id."""
+
+    name: str
+
+    def __init__(self, name: str, system_id: int, component_id: int) -> None:
+        self.name = name
+        self.codec = make_codec(system_id, component_id)
+        self.sent = 0
+        self.received = 0
+
+    def encode(self, msg: Any) -> bytes:
+        """The MAVLink 2 frame of ``msg`` with this link's next sequence number."""
+        return msg.pack(self.codec)
+
+    def send(self, msg: Any) -> None:
+        """Encode and send ``msg`` to every peer of the link."""
+        self.send_bytes(self.encode(msg))
+
+    def send_bytes(self, frame: bytes) -> None:
+        """Send an already encoded frame to every peer."""
+        raise NotImplementedError
+
+    def send_to(self, msg: Any, address: Address | None) -> None:
+        """Send to one peer (UDP) or the peer (TCP)."""
+        self.send(msg)
+
+    @property
+    def connected(self) -> bool:
+        """True when the link has somewhere to send to."""
+        raise NotImplementedError
+
+
+class StreamLink(Link):
+    """MAVLink over one TCP connection (client or accepted server side)."""
+
+    def __init__(
+        self, name: str, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
+        system_id: int, component_id: int,
+    ) -> None:
+        super().__init__(name, system_id, component_id)
+        self.reader = reader
+        self.writer = writer
+        self._parser = make_codec(system_id, component_id)
+        self._closed = False
+        try:
+            peer = writer.get_extra_info("peername")
+            self.peer: Address | None = (peer[0], peer[1]) if peer else None
+        except (TypeError, IndexError):
+            self.peer = None
+
+    def send_bytes(self, frame: bytes) -> None:
+        """Write a frame; dropped silently once the connection is closed."""
+        if self._closed or self.writer.is_closing():
+            return
+        self.writer.write(frame)
+        self.sent += 1
+
+    @property
+    def connected(self) -> bool:
+        """True until the connection closes."""
+        return not self._closed and not self.writer.is_closing()
+
+    async def messages(self) -> Any:
+        """Yield decoded messages until the peer closes the connection."""
+        try:
+            while True:
+                data = await self.reader.read(65536)
+                if not data:
+                    return
+                for msg in self._parser.parse_buffer(data) or ():
+                    if msg.get_type() == "BAD_DATA":
+                        continue
+                    self.received += 1
+                    yield msg
+        except (ConnectionError, OSError):
+            return
+        finally:
+            self._closed = True
+
+    async def drain(self) -> None:
+        """Wait until the kernel took the written frames (back-pressure)."""
+        if self.connected:
+            with contextlib.suppress(ConnectionError, OSError):
+                await self.writer.drain()
+
+    async def close(self) -> None:
+        """Close the connection."""
+        self._closed = True
+        self.writer.close()
+        with contextlib.suppress(ConnectionError, OSError):
+            await self.writer.wait_closed()
+
+
+class _UdpProtocol(asyncio.DatagramProtocol):
+    def __init__(self, link: UdpLink) -> None:
+        self.link = link
+
+    def datagram_received(self, data: bytes, addr: tuple[Any, ...]) -> None:
+        self.link._datagram(data, (addr[0], addr[1]))
+
+    def error_received(self, exc: Exception) -> None:
+        # ICMP port unreachable for a peer that is not listening (yet): not an error.
+        return
+
+
+class UdpLink(Link):
+    """MAVLink over UDP as PX4 does it: a local port, a default remote, and every peer heard.
+
+    Messages go to the default remote (if any) and to every address that sent us
+    something in the last :data:`PEER_TIMEOUT_S` seconds, so several ground stations can
+    share one link and a ground station on another port is answered where it listens.
+    """
+
+    def __init__(
+        self, name: str, system_id: int, component_id: int, on_message: MessageHandler,
+        *, local: Address, remote: Address | None = None,
+    ) -> None:
+        super().__init__(name, system_id, component_id)
+        self.local = local
+        self.remote = remote
+        self._on_message = on_message
+        self._parsers: dict[Address, Any] = {}
+        self._seen: dict[Address, float] = {}
+        self._transport: asyncio.DatagramTransport | None = None
+        self._system_id = system_id
+        self._component_id = component_id
+
+    async def open(self) -> UdpLink:
+        """Bind the local port."""
+        loop = asyncio.get_running_loop()
+        transport, _ = await loop.create_datagram_endpoint(
+            lambda: _UdpProtocol(self), local_addr=self.local)
+        self._transport = transport
+        host, port = transport.get_extra_info("sockname")[:2]
+        self.local = (host, port)
+        return self
+
+    def _datagram(self, data: bytes, addr: Address) -> None:
+        parser = self._parsers.get(addr)
+        if parser is None:
+            parser = self._parsers[addr] = make_codec(self._system_id, self._component_id)
+        self._seen[addr] = time.monotonic()
+        for msg in parser.parse_buffer(data) or ():
+            if msg.get_type() == "BAD_DATA":
+                continue
+            self.received += 1
+            self._on_message(msg, self, addr)
+
+    def peers(self) -> list[Address]:
+        """Where messages go: the default remote and every peer heard recently."""
+        now = time.monotonic()
+        stale = [a for a, t in self._seen.items() if now - t > PEER_TIMEOUT_S]
+        for addr in stale:
+            del self._seen[addr]
+            self._parsers.pop(addr, None)
+        out = list(self._seen)
+        if self.remote is not None and self.remote not in self._seen:
+            out.append(self.remote)
+        return out
+
+    @property
+    def connected(self) -> bool:
+        """True when the socket is bound and there is at least one peer."""
+        return self._transport is not None and bool(self.peers())
+
+    def send_bytes(self, frame: bytes) -> None:
+        """Send a frame to every peer."""
+        if self._transport is None:
+            return
+        for addr in self.peers():
+            self._transport.sendto(frame, addr)
+        self.sent += 1
+
+    def send_to(self, msg: Any, address: Address | None) -> None:
+        """Send to one peer only (a reply), or to all when ``address`` is None."""
+        if address is None or self._transport is None:
+            self.send(msg)
+            return
+        self._transport.sendto(self.encode(msg), address)
+        self.sent += 1
+
+    def close(self) -> None:
+        """Close the socket."""
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+
+
+def parse_endpoint(text: str, *, default_host: str = "127.0.0.1") -> tuple[str, Address]:
+    """Split ``tcp:HOST:PORT`` / ``udp:HOST:PORT`` (or ``HOST:PORT``, ``:PORT``, ``PORT``).
+
+    Returns ``(scheme, (host, port))``; raises ValueError with a readable message.
+    """
+    scheme = "udp"
+    rest = text.strip()
+    for prefix in ("tcp:", "udp:", "tcp://", "udp://"):
+        if rest.startswith(prefix):
+            scheme, rest = prefix[:3], rest[len(prefix):]
+            break
+    rest = rest.lstrip("/")
+    host, _, port_text = rest.rpartition(":")
+    host = host or default_host
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise ValueError(f"bad endpoint {text!r}: expected [tcp:|udp:]HOST:PORT") from None
+    if not 0 <= port <= 65535:
+        raise ValueError(f"bad endpoint {text!r}: port must be 0..65535")
+    return scheme, (host, port)

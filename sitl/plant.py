@@ -1,0 +1,183 @@
+"""The simulated vehicle as a plant: its state, its AHRS, and one control period at a time.
+
+:class:`Plant` is what both the in-process loop (:func:`sitl.simulation.simulate`) and the
+simulator process (``sitl serve``) advance: sample the AHRS at ``t_k = k T``, take the
+actuator command, integrate ``[t_k, t_k + T)`` in ``physics_substeps`` RK4 steps with the
+command and the disturbance active at ``t_k`` held.  No clock and no I/O: the caller
+decides when to advance.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import replace
+from enum import StrEnum
+
+import numpy as np
+
+from autopilot import quaternion as quat
+from sitl.ahrs import Ahrs, AhrsSample
+from sitl.disturbance import ZERO3, Disturbance, resultant
+from sitl.integrator import renormalise_quaternion, rk4_step
+from sitl.quadrotor import Quadrotor
+from sitl.rigid_body import RigidBody
+from sitl.vehicle import AhrsParams, Vehicle
+
+Vec3 = tuple[float, float, float]
+Vec4 = tuple[float, float, float, float]
+
+
+class Model(StrEnum):
+    """Which dynamics close the loop."""
+
+    RIGID_BODY = "rigid-body"  # eqs. (5)-(6), the law's torque applied exactly
+    QUADROTOR = "quadrotor"  # eqs. (32)-(42) with mixer, rotor limits and motor lag
+
+
+def euler_deg_to_quaternion(euler_deg: Sequence[float]) -> quat.Quat:
+    """Quaternion of ZYX Euler angles given in degrees (roll, pitch, yaw)."""
+    r, p, y = (math.radians(a) for a in euler_deg)
+    q = quat.from_euler_zyx(r, p, y)
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+
+class Plant:
+    """One simulated vehicle (quadrotor or rigid body) with its AHRS.
+
+    ``state`` holds the model's components (see :class:`~sitl.quadrotor.Quadrotor` and
+    :class:`~sitl.rigid_body.RigidBody`); ``k`` counts control periods and
+    ``t_s = k * period_s`` is the simulated time.
+    """
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        *,
+        model: Model = Model.QUADROTOR,
+        init_euler_deg: Sequence[float] = (0.0, 0.0, 0.0),
+        init_rates_deg_s: Sequence[float] = (0.0, 0.0, 0.0),
+        altitude_m: float = 10.0,
+        ahrs: AhrsParams | None = None,
+        seed: int = 0,
+        noise: bool = True,
+    ) -> None:
+        self.vehicle = vehicle
+        self.model = model
+        params = ahrs if ahrs is not None else vehicle.ahrs
+        self.ahrs_params = params if noise else params.without_noise()
+        self.seed = seed
+        self.ahrs = Ahrs(self.ahrs_params, np.random.default_rng(seed))
+        self.period_s = vehicle.control_period_s
+        self._h = self.period_s / vehicle.physics_substeps
+        self._substeps = range(vehicle.physics_substeps)
+        self.k = 0
+        q0 = euler_deg_to_quaternion(init_euler_deg)
+        w0 = [math.radians(w) for w in init_rates_deg_s]
+        self.quadrotor = model is Model.QUADROTOR
+        if self.quadrotor:
+            self._dyn = Quadrotor(vehicle)
+            hover = vehicle.geometry.hover_speed_rad_s(vehicle.hover_thrust_n)
+            self.state: list[float] = [0.0, 0.0, -altitude_m, 0.0, 0.0, 0.0, *q0, *w0,
+                                       hover, hover, hover, hover]
+            self._q, self._w, self._q_start = Quadrotor.Q, Quadrotor.OMEGA, Quadrotor.Q_START
+        else:
+            self._body = RigidBody(vehicle.inertia_kg_m2)
+            self.state = [*q0, *w0]
+            self._q, self._w, self._q_start = RigidBody.Q, RigidBody.OMEGA, 0
+
+    @property
+    def t_s(self) -> float:
+        """Simulated time (s) of the current sample."""
+        return self.k * self.period_s
+
+    @property
+    def t_us(self) -> int:
+        """Simulated time in whole microseconds (as MAVLink's ``time_usec``)."""
+        return round(self.k * self.period_s * 1e6)
+
+    @property
+    def q(self) -> list[float]:
+        """True attitude quaternion (body FRD to NED)."""
+        return self.state[self._q]
+
+    @property
+    def omega_rad_s(self) -> list[float]:
+        """True body rates (rad/s)."""
+        return self.state[self._w]
+
+    @property
+    def position_m(self) -> Vec3:
+        """NED position (m); zero for the rigid body."""
+        if not self.quadrotor:
+            return ZERO3
+        x, y, z = self.state[Quadrotor.POS]
+        return (x, y, z)
+
+    @property
+    def velocity_m_s(self) -> Vec3:
+        """NED velocity (m/s); zero for the rigid body."""
+        if not self.quadrotor:
+            return ZERO3
+        x, y, z = self.state[Quadrotor.VEL]
+        return (x, y, z)
+
+    @property
+    def rotor_speeds_rad_s(self) -> Vec4:
+        """Rotor speeds (rad/s); zero for the rigid body."""
+        if not self.quadrotor:
+            return (0.0, 0.0, 0.0, 0.0)
+        a, b, c, d = self.state[Quadrotor.ROTORS]
+        return (a, b, c, d)
+
+    def rotor_wrench(self) -> Vec4:
+        """``(Gamma1, Gamma2, Gamma3, T)`` of the rotors now (N m, N)."""
+        if not self.quadrotor:
+            return (0.0, 0.0, 0.0, 0.0)
+        return self._dyn.rotor_wrench(self.state)
+
+    def restart_ahrs(self) -> None:
+        """Start the AHRS noise sequence again from the seed (and empty its latency)."""
+        self.ahrs = Ahrs(self.ahrs_params, np.random.default_rng(self.seed))
+
+    def set_rate_range(self, rate_range_deg_s: Vec3) -> None:
+        """Replace the rate-gyro range (Corollary 2 experiments)."""
+        self.ahrs_params = replace(self.ahrs_params, rate_range_deg_s=rate_range_deg_s)
+        self.restart_ahrs()
+
+    def sample(self) -> AhrsSample:
+        """The AHRS sample the controller receives at the current time."""
+        return self.ahrs.sample(self.q, self.omega_rad_s)
+
+    def disturbance(self, disturbances: Sequence[Disturbance]) -> tuple[Vec3, Vec3]:
+        """Body torque and NED force of the disturbances active now."""
+        if not disturbances:
+            return ZERO3, ZERO3
+        return resultant(disturbances, self.t_s, self.q)
+
+    def advance(
+        self,
+        command: Sequence[float],
+        torque_ext_nm: Vec3 = ZERO3,
+        force_ext_n: Vec3 = ZERO3,
+    ) -> None:
+        """Integrate one control period and step ``k``.
+
+        ``command`` is the rotor speed command (rad/s, 4 values) for the quadrotor, the
+        body torque (N m, 3 values) for the rigid body.
+        """
+        y = self.state
+        h, q_start = self._h, self._q_start
+        if self.quadrotor:
+            f = self._dyn.derivative
+            for _ in self._substeps:
+                y = renormalise_quaternion(
+                    rk4_step(f, y, h, command, torque_ext_nm, force_ext_n), q_start)
+        else:
+            g1, g2, g3 = command
+            torque = (g1 + torque_ext_nm[0], g2 + torque_ext_nm[1], g3 + torque_ext_nm[2])
+            f = self._body.derivative
+            for _ in self._substeps:
+                y = renormalise_quaternion(rk4_step(f, y, h, torque), q_start)
+        self.state = y
+        self.k += 1
