@@ -1,0 +1,114 @@
+"""Command line of the autopilot process: ``python -m autopilot [options]``."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import signal
+import sys
+from collections.abc import Sequence
+from typing import NoReturn
+
+from autopilot.app import Autopilot, AutopilotConfig
+from autopilot.law import GainError, Gains
+from mavlink_dialect.links import parse_endpoint
+from sitl.vehicle import VehicleError, load_vehicle
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"port must be 0..65535, got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Parser of ``python -m autopilot``."""
+    from sitl.cli import finite_float, floats
+
+    p = _Parser(prog="autopilot", description="Bounded attitude autopilot (MAVLink).")
+    p.add_argument("--sim", default="tcp:127.0.0.1:4560",
+                   help="simulator endpoint (default tcp:127.0.0.1:4560)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="run on the simulator's time (the simulator must run --lockstep)")
+    p.add_argument("--host", default="127.0.0.1", help="address the UDP links bind and send to")
+    p.add_argument("--gcs-port", type=_port, default=14550, help="GCS remote UDP port (14550)")
+    p.add_argument("--gcs-local-port", type=_port, default=18570,
+                   help="local UDP port of the GCS link (18570; 0 = any)")
+    p.add_argument("--api-port", type=_port, default=14540,
+                   help="offboard API remote UDP port (14540)")
+    p.add_argument("--api-local-port", type=_port, default=14580,
+                   help="local UDP port of the API link (14580; 0 = any)")
+    p.add_argument("--system-id", type=int, default=1, choices=range(1, 256), metavar="1..255",
+                   help="MAVLink system id (1)")
+    p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the paper's)")
+    p.add_argument("--kappa", type=finite_float, help="kappa (N m), Theorem 1")
+    p.add_argument("--rho", type=floats(3, "rad/s"), metavar="X,Y,Z", help="rho_i (rad/s)")
+    p.add_argument("--gamma-max", type=floats(3, "N m"), metavar="X,Y,Z",
+                   help="torque bounds (N m)")
+    p.add_argument("--log-level", default="WARNING",
+                   choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> AutopilotConfig:
+    """Validated configuration; raises ValueError subclasses with readable messages."""
+    scheme, sim = parse_endpoint(args.sim)
+    if scheme != "tcp":
+        raise ValueError(f"--sim must be a tcp: endpoint, got {args.sim!r}")
+    paper = Gains.paper()
+    gains = Gains(
+        kappa=paper.kappa if args.kappa is None else args.kappa,
+        rho_rad_s=paper.rho_rad_s if args.rho is None else args.rho,
+        gamma_max_nm=paper.gamma_max_nm if args.gamma_max is None else args.gamma_max,
+    )
+    host = args.host
+    return AutopilotConfig(
+        vehicle=load_vehicle(args.vehicle), gains=gains, system_id=args.system_id,
+        sim=sim, lockstep=args.lockstep,
+        gcs_local=(host, args.gcs_local_port), gcs_remote=(host, args.gcs_port),
+        api_local=(host, args.api_local_port), api_remote=(host, args.api_port),
+    )
+
+
+async def _serve(config: AutopilotConfig) -> None:
+    autopilot = Autopilot(config)
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, autopilot.request_stop)
+    await autopilot.start()
+    gcs, api = autopilot.gcs_links
+    print(f"autopilot: system {config.system_id}, sim tcp:{config.sim[0]}:{config.sim[1]}"
+          f"{' (lockstep)' if config.lockstep else ''}, gcs udp {gcs.local[0]}:{gcs.local[1]}"
+          f" -> {config.gcs_remote[1]}, api udp {api.local[0]}:{api.local[1]}"
+          f" -> {config.api_remote[1]}", flush=True)
+    try:
+        await autopilot._stopping.wait()
+    finally:
+        await autopilot.stop()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="autopilot %(levelname)s: %(message)s")
+    try:
+        config = config_from_args(args)
+    except (GainError, VehicleError, ValueError) as exc:
+        print(f"autopilot: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        asyncio.run(_serve(config))
+    except OSError as exc:
+        print(f"autopilot: error: {exc}", file=sys.stderr)
+        return 1
+    return 0

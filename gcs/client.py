@@ -1,0 +1,145 @@
+"""A small asyncio ground-station client: one UDP link, one vehicle, commands with ACKs.
+
+The client listens where a ground station listens (PX4's GCS port 14550 by default) and
+talks to the first vehicle that sends it a HEARTBEAT, as QGroundControl does.  Messages
+are delivered to subscribers as they arrive (``subscribe``), never polled.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections import defaultdict
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
+
+from mavlink_dialect import mavlink
+from mavlink_dialect.links import Address, Link, UdpLink
+
+GCS_SYSTEM_ID = 255
+GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER, as ground stations use
+
+
+class LinkTimeout(TimeoutError):
+    """The vehicle did not answer in time."""
+
+
+class GcsClient:
+    """Ground-station end of a MAVLink UDP link."""
+
+    def __init__(self, local: Address = ("127.0.0.1", 14550), *,
+                 remote: Address | None = None, system_id: int = GCS_SYSTEM_ID,
+                 component_id: int = GCS_COMPONENT_ID) -> None:
+        self.link = UdpLink("gcs", system_id, component_id, self._on_message, local=local,
+                            remote=remote)
+        self.vehicle: Address | None = remote
+        self.target_system = 1
+        self.target_component = 1
+        self._subscribers: dict[str, list[Callable[[Any], None]]] = defaultdict(list)
+        self._heartbeat = asyncio.Event()
+
+    async def open(self) -> GcsClient:
+        """Bind the local port."""
+        await self.link.open()
+        return self
+
+    def close(self) -> None:
+        """Close the socket."""
+        self.link.close()
+
+    @property
+    def local(self) -> Address:
+        """Bound local address."""
+        return self.link.local
+
+    def _on_message(self, msg: Any, link: Link, address: Address | None) -> None:
+        kind = msg.get_type()
+        if kind == "HEARTBEAT" and msg.get_srcComponent() == 1 and not self._heartbeat.is_set():
+            self.vehicle = address
+            self.link.remote = address
+            self.target_system = msg.get_srcSystem()
+            self._heartbeat.set()
+        for fn in self._subscribers.get(kind, ()) + self._subscribers.get("*", []):
+            fn(msg)
+
+    def subscribe(
+        self, kinds: str | Iterable[str], fn: Callable[[Any], None]
+    ) -> Callable[[], None]:
+        """Call ``fn(msg)`` for each message of these types (``"*"``: all); returns the undo."""
+        names = [kinds] if isinstance(kinds, str) else list(kinds)
+        for name in names:
+            self._subscribers[name].append(fn)
+
+        def unsubscribe() -> None:
+            for name in names:
+                with contextlib.suppress(ValueError):
+                    self._subscribers[name].remove(fn)
+
+        return unsubscribe
+
+    async def wait_message(self, kind: str, timeout_s: float,
+                           predicate: Callable[[Any], bool] = lambda m: True) -> Any:
+        """The next message of type ``kind`` that satisfies ``predicate``."""
+        fut: asyncio.Future[Any] = asyncio.get_running_loop().create_future()
+
+        def take(msg: Any) -> None:
+            if not fut.done() and predicate(msg):
+                fut.set_result(msg)
+
+        unsubscribe = self.subscribe(kind, take)
+        try:
+            return await asyncio.wait_for(fut, timeout_s)
+        except TimeoutError:
+            raise LinkTimeout(f"no {kind} within {timeout_s:g} s") from None
+        finally:
+            unsubscribe()
+
+    async def wait_heartbeat(self, timeout_s: float = 10.0) -> None:
+        """Wait until a vehicle has sent a HEARTBEAT (and is our target from then on)."""
+        try:
+            await asyncio.wait_for(self._heartbeat.wait(), timeout_s)
+        except TimeoutError:
+            raise LinkTimeout(f"no vehicle heartbeat on udp:{self.local[0]}:{self.local[1]} "
+                              f"within {timeout_s:g} s") from None
+
+    def send(self, msg: Any) -> None:
+        """Send to the vehicle."""
+        self.link.send(msg)
+
+    async def command_long(self, command: int, params: Sequence[float] = (),
+                           *, timeout_s: float = 1.0, retries: int = 3) -> int:
+        """Send a COMMAND_LONG and return the COMMAND_ACK result (retried on silence)."""
+        p = [float(v) for v in params][:7] + [0.0] * (7 - min(len(params), 7))
+        for attempt in range(retries):
+            msg = mavlink.MAVLink_command_long_message(
+                self.target_system, self.target_component, command, attempt, *p)
+            waiter = asyncio.create_task(self.wait_message(
+                "COMMAND_ACK", timeout_s, lambda m: m.command == command))
+            await asyncio.sleep(0)
+            self.send(msg)
+            try:
+                ack = await waiter
+            except LinkTimeout:
+                continue
+            return int(ack.result)
+        raise LinkTimeout(f"no COMMAND_ACK for command {command} after {retries} tries")
+
+    async def arm(self, arm: bool = True, *, force: bool = False) -> int:
+        """ARM_DISARM (400); returns the ACK result."""
+        return await self.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                                       (1.0 if arm else 0.0, 21196.0 if force else 0.0))
+
+    def set_attitude_target(self, q: Sequence[float], thrust: float | None = None,
+                            time_boot_ms: int = 0) -> None:
+        """SET_ATTITUDE_TARGET with the attitude ``q`` (rates ignored; thrust if given)."""
+        mask = 1 | 2 | 4 | (0 if thrust is not None else 64)
+        self.send(mavlink.MAVLink_set_attitude_target_message(
+            time_boot_ms, self.target_system, self.target_component, mask, list(q),
+            0.0, 0.0, 0.0, 0.0 if thrust is None else thrust))
+
+    def disturbance(self, torque_nm: Sequence[float], force_n: Sequence[float] = (0, 0, 0), *,
+                    duration_s: float, start_time_usec: int = 0, frame: int = 0) -> None:
+        """Our BA_DISTURBANCE, forwarded by the autopilot to the simulator."""
+        self.send(mavlink.MAVLink_ba_disturbance_message(
+            self.target_system, 0, start_time_usec, duration_s, list(torque_nm),
+            list(force_n), frame))

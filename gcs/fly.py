@@ -1,0 +1,193 @@
+"""Fly a built-in scenario over MAVLink, as a ground station would.
+
+References go out as SET_ATTITUDE_TARGET, disturbances as our BA_DISTURBANCE (the
+autopilot forwards them to the simulator, which applies them at the commanded simulated
+time), and the run is gathered from telemetry: the simulator's ground truth
+(HIL_STATE_QUATERNION, forwarded by the autopilot), the AHRS attitude
+(ATTITUDE_QUATERNION) and the law's output (BA_CONTROLLER_STATUS).  The summary has the
+keys of ``sitl simulate``.
+
+Scenario time starts when the simulator releases the vehicle (its STATUSTEXT
+``sim: released at t=...``), i.e. at the first period flown armed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import re
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from autopilot.law import BoundedLaw, Gains
+from gcs.client import GcsClient, LinkTimeout
+from mavlink_dialect import mavlink
+from sitl.disturbance import Frame
+from sitl.plant import Model
+from sitl.scenarios import Scenario
+from sitl.simulation import Trajectory
+from sitl.vehicle import Vehicle
+
+RELEASED = re.compile(r"released at t=([-\d.eE+]+)")
+START_TIMEOUT_S = 30.0
+ARM_TIMEOUT_S = 15.0
+
+
+class FlightError(RuntimeError):
+    """The flight could not be flown (no vehicle, arming refused, telemetry stopped)."""
+
+
+@dataclass
+class _Row:
+    t_us: int
+    q: tuple[float, ...]
+    omega: tuple[float, float, float]
+    alt_m: float
+    q_meas: tuple[float, ...] | None = None
+    omega_meas: tuple[float, float, float] | None = None
+    demand: tuple[float, ...] | None = None
+    gamma: tuple[float, ...] | None = None
+    fault: bool = False
+
+
+@dataclass
+class Recorder:
+    """Telemetry grouped by control period: truth, then AHRS sample, then law output."""
+
+    rows: list[_Row] = field(default_factory=list)
+    released_us: int | None = None
+    statustexts: list[str] = field(default_factory=list)
+    latest_us: int = 0
+    new_row: asyncio.Event = field(default_factory=asyncio.Event)
+
+    def __call__(self, msg: Any) -> None:
+        """Take one telemetry message."""
+        kind = msg.get_type()
+        if kind == "HIL_STATE_QUATERNION":
+            self.rows.append(_Row(int(msg.time_usec), tuple(msg.attitude_quaternion),
+                                  (msg.rollspeed, msg.pitchspeed, msg.yawspeed),
+                                  (msg.alt - 488_000) / 1000.0))
+            self.latest_us = int(msg.time_usec)
+            self.new_row.set()
+        elif not self.rows:
+            return
+        elif kind == "ATTITUDE_QUATERNION":
+            row = self.rows[-1]
+            row.q_meas = (msg.q1, msg.q2, msg.q3, msg.q4)
+            row.omega_meas = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
+        elif kind == "BA_CONTROLLER_STATUS":
+            row = self.rows[-1]
+            row.demand = tuple(msg.gamma_unsat_nm)
+            row.gamma = tuple(msg.gamma_nm)
+            row.fault = bool(msg.fault)
+
+    def on_statustext(self, msg: Any) -> None:
+        """Note STATUSTEXTs; the simulator's release message sets the scenario origin."""
+        text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+        self.statustexts.append(text)
+        match = RELEASED.search(text)
+        if match and self.released_us is None:
+            self.released_us = round(float(match.group(1)) * 1e6)
+
+
+async def fly(
+    client: GcsClient,
+    scenario: Scenario,
+    vehicle: Vehicle,
+    gains: Gains,
+    *,
+    seed: int,
+    noise: bool,
+    lockstep: bool,
+) -> Trajectory:
+    """Fly ``scenario`` with the vehicle behind ``client``; returns the gathered trajectory."""
+    rec = Recorder()
+    client.subscribe(("HIL_STATE_QUATERNION", "ATTITUDE_QUATERNION", "BA_CONTROLLER_STATUS"),
+                     rec)
+    client.subscribe("STATUSTEXT", rec.on_statustext)
+    await client.wait_heartbeat(START_TIMEOUT_S)
+    try:
+        await client.wait_message("HIL_STATE_QUATERNION", START_TIMEOUT_S)
+    except LinkTimeout:
+        raise FlightError("the autopilot sends no simulator state (HIL_STATE_QUATERNION): "
+                          "is the simulator running?") from None
+    reference = scenario.reference
+    client.set_attitude_target(reference.quaternion(0.0))
+    await _arm(client)
+    armed_after = len(rec.rows)
+    wall0 = time.perf_counter()
+    t0_us = await _release_time(rec, armed_after)
+    for d in scenario.disturbances:
+        client.disturbance(d.torque_nm, d.force_n, duration_s=d.duration_s,
+                           start_time_usec=t0_us + round(d.start_s * 1e6), frame=int(d.frame))
+    period_us = vehicle.control_period_s * 1e6
+    end_us = t0_us + round(scenario.duration_s * 1e6)
+    stall_s = 5.0 if lockstep else 2.0
+    while rec.latest_us < end_us:
+        rec.new_row.clear()
+        try:
+            await asyncio.wait_for(rec.new_row.wait(), stall_s)
+        except TimeoutError:
+            raise FlightError(f"telemetry stopped at t={rec.latest_us * 1e-6:.3f} s") from None
+        if not reference.is_identity:
+            tau = (rec.latest_us + period_us - t0_us) * 1e-6
+            client.set_attitude_target(reference.quaternion(tau))
+        elif len(rec.rows) % 8 == 0:
+            client.set_attitude_target(reference.quaternion(0.0))
+    wall = time.perf_counter() - wall0
+    return _trajectory(rec, scenario, vehicle, gains, t0_us, end_us, seed, noise, wall)
+
+
+async def _arm(client: GcsClient) -> None:
+    deadline = time.monotonic() + ARM_TIMEOUT_S
+    while True:
+        result = await client.arm(True)
+        if result == mavlink.MAV_RESULT_ACCEPTED:
+            return
+        if result != mavlink.MAV_RESULT_TEMPORARILY_REJECTED or time.monotonic() > deadline:
+            raise FlightError(f"arming refused (COMMAND_ACK result {result})")
+        await asyncio.sleep(0.1)
+
+
+async def _release_time(rec: Recorder, armed_after: int) -> int:
+    """Scenario origin: the simulator's release time, else the first state after arming."""
+    for _ in range(100):
+        if rec.released_us is not None:
+            return rec.released_us
+        await asyncio.sleep(0.02)
+    if len(rec.rows) > armed_after:
+        return rec.rows[armed_after].t_us
+    raise FlightError("no telemetry after arming")
+
+
+def _trajectory(rec: Recorder, scenario: Scenario, vehicle: Vehicle, gains: Gains, t0_us: int,
+                end_us: int, seed: int, noise: bool, wall_s: float) -> Trajectory:
+    rows = [r for r in rec.rows if t0_us <= r.t_us <= end_us and r.gamma is not None]
+    if not rows:
+        raise FlightError("no complete telemetry rows in the flight")
+    t = np.array([(r.t_us - t0_us) * 1e-6 for r in rows])
+    nan3 = (math.nan,) * 3
+    q = np.array([r.q for r in rows])
+    q_ref = np.array([scenario.reference.quaternion(tt) for tt in t])
+    n = len(rows)
+    dist = np.zeros((n, 3))
+    for d in scenario.disturbances:
+        if d.frame is Frame.BODY:
+            active = (t >= d.start_s) & (t < d.start_s + d.duration_s)
+            dist[active] += np.array(d.torque_nm)
+    gamma = np.array([r.gamma for r in rows])
+    return Trajectory(
+        scenario=scenario, model=Model.QUADROTOR, law=BoundedLaw(gains), vehicle=vehicle,
+        seed=seed, noise=noise, t_s=t, q=q, omega_rad_s=np.array([r.omega for r in rows]),
+        q_ref=q_ref, q_meas=np.array([r.q_meas or (math.nan,) * 4 for r in rows]),
+        omega_meas_rad_s=np.array([r.omega_meas or nan3 for r in rows]),
+        demand_nm=np.array([r.demand or nan3 for r in rows]), gamma_nm=gamma,
+        applied_nm=gamma, disturbance_nm=dist, fault=np.array([r.fault for r in rows]),
+        motor_commands=np.zeros((n, 4)), rotor_speeds_rad_s=np.zeros((n, 4)),
+        position_m=np.column_stack([np.zeros(n), np.zeros(n),
+                                    -np.array([r.alt_m for r in rows])]),
+        wall_time_s=wall_s,
+    )
