@@ -32,7 +32,7 @@ from typing import Any
 from autopilot import quaternion as quat
 from autopilot.clock import Clock, SampleClock, WallClock
 from autopilot.controller import AttitudeController, ControlOutput
-from autopilot.law import BoundedLaw, Gains, lyapunov_w
+from autopilot.law import BoundedLaw, Gains, lyapunov_w_scalar
 from autopilot.perf import LoopTiming
 from autopilot.target import AttitudeTarget, TargetRejected, apply_set_attitude_target
 from mavlink_dialect import mavlink
@@ -171,7 +171,8 @@ class Autopilot:
                 saturated |= 1 << i
         fault = (1 if out.law.fault else 0) | (2 if self.fault_watchdog else 0)
         q_e = quat.error(self.sample.q, self.target.q)
-        w = lyapunov_w(q_e, self.sample.omega_rad_s, self.vehicle.inertia_kg_m2, gains.kappa)
+        w = lyapunov_w_scalar(q_e, self.sample.omega_rad_s, self.vehicle.inertia_kg_m2,
+                              gains.kappa, sign_selection=self.law.sign_selection)
         t = self.timing
         return _MAV.MAVLink_ba_controller_status_message(
             now_us, [0.0 if math.isnan(d) else d for d in demand], list(gamma), saturated,

@@ -8,52 +8,35 @@ import logging
 import signal
 import sys
 from collections.abc import Sequence
-from typing import NoReturn
 
 from autopilot.app import Autopilot, AutopilotConfig
+from autopilot.cliargs import CliParser, finite_float_arg, floats_arg, port_arg
 from autopilot.law import GainError, Gains
 from mavlink_dialect.links import parse_endpoint
 from sitl.vehicle import VehicleError, load_vehicle
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def _port(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
-    if not 0 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"port must be 0..65535, got {value}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     """Parser of ``python -m autopilot``."""
-    from sitl.cli import finite_float, floats
-
-    p = _Parser(prog="autopilot", description="Bounded attitude autopilot (MAVLink).")
+    p = CliParser(prog="autopilot", description="Bounded attitude autopilot (MAVLink).")
     p.add_argument("--sim", default="tcp:127.0.0.1:4560",
                    help="simulator endpoint (default tcp:127.0.0.1:4560)")
     p.add_argument("--lockstep", action="store_true",
                    help="run on the simulator's time (the simulator must run --lockstep)")
     p.add_argument("--host", default="127.0.0.1", help="address the UDP links bind and send to")
-    p.add_argument("--gcs-port", type=_port, default=14550, help="GCS remote UDP port (14550)")
-    p.add_argument("--gcs-local-port", type=_port, default=18570,
+    p.add_argument("--gcs-port", type=port_arg, default=14550, help="GCS remote UDP port (14550)")
+    p.add_argument("--gcs-local-port", type=port_arg, default=18570,
                    help="local UDP port of the GCS link (18570; 0 = any)")
-    p.add_argument("--api-port", type=_port, default=14540,
+    p.add_argument("--api-port", type=port_arg, default=14540,
                    help="offboard API remote UDP port (14540)")
-    p.add_argument("--api-local-port", type=_port, default=14580,
+    p.add_argument("--api-local-port", type=port_arg, default=14580,
                    help="local UDP port of the API link (14580; 0 = any)")
     p.add_argument("--system-id", type=int, default=1, choices=range(1, 256), metavar="1..255",
                    help="MAVLink system id (1)")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the paper's)")
-    p.add_argument("--kappa", type=finite_float, help="kappa (N m), Theorem 1")
-    p.add_argument("--rho", type=floats(3, "rad/s"), metavar="X,Y,Z", help="rho_i (rad/s)")
-    p.add_argument("--gamma-max", type=floats(3, "N m"), metavar="X,Y,Z",
+    p.add_argument("--kappa", type=finite_float_arg, help="kappa (N m), Theorem 1")
+    p.add_argument("--rho", type=floats_arg(3, "rad/s"), metavar="X,Y,Z", help="rho_i (rad/s)")
+    p.add_argument("--gamma-max", type=floats_arg(3, "N m"), metavar="X,Y,Z",
                    help="torque bounds (N m)")
     p.add_argument("--log-level", default="WARNING",
                    choices=["DEBUG", "INFO", "WARNING", "ERROR"])

@@ -259,6 +259,19 @@ def lyapunov_w(
     return float(value) if np.ndim(value) == 0 else value
 
 
+def lyapunov_w_scalar(
+    q_e: Sequence[float], omega_rad_s: Sequence[float], inertia_kg_m2: Sequence[Sequence[float]],
+    kappa: float, *, sign_selection: bool = True,
+) -> float:
+    """:func:`lyapunov_w` for one state on plain floats (the 76 Hz loop)."""
+    w1, w2, w3 = omega_rad_s
+    (j11, j12, j13), (j21, j22, j23), (j31, j32, j33) = inertia_kg_m2
+    kinetic = 0.5 * (w1 * (j11 * w1 + j12 * w2 + j13 * w3) + w2 * (j21 * w1 + j22 * w2 + j23 * w3)
+                     + w3 * (j31 * w1 + j32 * w2 + j33 * w3))
+    q0 = abs(q_e[0]) if sign_selection else q_e[0]
+    return kinetic + 2.0 * kappa * (1.0 - q0)
+
+
 def make_law(name: str, gains: Gains, *, sign_selection: bool = True) -> AttitudeLaw:
     """Law by name: ``bounded`` (the paper's) or ``unbounded`` (eq. (31))."""
     laws: dict[str, type[_QuaternionPD]] = {"bounded": BoundedLaw, "unbounded": UnboundedLaw}

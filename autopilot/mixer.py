@@ -17,9 +17,12 @@ Allocation policy, for when a torque and thrust demand does not fit ``0 <= s_i <
 
 1. roll and pitch first: each of Gamma1, Gamma2 is clipped to ``+-d b s_max^2`` (one rotor
    pair at full speed, its opposite stopped);
-2. then thrust: the collective ``T / 4b`` per rotor is moved (up or down) just enough for
-   the roll and pitch differentials to fit; the thrust given up is reported;
-3. yaw last: Gamma3 is scaled towards zero until every rotor is within its range.
+2. then thrust: the collective ``T / 4b`` per rotor is moved (up or down) only as far as
+   needed for the roll and pitch differentials, with some yaw between zero and the
+   demand, to fit;
+3. yaw last: Gamma3 is brought towards zero until every rotor is within its range.
+
+A demand that fits is reproduced exactly.
 
 Motor commands on the wire are normalised speeds ``u_i = s_i / s_max`` in [0, 1].
 """
@@ -111,23 +114,38 @@ class QuadrotorGeometry:
             a1, limited = math.copysign(half, a1), True
         if abs(a2) > half:
             a2, limited = math.copysign(half, a2), True
-        # 2. collective, moved so that c +- a fits in [0, top].
-        c = max(thrust_n, 0.0) / (4.0 * b)
-        spread = max(abs(a1), abs(a2))
-        c_lo, c_hi = spread, top - spread
-        if c < c_lo:
-            c, limited = c_lo, True
-        elif c > c_hi:
-            c, limited = c_hi, True
+        # 2. collective c and yaw offset y (+y on rotors 1, 3, -y on 2, 4); with the
+        # differentials p = |a2| (rotors 1, 3) and r = |a1| (rotors 2, 4), rotor i fits iff
+        #   max(p - c, c + r - top) <= y <= min(top - c - p, c - r).
+        c_want = max(thrust_n, 0.0) / (4.0 * b)
+        y_want = g3 / k4
+        p, r = abs(a2), abs(a1)
+
+        def y_range(c: float) -> tuple[float, float]:
+            return max(p - c, c + r - top), min(top - c - p, c - r)
+
+        lo, hi = y_range(c_want)
+        eps = 1e-12 * top  # rounding of the inverse: a demand that fits is taken as is
+        if lo - eps <= y_want <= hi + eps:
+            c, y = c_want, y_want
+        else:
+            limited = True
+            # Thrust before yaw: the collective nearest the demand for which some yaw
+            # between 0 and the demand fits.  c fits with y iff L(y) <= c <= U(y), with
+            # L(y) = max(p - y, r + y) and U(y) = top - max(p + y, r - y); over the segment
+            # their extremes are at its ends or at their kinks y = +-(p - r) / 2.
+            seg = (min(0.0, y_want), max(0.0, y_want))
+
+            def points(kink: float) -> list[float]:
+                return [*seg, kink] if seg[0] < kink < seg[1] else list(seg)
+
+            c_lo = min(max(p - y, r + y) for y in points(0.5 * (p - r)))
+            c_hi = max(top - max(p + y, r - y) for y in points(0.5 * (r - p)))
+            c = min(max(c_want, c_lo), c_hi)
+            # Yaw last: the offset nearest the demand that fits with this collective.
+            lo, hi = y_range(c)
+            y = min(max(y_want, lo), hi)
         base = (c + a2, c + a1, c - a2, c - a1)
-        # 3. yaw: y on rotors 1, 3 and -y on rotors 2, 4, scaled into the room left.
-        y = g3 / k4
-        y_hi = min(top - base[0], top - base[2], base[1], base[3])
-        y_lo = -min(base[0], base[2], top - base[1], top - base[3])
-        if y > y_hi:
-            y, limited = y_hi, True
-        elif y < y_lo:
-            y, limited = y_lo, True
         sr = (
             min(max(base[0] + y, 0.0), top),
             min(max(base[1] - y, 0.0), top),

@@ -6,8 +6,8 @@ import argparse
 import asyncio
 import sys
 from collections.abc import Sequence
-from typing import NoReturn
 
+from autopilot.cliargs import CliParser, positive_float_arg
 from autopilot.law import GainError
 from gcs.client import GcsClient, LinkTimeout
 from gcs.fly import FlightError, fly
@@ -16,11 +16,6 @@ from mavlink_dialect.links import parse_endpoint
 from sitl.cli import add_run_options, gains_from_args, scenario_from_args, write_outputs
 from sitl.metrics import summarize
 from sitl.vehicle import VehicleError, load_vehicle
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message}\n")
 
 
 class UsageError(ValueError):
@@ -87,15 +82,16 @@ async def _fly(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """Parser of ``python -m gcs``."""
-    parser = _Parser(prog="gcs", description="Ground-station tools for the bounded autopilot.")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = CliParser(prog="gcs", description="Ground-station tools for the bounded autopilot.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=CliParser)
     fly_p = sub.add_parser("fly", help="fly a built-in scenario over MAVLink")
     add_run_options(fly_p)
     mode = fly_p.add_mutually_exclusive_group()
     mode.add_argument("--lockstep", action="store_true", default=True,
                       help="simulator and autopilot in lockstep, as fast as possible (default)")
     mode.add_argument("--realtime", action="store_true", help="paced by the wall clock")
-    fly_p.add_argument("--speed", type=float, default=1.0, help="real-time speed factor")
+    fly_p.add_argument("--speed", type=positive_float_arg, default=1.0,
+                       help="real-time speed factor (with --realtime)")
     fly_p.add_argument("--connect", metavar="URL",
                        help="listen here for an already running stack (e.g. udp:127.0.0.1:14550)"
                        " instead of starting one")

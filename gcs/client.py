@@ -59,7 +59,7 @@ class GcsClient:
             self.link.remote = address
             self.target_system = msg.get_srcSystem()
             self._heartbeat.set()
-        for fn in self._subscribers.get(kind, ()) + self._subscribers.get("*", []):
+        for fn in (*self._subscribers.get(kind, ()), *self._subscribers.get("*", ())):
             fn(msg)
 
     def subscribe(

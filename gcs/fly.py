@@ -156,7 +156,8 @@ async def _release_time(rec: Recorder, armed_after: int) -> int:
     """Scenario origin: the simulator's release time, else the first state after arming."""
     for _ in range(100):
         if rec.released_us is not None:
-            return rec.released_us
+            # The message prints the time rounded; take the period it names.
+            return min((r.t_us for r in rec.rows), key=lambda t: abs(t - rec.released_us))
         await asyncio.sleep(0.02)
     if len(rec.rows) > armed_after:
         return rec.rows[armed_after].t_us

@@ -10,17 +10,22 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import time
 from collections.abc import Callable
 from typing import Any
 
 from mavlink_dialect import mavlink
 
+log = logging.getLogger("mavlink_dialect.links")
+
 Address = tuple[str, int]
 MessageHandler = Callable[[Any, "Link", Address | None], None]
 
 #: A UDP peer that has sent nothing for this long (s) is dropped (the default remote stays).
 PEER_TIMEOUT_S = 10.0
+#: Frames are gathered into datagrams of at most this size (below a 1500-byte MTU).
+DATAGRAM_MAX_BYTES = 1400
 
 
 def make_codec(system_id: int, component_id: int) -> Any:
@@ -142,6 +147,8 @@ class UdpLink(Link):
     Messages go to the default remote (if any) and to every address that sent us
     something in the last :data:`PEER_TIMEOUT_S` seconds, so several ground stations can
     share one link and a ground station on another port is answered where it listens.
+    Frames sent within one event-loop callback go out together in one datagram per peer
+    (as PX4 fills a network buffer per loop), up to :data:`DATAGRAM_MAX_BYTES`.
     """
 
     def __init__(
@@ -155,6 +162,9 @@ class UdpLink(Link):
         self._parsers: dict[Address, Any] = {}
         self._seen: dict[Address, float] = {}
         self._transport: asyncio.DatagramTransport | None = None
+        self._pending: list[bytes] = []
+        self._pending_bytes = 0
+        self._flush_handle: asyncio.Handle | None = None
         self._system_id = system_id
         self._component_id = component_id
 
@@ -177,7 +187,10 @@ class UdpLink(Link):
             if msg.get_type() == "BAD_DATA":
                 continue
             self.received += 1
-            self._on_message(msg, self, addr)
+            try:
+                self._on_message(msg, self, addr)
+            except Exception:  # a bad handler must not close the socket
+                log.exception("handler failed on %s from %s", msg.get_type(), addr)
 
     def peers(self) -> list[Address]:
         """Where messages go: the default remote and every peer heard recently."""
@@ -197,12 +210,31 @@ class UdpLink(Link):
         return self._transport is not None and bool(self.peers())
 
     def send_bytes(self, frame: bytes) -> None:
-        """Send a frame to every peer."""
+        """Queue a frame for every peer; it leaves with the others of this callback."""
         if self._transport is None:
             return
-        for addr in self.peers():
-            self._transport.sendto(frame, addr)
+        if self._pending_bytes + len(frame) > DATAGRAM_MAX_BYTES:
+            self.flush()
+        self._pending.append(frame)
+        self._pending_bytes += len(frame)
         self.sent += 1
+        if self._flush_handle is None:
+            self._flush_handle = asyncio.get_running_loop().call_soon(self.flush)
+
+    def flush(self) -> None:
+        """Send the queued frames now, one datagram per peer."""
+        if self._flush_handle is not None:
+            self._flush_handle.cancel()
+            self._flush_handle = None
+        if not self._pending or self._transport is None:
+            self._pending.clear()
+            self._pending_bytes = 0
+            return
+        data = b"".join(self._pending)
+        self._pending.clear()
+        self._pending_bytes = 0
+        for addr in self.peers():
+            self._transport.sendto(data, addr)
 
     def send_to(self, msg: Any, address: Address | None) -> None:
         """Send to one peer only (a reply), or to all when ``address`` is None."""
@@ -213,7 +245,8 @@ class UdpLink(Link):
         self.sent += 1
 
     def close(self) -> None:
-        """Close the socket."""
+        """Send what is queued, then close the socket."""
+        self.flush()
         if self._transport is not None:
             self._transport.close()
             self._transport = None

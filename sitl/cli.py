@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
-from collections.abc import Callable, Sequence
-from typing import NoReturn
+from collections.abc import Sequence
 
+from autopilot.cliargs import CliParser, finite_float_arg, floats_arg, port_arg, positive_float_arg
 from autopilot.law import GainError, Gains, make_law
 from sitl.metrics import summarize
 from sitl.scenarios import SCENARIOS, Scenario
@@ -20,52 +19,6 @@ class UsageError(Exception):
     """A bad command-line option; printed as one line, exit code 2."""
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse that reports errors in one line and exits with code 2."""
-
-    def error(self, message: str) -> NoReturn:
-        """Print ``prog: error: message`` and exit 2."""
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def floats(count: int, unit: str) -> Callable[[str], tuple[float, ...]]:
-    """Argparse type for ``count`` comma-separated finite numbers."""
-
-    def parse(text: str) -> tuple[float, ...]:
-        parts = text.split(",")
-        try:
-            values = tuple(float(p) for p in parts)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"expected {count} comma-separated numbers ({unit}), got {text!r}") from None
-        if len(values) != count or not all(math.isfinite(v) for v in values):
-            raise argparse.ArgumentTypeError(
-                f"expected {count} comma-separated finite numbers ({unit}), got {text!r}")
-        return values
-
-    parse.__name__ = f"{count} numbers"
-    return parse
-
-
-def finite_float(text: str) -> float:
-    """Argparse type for one finite number."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
-    return value
-
-
-def positive_float(text: str) -> float:
-    """Argparse type for a finite number > 0."""
-    value = finite_float(text)
-    if value <= 0.0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
-    return value
-
-
 def add_run_options(p: argparse.ArgumentParser) -> None:
     """Options shared by every way of flying a scenario (here and in ``gcs fly``)."""
     p.add_argument("scenario", choices=sorted(SCENARIOS), help="built-in scenario")
@@ -75,17 +28,17 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
                    help="bounded law (26)/(28) (default) or unbounded comparison law (31)")
     p.add_argument("--no-sign-selection", action="store_true",
                    help="use eq. (11) as printed instead of the sign-selecting (26)")
-    p.add_argument("--init-euler-deg", type=floats(3, "deg"), metavar="R,P,Y",
+    p.add_argument("--init-euler-deg", type=floats_arg(3, "deg"), metavar="R,P,Y",
                    help="initial roll, pitch, yaw (deg)")
-    p.add_argument("--init-rates-deg-s", type=floats(3, "deg/s"), metavar="P,Q,R",
+    p.add_argument("--init-rates-deg-s", type=floats_arg(3, "deg/s"), metavar="P,Q,R",
                    help="initial body rates (deg/s)")
-    p.add_argument("--duration", type=positive_float, metavar="S", help="simulated seconds")
+    p.add_argument("--duration", type=positive_float_arg, metavar="S", help="simulated seconds")
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     p.add_argument("--no-noise", action="store_true", help="AHRS without noise or bias")
-    p.add_argument("--kappa", type=finite_float, help="kappa (N m), Theorem 1")
-    p.add_argument("--rho", type=floats(3, "rad/s"), metavar="X,Y,Z",
+    p.add_argument("--kappa", type=finite_float_arg, help="kappa (N m), Theorem 1")
+    p.add_argument("--rho", type=floats_arg(3, "rad/s"), metavar="X,Y,Z",
                    help="rho_i (rad/s) = slew-rate limits (Corollary 1)")
-    p.add_argument("--gamma-max", type=floats(3, "N m"), metavar="X,Y,Z",
+    p.add_argument("--gamma-max", type=floats_arg(3, "N m"), metavar="X,Y,Z",
                    help="torque bounds (N m), eq. (10)")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the paper's)")
     p.add_argument("--json", metavar="PATH", default="-",
@@ -141,13 +94,65 @@ def run_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_serve_options(p: argparse.ArgumentParser) -> None:
+    """Options of ``sitl serve`` (see :mod:`sitl.server`)."""
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--port", type=port_arg, default=4560,
+                   help="TCP port to listen on (default 4560; 0 picks a free one)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="wait for the autopilot's answer to each sample (as fast as possible)")
+    p.add_argument("--speed", type=positive_float_arg, default=1.0, metavar="X",
+                   help="real-time factor, real time only (default 1)")
+    p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the paper's)")
+    p.add_argument("--seed", type=int, default=0, help="AHRS noise seed (default 0)")
+    p.add_argument("--no-noise", action="store_true", help="AHRS without noise or bias")
+    p.add_argument("--init-euler-deg", type=floats_arg(3, "deg"), metavar="R,P,Y",
+                   default=(0.0, 0.0, 0.0), help="initial roll, pitch, yaw (deg, default 0)")
+    p.add_argument("--init-rates-deg-s", type=floats_arg(3, "deg/s"), metavar="P,Q,R",
+                   default=(0.0, 0.0, 0.0), help="initial body rates (deg/s, default 0)")
+    p.add_argument("--altitude-m", type=finite_float_arg, default=10.0, metavar="A",
+                   help="initial height above the ground (m, default 10)")
+    p.add_argument("--model", choices=[m.value for m in Model], default=Model.QUADROTOR.value,
+                   help="dynamics; serve supports quadrotor only (the default)")
+    p.add_argument("--system-id", type=int, default=1, metavar="N",
+                   help="MAVLink system id of the simulator (default 1)")
+    p.add_argument("--rate-range-deg-s", type=floats_arg(3, "deg/s"), metavar="X,Y,Z",
+                   help="rate-gyro range replacing the vehicle's (deg/s)")
+    p.add_argument("--no-hold", action="store_true",
+                   help="do not hold the vehicle at its initial state until armed")
+    p.add_argument("--duration", type=positive_float_arg, metavar="S",
+                   help="stop after S simulated seconds (default: run until SIGINT/SIGTERM)")
+
+
+def run_serve(args: argparse.Namespace) -> int:
+    """``sitl serve``: the simulator process, a MAVLink HIL peer over TCP."""
+    from sitl import server
+
+    if Model(args.model) is not Model.QUADROTOR:
+        raise UsageError("--model rigid-body is not supported: HIL_ACTUATOR_CONTROLS carries "
+                         "motor commands, the rigid body has no motors")
+    try:
+        config = server.ServeConfig(
+            host=args.host, port=args.port, lockstep=args.lockstep, speed=args.speed,
+            seed=args.seed, noise=not args.no_noise, init_euler_deg=args.init_euler_deg,
+            init_rates_deg_s=args.init_rates_deg_s, altitude_m=args.altitude_m,
+            system_id=args.system_id, rate_range_deg_s=args.rate_range_deg_s,
+            hold=not args.no_hold, duration_s=args.duration)
+    except server.ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    return server.serve(config, load_vehicle(args.vehicle))
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Parser of ``python -m sitl``."""
-    parser = _Parser(prog="sitl", description="Quadrotor simulator for the bounded attitude law.")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = CliParser(prog="sitl", description="Quadrotor simulator for the bounded attitude law.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=CliParser)
     sim = sub.add_parser("simulate", help="fly a built-in scenario in process, print JSON")
     add_run_options(sim)
     sim.set_defaults(func=run_simulate)
+    srv = sub.add_parser("serve", help="run the simulator process: MAVLink HIL over TCP")
+    add_serve_options(srv)
+    srv.set_defaults(func=run_serve)
     return parser
 
 

@@ -1,0 +1,74 @@
+"""Command-line helpers shared by ``autopilot``, ``sitl`` and ``gcs``.
+
+:class:`CliParser` reports a bad option in one line and exits with code 2, and takes
+values such as ``-28,13,-23`` as values, not options (as argparse does from Python 3.13).
+The ``*_arg`` functions are argparse types with readable messages.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import re
+from collections.abc import Callable
+from typing import Any, NoReturn
+
+
+class CliParser(argparse.ArgumentParser):
+    """argparse that prints ``prog: error: message`` on one line and exits 2."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-\.?\d")
+
+    def error(self, message: str) -> NoReturn:
+        """Print the error on one line and exit with code 2."""
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def floats_arg(count: int, unit: str) -> Callable[[str], tuple[float, ...]]:
+    """Argparse type for ``count`` comma-separated finite numbers."""
+
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            values = tuple(float(p) for p in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected {count} comma-separated numbers ({unit}), got {text!r}") from None
+        if len(values) != count or not all(math.isfinite(v) for v in values):
+            raise argparse.ArgumentTypeError(
+                f"expected {count} comma-separated finite numbers ({unit}), got {text!r}")
+        return values
+
+    parse.__name__ = f"{count} numbers"
+    return parse
+
+
+def finite_float_arg(text: str) -> float:
+    """Argparse type for one finite number."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    return value
+
+
+def positive_float_arg(text: str) -> float:
+    """Argparse type for a finite number > 0."""
+    value = finite_float_arg(text)
+    if value <= 0.0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+    return value
+
+
+def port_arg(text: str) -> int:
+    """Argparse type for a port number 0..65535."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"port must be 0..65535, got {value}")
+    return value

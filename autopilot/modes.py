@@ -1,0 +1,372 @@
+"""Flight modes, as PX4 reports and accepts them, and the state machine between them.
+
+PX4 custom mode (``src/modules/commander/px4_custom_mode.h``, ``union px4_custom_mode``:
+``uint16 reserved; uint8 main_mode; uint8 sub_mode``)::
+
+    custom_mode = main_mode << 16 | sub_mode << 24
+
+Main modes: MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4, ACRO 5, OFFBOARD 6, STABILIZED 7,
+RATTITUDE 8 (legacy), SIMPLE 9 (reserved), TERMINATION 10, ALTITUDE_CRUISE 11.  AUTO sub
+modes: READY 1, TAKEOFF 2, LOITER 3, MISSION 4, RTL 5, LAND 6, (7 reserved, was RTGS),
+FOLLOW_TARGET 8, PRECLAND 9, VTOL_TAKEOFF 10, EXTERNAL1..8 11..18.
+
+What this vehicle flies (it has attitude control only, no position estimate):
+
+- ``STABILIZED`` (main 7): holds level with the heading it had at entry, with the law.
+- ``OFFBOARD`` (main 6): tracks SET_ATTITUDE_TARGET.  Entry needs setpoints already
+  streaming (the last one received within ``COM_OF_LOSS_T``), as PX4; without a setpoint
+  for that long the vehicle falls back to STABILIZED (PX4 falls back per COM_OBL_RC_ACT,
+  whose position-mode default this vehicle cannot fly).
+- ``HOLD`` (AUTO.LOITER, main 4 sub 3): with no position control it holds level with the
+  heading at entry, like STABILIZED, but is reported as AUTO.LOITER, so that QGroundControl's
+  and MAVSDK's "hold" see the mode they asked for.
+
+COMMAND_ACK results for a mode request (MAVLink ``MAV_RESULT`` semantics):
+
+- ``MAV_RESULT_ACCEPTED``: the vehicle is in the requested mode (also when it already was).
+- ``MAV_RESULT_DENIED``: the command is understood but its parameters name a mode this
+  vehicle will never fly (POSCTL, AUTO.MISSION...), no custom mode
+  (``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED`` clear) or unreadable numbers.  "Retrying the same
+  command and parameters will not work."  PX4 answers every refused transition with
+  TEMPORARILY_REJECTED; DENIED is the more exact answer for a mode that is never available.
+- ``MAV_RESULT_TEMPORARILY_REJECTED``: OFFBOARD without a setpoint stream: retrying once
+  setpoints flow will work (PX4's answer too).
+- ``MAV_RESULT_UNSUPPORTED`` is never returned here: it means the *command* is unknown,
+  and MAV_CMD_DO_SET_MODE is known.
+
+The SET_MODE message (QGroundControl's way of changing a PX4 mode) has no ACK of its own;
+PX4 answers it with a COMMAND_ACK for MAV_CMD_DO_SET_MODE, and so may the caller.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import Enum, IntEnum
+from typing import NamedTuple
+
+from autopilot import quaternion as quat
+from mavlink_dialect import mavlink
+
+DEFAULT_OFFBOARD_TIMEOUT_US = 500_000
+
+
+class MainMode(IntEnum):
+    """PX4 custom main modes (``PX4_CUSTOM_MAIN_MODE``)."""
+
+    MANUAL = 1
+    ALTCTL = 2
+    POSCTL = 3
+    AUTO = 4
+    ACRO = 5
+    OFFBOARD = 6
+    STABILIZED = 7
+    RATTITUDE = 8
+    SIMPLE = 9
+    TERMINATION = 10
+    ALTITUDE_CRUISE = 11
+
+
+class AutoSubMode(IntEnum):
+    """PX4 AUTO sub modes (``PX4_CUSTOM_SUB_MODE_AUTO``)."""
+
+    READY = 1
+    TAKEOFF = 2
+    LOITER = 3
+    MISSION = 4
+    RTL = 5
+    LAND = 6
+    RESERVED = 7
+    FOLLOW_TARGET = 8
+    PRECLAND = 9
+    VTOL_TAKEOFF = 10
+
+
+class FlightMode(Enum):
+    """The modes this vehicle flies; the value is the CLI name."""
+
+    STABILIZED = "stabilized"
+    OFFBOARD = "offboard"
+    HOLD = "hold"
+
+    @property
+    def main_mode(self) -> MainMode:
+        """PX4 main mode reported for this mode."""
+        return _PX4_MODE[self][0]
+
+    @property
+    def sub_mode(self) -> int:
+        """PX4 sub mode reported for this mode (0: none)."""
+        return _PX4_MODE[self][1]
+
+    @property
+    def custom_mode(self) -> int:
+        """HEARTBEAT ``custom_mode`` of this mode."""
+        return encode(self)
+
+    @property
+    def px4_name(self) -> str:
+        """PX4's name of the mode, e.g. ``AUTO.LOITER``."""
+        main, sub = _PX4_MODE[self]
+        return f"{main.name}.{AutoSubMode(sub).name}" if sub else main.name
+
+
+_PX4_MODE: dict[FlightMode, tuple[MainMode, int]] = {
+    FlightMode.STABILIZED: (MainMode.STABILIZED, 0),
+    FlightMode.OFFBOARD: (MainMode.OFFBOARD, 0),
+    FlightMode.HOLD: (MainMode.AUTO, AutoSubMode.LOITER),
+}
+
+_WHY_NOT_MAIN: dict[MainMode, str] = {
+    MainMode.MANUAL: "no manual (RC) input",
+    MainMode.ALTCTL: "no altitude control",
+    MainMode.POSCTL: "no position control",
+    MainMode.ACRO: "no manual (RC) input; the bounded law tracks attitude, not rates",
+    MainMode.RATTITUDE: "no manual (RC) input",
+    MainMode.SIMPLE: "no position control",
+    MainMode.TERMINATION: "flight termination is not implemented",
+    MainMode.ALTITUDE_CRUISE: "no altitude control",
+}
+
+
+def encode(mode: FlightMode) -> int:
+    """PX4 ``custom_mode`` of ``mode``: ``main_mode << 16 | sub_mode << 24``."""
+    main, sub = _PX4_MODE[mode]
+    return int(main) << 16 | sub << 24
+
+
+def split_custom_mode(custom_mode: int) -> tuple[int, int]:
+    """``(main_mode, sub_mode)`` of a PX4 ``custom_mode``."""
+    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+
+
+def decode(custom_mode: int) -> FlightMode | None:
+    """The mode whose ``custom_mode`` this is, None if not one of ours.
+
+    As PX4, the sub mode only matters for AUTO: STABILIZED and OFFBOARD ignore it.
+    """
+    main, sub = split_custom_mode(custom_mode)
+    return _mode_of(main, sub)
+
+
+def _mode_of(main: int, sub: int) -> FlightMode | None:
+    if main == MainMode.STABILIZED:
+        return FlightMode.STABILIZED
+    if main == MainMode.OFFBOARD:
+        return FlightMode.OFFBOARD
+    if main == MainMode.AUTO and sub == AutoSubMode.LOITER:
+        return FlightMode.HOLD
+    return None
+
+
+def describe(main: int, sub: int) -> str:
+    """PX4's name of a main/sub mode pair, e.g. ``AUTO.MISSION``, ``main mode 42``."""
+    try:
+        main_name = MainMode(main).name
+    except ValueError:
+        return f"main mode {main}"
+    if main != MainMode.AUTO or sub == 0:
+        return main_name
+    try:
+        return f"AUTO.{AutoSubMode(sub).name}"
+    except ValueError:
+        return f"AUTO sub mode {sub}"
+
+
+def base_mode_flags(mode: FlightMode, *, armed: bool) -> int:
+    """HEARTBEAT ``base_mode`` as PX4 reports it for ``mode`` (multicopter).
+
+    CUSTOM_MODE_ENABLED always; STABILIZED adds MANUAL_INPUT | STABILIZE; OFFBOARD and
+    AUTO modes add AUTO | GUIDED | STABILIZE; SAFETY_ARMED when armed.
+    """
+    flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if mode is FlightMode.STABILIZED:
+        flags |= (mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+                  | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)
+    else:
+        flags |= (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+                  | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)
+    if armed:
+        flags |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    return flags
+
+
+# ----------------------------------------------------------------------------- names (CLI)
+MODE_NAMES: tuple[str, ...] = tuple(m.value for m in FlightMode)
+
+
+def parse_mode_name(text: str) -> FlightMode:
+    """The mode named ``text`` (case-insensitive); ``ValueError`` listing the names."""
+    try:
+        return FlightMode(text.strip().lower())
+    except ValueError:
+        raise ValueError(f"unknown flight mode {text!r}; choose one of "
+                         f"{', '.join(MODE_NAMES)}") from None
+
+
+def mode_name(mode: FlightMode) -> str:
+    """CLI name of ``mode`` (``stabilized``, ``offboard``, ``hold``)."""
+    return mode.value
+
+
+# ----------------------------------------------------------------------------- requests
+class ModeRequest(NamedTuple):
+    """A mode request read from a command: the mode, or why not and the result to ACK."""
+
+    mode: FlightMode | None
+    reason: str | None
+    result: int
+
+
+def _denied(reason: str) -> ModeRequest:
+    return ModeRequest(None, reason, mavlink.MAV_RESULT_DENIED)
+
+
+def _small_uint(value: float) -> int | None:
+    """``value`` as an int in 0..255 if it is integral (PX4 reads these as uint8)."""
+    if not math.isfinite(value) or not float(value).is_integer() or not 0 <= value <= 255:
+        return None
+    return int(value)
+
+
+def _request(main: int, sub: int) -> ModeRequest:
+    mode = _mode_of(main, sub)
+    if mode is not None:
+        return ModeRequest(mode, None, mavlink.MAV_RESULT_ACCEPTED)
+    name = describe(main, sub)
+    if main == MainMode.AUTO:
+        why = "no position control" if sub else "no position control (AUTO means AUTO.MISSION)"
+        return _denied(f"{name} is not supported: {why}; AUTO.LOITER is (hold)")
+    try:
+        why = _WHY_NOT_MAIN[MainMode(main)]
+    except (ValueError, KeyError):
+        return _denied(f"unknown PX4 {name}")
+    return _denied(f"{name} is not supported: {why}")
+
+
+def from_do_set_mode(param1: float, param2: float, param3: float) -> ModeRequest:
+    """Read MAV_CMD_DO_SET_MODE (176): p1 base mode flags, p2 main mode, p3 sub mode.
+
+    ``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED`` must be set in ``param1`` (other flags are
+    ignored, as arming is a separate command); NaN means unset: a NaN ``param3`` is sub
+    mode 0, a NaN ``param1`` or ``param2`` is refused.
+    """
+    base = _small_uint(param1)
+    if base is None:
+        return _denied(f"DO_SET_MODE: base mode {param1!r} is not a flag set")
+    if not base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return _denied("DO_SET_MODE: only custom (PX4) modes are supported: set "
+                       "MAV_MODE_FLAG_CUSTOM_MODE_ENABLED in param1")
+    main = _small_uint(param2)
+    if main is None:
+        return _denied(f"DO_SET_MODE: main mode {param2!r} is not a PX4 main mode")
+    sub = 0 if math.isnan(param3) else _small_uint(param3)
+    if sub is None:
+        return _denied(f"DO_SET_MODE: sub mode {param3!r} is not a PX4 sub mode")
+    return _request(main, sub)
+
+
+def from_set_mode(base_mode: int, custom_mode: int) -> ModeRequest:
+    """Read a SET_MODE message (what QGroundControl sends to PX4)."""
+    if not base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return _denied("SET_MODE: only custom (PX4) modes are supported: set "
+                       "MAV_MODE_FLAG_CUSTOM_MODE_ENABLED in base_mode")
+    return _request(*split_custom_mode(custom_mode))
+
+
+# ----------------------------------------------------------------------------- state machine
+def level_with_heading(q: quat.Quat) -> quat.Quat:
+    """The level attitude with the ZYX yaw of ``q`` (unit, scalar first, body FRD to NED).
+
+    ``yaw = atan2(2 (q0 q3 + q1 q2), 1 - 2 (q2^2 + q3^2))`` (as
+    :func:`autopilot.quaternion.to_euler_zyx`); the result is ``[cos(yaw/2), 0, 0,
+    sin(yaw/2)]``.  At pitch +-90 deg the yaw is not defined and this returns whatever the
+    formula gives.
+    """
+    q0, q1, q2, q3 = q
+    yaw = math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
+    return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
+
+
+class Transition(NamedTuple):
+    """Outcome of :meth:`ModeManager.request`; ``result`` is the MAV_RESULT to ACK."""
+
+    accepted: bool
+    reason: str | None
+
+    @property
+    def result(self) -> int:
+        """MAV_RESULT_ACCEPTED, or TEMPORARILY_REJECTED (no offboard setpoint stream)."""
+        return mavlink.MAV_RESULT_ACCEPTED if self.accepted \
+            else mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+
+
+class ModeManager:
+    """The current flight mode and the attitude reference it implies (pure; times in us).
+
+    Initial mode STABILIZED, holding level with heading north until :meth:`capture_heading`
+    or a mode change captures the vehicle's heading.
+    """
+
+    def __init__(self, *, offboard_timeout_us: int = DEFAULT_OFFBOARD_TIMEOUT_US,
+                 initial_q: quat.Quat = quat.IDENTITY) -> None:
+        self.mode = FlightMode.STABILIZED
+        self.offboard_timeout_us = int(offboard_timeout_us)
+        self.hold_q: quat.Quat = quat.IDENTITY
+        self.capture_heading(initial_q)
+
+    def set_offboard_timeout_s(self, seconds: float) -> None:
+        """Set the offboard loss timeout from ``COM_OF_LOSS_T`` (s)."""
+        self.offboard_timeout_us = round(seconds * 1e6)
+
+    def capture_heading(self, current_q: quat.Quat) -> None:
+        """Hold level with the heading of ``current_q`` (e.g. at arming).
+
+        A zero, NaN or infinite quaternion keeps the previous hold attitude.
+        """
+        q = quat.normalized(current_q)
+        if q is not None:
+            self.hold_q = level_with_heading(q)
+
+    def setpoint_fresh(self, now_us: int, last_setpoint_us: int | None) -> bool:
+        """True when a setpoint arrived within the offboard timeout of ``now_us``.
+
+        A setpoint time after ``now_us`` (the clock went backwards) is not fresh.
+        """
+        if last_setpoint_us is None:
+            return False
+        age = now_us - last_setpoint_us
+        return 0 <= age <= self.offboard_timeout_us
+
+    def request(self, mode: FlightMode, now_us: int, last_setpoint_us: int | None,
+                current_q: quat.Quat) -> Transition:
+        """Switch to ``mode`` if allowed; requesting the current mode changes nothing.
+
+        OFFBOARD needs a setpoint stream (:meth:`setpoint_fresh`); STABILIZED and HOLD
+        capture the heading of ``current_q``.
+        """
+        if mode is self.mode:
+            return Transition(True, None)
+        if mode is FlightMode.OFFBOARD and not self.setpoint_fresh(now_us, last_setpoint_us):
+            return Transition(False, "OFFBOARD needs SET_ATTITUDE_TARGET streaming first "
+                                     f"(none in the last {self.offboard_timeout_us / 1e6:g} s)")
+        if mode is not FlightMode.OFFBOARD:
+            self.capture_heading(current_q)
+        self.mode = mode
+        return Transition(True, None)
+
+    def tick(self, now_us: int, last_setpoint_us: int | None,
+             current_q: quat.Quat) -> str | None:
+        """Once per loop: in OFFBOARD without a fresh setpoint, fall back to STABILIZED.
+
+        Returns the text for a STATUSTEXT when it falls back, else None.
+        """
+        if self.mode is not FlightMode.OFFBOARD or self.setpoint_fresh(now_us, last_setpoint_us):
+            return None
+        self.capture_heading(current_q)
+        self.mode = FlightMode.STABILIZED
+        return (f"offboard setpoints lost for {self.offboard_timeout_us / 1e6:g} s: "
+                "STABILIZED")
+
+    def reference(self, offboard_q: quat.Quat) -> quat.Quat:
+        """The attitude the law should track: ``offboard_q`` in OFFBOARD, else :attr:`hold_q`."""
+        return offboard_q if self.mode is FlightMode.OFFBOARD else self.hold_q

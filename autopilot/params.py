@@ -1,0 +1,544 @@
+"""The parameter store: named PX4-style parameters, their MAVLink wire encoding, their file.
+
+Parameters follow the MAVLink parameter protocol (https://mavlink.io/en/services/parameter.html):
+a name of at most 16 characters (``param_id``), a type, a value and an index (its position
+in the table, so ``param_index`` / ``param_count`` of PARAM_VALUE).  Two types only:
+
+- ``REAL32``: the value is a float32.  Values are *held* as float32 (rounded on entry, the
+  defaults too), as PX4 holds them, so the value a GCS reads back is the value it wrote and
+  Theorem 1's bound ``kappa <= min(gamma_max)/2`` is checked on the numbers the law will
+  really use (float32 rounding commutes with halving, so the bound itself stays reachable).
+- ``INT32``: a signed 32-bit integer.
+
+Wire encoding (``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE``, what PX4 does and what
+QGroundControl and MAVProxy expect of a PX4 vehicle): the float ``param_value`` field carries
+a REAL32 as itself and an INT32 as its four bytes reinterpreted as a float32
+(``struct '<i' -> '<f'``).
+
+Signalling-NaN patterns: an int32 whose bit pattern is a float32 *signalling* NaN
+(``0x7F800001..0x7FBFFFFF`` = 2139095041..2143289343 and ``0xFF800001..0xFFBFFFFF`` =
+-8388607..-4194305) cannot be carried by a Python float on this interpreter: converting the
+float32 to a double sets the quiet bit (bit 22), so ``-8388607`` would arrive as ``-4194303``.
+Quiet-NaN patterns such as ``-1`` (``0xFFFFFFFF``) survive pymavlink bit-exactly.
+:func:`encode_wire` therefore refuses the signalling patterns (``ValueError``) and the store
+never holds them (no parameter range contains them, and :meth:`ParamStore.set` refuses them).
+
+Theorem 1: a set of the ``ATT_*`` gains that breaks ``0 < kappa <= min(gamma_max)/2``,
+``rho_i > 0`` or ``gamma_max_i > 0`` is refused; the check is :class:`autopilot.law.Gains`
+itself, and its :class:`~autopilot.law.GainError` message is the reason.
+
+Persistence: :meth:`ParamStore.save` writes the values that differ from the defaults as a
+JSON object ``{name: value}`` (atomically: temporary file, then ``os.replace``);
+:meth:`ParamStore.load` applies such a file through the same checks as a PARAM_SET.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import numbers
+import os
+import struct
+import tempfile
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from enum import IntEnum
+from pathlib import Path
+from typing import NamedTuple
+
+from autopilot.law import GainError, Gains
+from mavlink_dialect import mavlink
+
+Number = int | float
+ChangeListener = Callable[[str, Number], None]
+
+PARAM_ID_LEN = 16
+INT32_MIN = -(2**31)
+INT32_MAX = 2**31 - 1
+
+
+class ParamType(IntEnum):
+    """MAVLink parameter types the store supports (``MAV_PARAM_TYPE``)."""
+
+    INT32 = mavlink.MAV_PARAM_TYPE_INT32
+    REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
+
+
+# ----------------------------------------------------------------------------- wire encoding
+def to_float32(value: float) -> float:
+    """``value`` rounded to the nearest float32 (NaN and infinities pass through).
+
+    Raises ``OverflowError`` for finite values beyond the float32 range.
+    """
+    return struct.unpack("<f", struct.pack("<f", value))[0]
+
+
+def is_signalling_nan_pattern(value: int) -> bool:
+    """True when the int32 ``value``'s bits are a float32 signalling NaN (see module doc)."""
+    bits = value & 0xFFFFFFFF
+    return (bits & 0x7F800000) == 0x7F800000 and (bits & 0x007FFFFF) != 0 \
+        and not bits & 0x00400000
+
+
+def encode_wire(value: Number, param_type: ParamType | int) -> float:
+    """The ``param_value`` float that carries ``value`` (byte-wise encoding, as PX4).
+
+    Raises ``ValueError`` for an INT32 that is not an integer in the int32 range or whose
+    bits are a signalling NaN, and for a REAL32 beyond the float32 range.
+    """
+    if param_type == ParamType.REAL32:
+        try:
+            return to_float32(float(value))
+        except OverflowError as exc:
+            raise ValueError(f"{value!r} is beyond the float32 range") from exc
+    if param_type == ParamType.INT32:
+        as_int = _integral(value)
+        if as_int is None or not INT32_MIN <= as_int <= INT32_MAX:
+            raise ValueError(f"{value!r} is not an int32")
+        if is_signalling_nan_pattern(as_int):
+            raise ValueError(f"int32 {as_int} is a float32 signalling-NaN pattern that a "
+                             "Python float cannot carry bit-exactly")
+        return struct.unpack("<f", struct.pack("<i", as_int))[0]
+    raise ValueError(f"unsupported parameter type {param_type!r}")
+
+
+def decode_wire(wire: float, param_type: ParamType | int) -> Number:
+    """The value carried by the ``param_value`` float ``wire`` (inverse of :func:`encode_wire`).
+
+    REAL32 gives a float (float32-exact, possibly NaN or infinite: the store refuses those);
+    INT32 gives the int32 whose bytes are ``wire``'s float32 bytes.
+    """
+    if param_type == ParamType.REAL32:
+        return to_float32(float(wire))
+    if param_type == ParamType.INT32:
+        return struct.unpack("<i", struct.pack("<f", float(wire)))[0]
+    raise ValueError(f"unsupported parameter type {param_type!r}")
+
+
+def _integral(value: object) -> int | None:
+    """``value`` as an int if it is an integral int or float (not a bool), else None."""
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, int):
+        return value
+    if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+        return int(value)
+    return None
+
+
+# ----------------------------------------------------------------------------- definitions
+@dataclass(frozen=True, slots=True)
+class ParamDef:
+    """One parameter of the table.
+
+    Attributes:
+        name: MAVLink ``param_id``, 1..16 ASCII characters.
+        type: :class:`ParamType`.
+        default: default value (in ``unit``).
+        description: one line for a GCS or a CLI.
+        unit: unit of the value (``""`` when none).
+        min: smallest accepted value (inclusive), None for no bound.
+        max: largest accepted value (inclusive), None for no bound.
+        read_only: only a set to the current value is accepted.
+        reboot_required: the new value takes effect at the next start.
+
+    """
+
+    name: str
+    type: ParamType
+    default: Number
+    description: str
+    unit: str = ""
+    min: Number | None = None
+    max: Number | None = None
+    read_only: bool = False
+    reboot_required: bool = False
+
+    def __post_init__(self) -> None:
+        """Check the name and the type."""
+        if not 0 < len(self.name) <= PARAM_ID_LEN or not self.name.isascii():
+            raise ValueError(f"parameter name {self.name!r} must be 1..16 ASCII characters")
+        object.__setattr__(self, "type", ParamType(self.type))
+
+
+ATT_GAIN_NAMES = ("ATT_KAPPA", "ATT_RHO_X", "ATT_RHO_Y", "ATT_RHO_Z",
+                  "ATT_GMAX_X", "ATT_GMAX_Y", "ATT_GMAX_Z")
+PX4_GENERIC_QUADROTOR = 4001
+
+
+def default_params(
+    *, hover_thrust: float, gains: Gains | None = None, sign_selection: bool = True,
+    system_id: int = 1,
+) -> tuple[ParamDef, ...]:
+    """The parameter table in index order, with the defaults that depend on the vehicle.
+
+    Args:
+        hover_thrust: normalised thrust that holds the vehicle's weight (0..1), the
+            default of ``MPC_THR_HOVER``.
+        gains: default gains of the law (``Gains.paper()`` when None).
+        sign_selection: default of ``ATT_SIGN_SEL`` (True: law (26)/(28); False: eq. (11)).
+        system_id: default of ``MAV_SYS_ID``.
+
+    """
+    g = Gains.paper() if gains is None else gains
+    r, m = g.rho_rad_s, g.gamma_max_nm
+    real, i32 = ParamType.REAL32, ParamType.INT32
+    return (
+        ParamDef("ATT_KAPPA", real, g.kappa,
+                 "kappa of eq. (11); Theorem 1: 0 < kappa <= min(ATT_GMAX_*)/2", "N m",
+                 0.0, 10.0),
+        ParamDef("ATT_RHO_X", real, r[0], "rho_1 of eq. (11): roll slew-rate limit "
+                 "(Corollary 1)", "rad/s", 0.0, 50.0),
+        ParamDef("ATT_RHO_Y", real, r[1], "rho_2 of eq. (11): pitch slew-rate limit "
+                 "(Corollary 1)", "rad/s", 0.0, 50.0),
+        ParamDef("ATT_RHO_Z", real, r[2], "rho_3 of eq. (11): yaw slew-rate limit "
+                 "(Corollary 1)", "rad/s", 0.0, 50.0),
+        ParamDef("ATT_GMAX_X", real, m[0], "roll torque bound Gamma_bar_1, eq. (43)", "N m",
+                 0.0, 10.0),
+        ParamDef("ATT_GMAX_Y", real, m[1], "pitch torque bound Gamma_bar_2, eq. (43)", "N m",
+                 0.0, 10.0),
+        ParamDef("ATT_GMAX_Z", real, m[2], "yaw torque bound Gamma_bar_3, eq. (43)", "N m",
+                 0.0, 10.0),
+        ParamDef("ATT_SIGN_SEL", i32, 1 if sign_selection else 0,
+                 "1: sign-selecting law (26)/(28), shorter rotation; 0: eq. (11)", "", 0, 1),
+        ParamDef("COM_OF_LOSS_T", real, 0.5,
+                 "offboard setpoint loss timeout: OFFBOARD falls back to STABILIZED", "s",
+                 0.01, 60.0),
+        ParamDef("MPC_THR_HOVER", real, hover_thrust,
+                 "hover thrust, normalised (0..1 of the maximum)", "", 0.0, 1.0),
+        ParamDef("MAV_SYS_ID", i32, system_id, "MAVLink system id (takes effect at restart)",
+                 "", 1, 250, reboot_required=True),
+        ParamDef("SYS_AUTOSTART", i32, PX4_GENERIC_QUADROTOR,
+                 "airframe id: PX4's generic quadrotor (read-only)", "", 0, 9_999_999,
+                 read_only=True),
+        ParamDef("SIM_TWIST_X", real, 0.0, "simulator disturbance torque, body x (FRD)",
+                 "N m", -10.0, 10.0),
+        ParamDef("SIM_TWIST_Y", real, 0.0, "simulator disturbance torque, body y (FRD)",
+                 "N m", -10.0, 10.0),
+        ParamDef("SIM_TWIST_Z", real, 0.0, "simulator disturbance torque, body z (FRD)",
+                 "N m", -10.0, 10.0),
+        ParamDef("SIM_TWIST_TIME", i32, 0, "duration of the SIM_TWIST_* torque (0: none)",
+                 "ms", 0, 3_600_000),
+    )
+
+
+# ----------------------------------------------------------------------------- the store
+class Param(NamedTuple):
+    """A parameter's current state, as a PARAM_VALUE reports it."""
+
+    name: str
+    value: Number
+    type: ParamType
+    index: int
+
+    @property
+    def wire(self) -> float:
+        """The ``param_value`` float for PARAM_VALUE (byte-wise encoding)."""
+        return encode_wire(self.value, self.type)
+
+
+class SetResult(NamedTuple):
+    """Outcome of :meth:`ParamStore.set`.
+
+    ``value`` is the parameter's value after the call (the old one when refused, None for
+    an unknown name); ``reason`` says why it was refused; ``changed`` is True when the
+    value is different now.
+    """
+
+    accepted: bool
+    value: Number | None
+    reason: str | None
+    changed: bool
+
+
+class ParamStore:
+    """The parameters of one vehicle, in table order.
+
+    Listeners registered with :meth:`on_change` are called ``callback(name, value)`` after
+    every accepted change (not for a set to the current value).
+    """
+
+    def __init__(self, definitions: Sequence[ParamDef]) -> None:
+        self._defs: tuple[ParamDef, ...] = tuple(definitions)
+        self._index = {d.name: i for i, d in enumerate(self._defs)}
+        if len(self._index) != len(self._defs):
+            raise ValueError("duplicate parameter names in the table")
+        self._defaults: list[Number] = []
+        for d in self._defs:
+            value, reason = self._coerce(d, d.default)
+            if reason is None:
+                reason = self._range_reason(d, value)
+            if reason is not None:
+                raise ValueError(f"default of {d.name}: {reason}")
+            self._defaults.append(value)
+        self._values: list[Number] = list(self._defaults)
+        self._listeners: list[ChangeListener] = []
+        if all(n in self._index for n in ATT_GAIN_NAMES):
+            reason = self._theorem1_reason({})
+            if reason is not None:
+                raise ValueError(f"default gains: {reason}")
+
+    @classmethod
+    def for_vehicle(cls, *, hover_thrust: float, gains: Gains | None = None,
+                    sign_selection: bool = True, system_id: int = 1) -> ParamStore:
+        """A store over :func:`default_params` (same arguments)."""
+        return cls(default_params(hover_thrust=hover_thrust, gains=gains,
+                                  sign_selection=sign_selection, system_id=system_id))
+
+    # ------------------------------------------------------------------ reading
+    @property
+    def count(self) -> int:
+        """Number of parameters (PARAM_VALUE ``param_count``)."""
+        return len(self._defs)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Parameter names in index order."""
+        return tuple(d.name for d in self._defs)
+
+    @property
+    def definitions(self) -> tuple[ParamDef, ...]:
+        """The table, in index order."""
+        return self._defs
+
+    def index_of(self, name: str) -> int | None:
+        """Index of ``name``, None when unknown."""
+        return self._index.get(name)
+
+    def definition(self, name: str) -> ParamDef | None:
+        """Definition of ``name``, None when unknown."""
+        i = self._index.get(name)
+        return None if i is None else self._defs[i]
+
+    def get(self, name: str) -> Param | None:
+        """Current state of ``name``, None when unknown."""
+        i = self._index.get(name)
+        return None if i is None else self.get_index(i)
+
+    def get_index(self, index: int) -> Param | None:
+        """Current state of the parameter at ``index``, None when out of range."""
+        if not 0 <= index < len(self._defs):
+            return None
+        d = self._defs[index]
+        return Param(d.name, self._values[index], d.type, index)
+
+    def __iter__(self) -> Iterator[Param]:
+        """Every parameter in index order (PARAM_REQUEST_LIST)."""
+        return iter([Param(d.name, v, d.type, i)
+                     for i, (d, v) in enumerate(zip(self._defs, self._values, strict=True))])
+
+    def value(self, name: str) -> Number:
+        """Current value of ``name``; ``KeyError`` when unknown."""
+        return self._values[self._index[name]]
+
+    def default(self, name: str) -> Number:
+        """Default value of ``name``; ``KeyError`` when unknown."""
+        return self._defaults[self._index[name]]
+
+    def gains(self) -> Gains:
+        """The law's gains from the ``ATT_*`` parameters (valid by construction)."""
+        v = self.value
+        return Gains(kappa=v("ATT_KAPPA"),
+                     rho_rad_s=(v("ATT_RHO_X"), v("ATT_RHO_Y"), v("ATT_RHO_Z")),
+                     gamma_max_nm=(v("ATT_GMAX_X"), v("ATT_GMAX_Y"), v("ATT_GMAX_Z")))
+
+    @property
+    def sign_selection(self) -> bool:
+        """True when ``ATT_SIGN_SEL`` selects the sign-selecting law (26)/(28)."""
+        return self.value("ATT_SIGN_SEL") != 0
+
+    # ------------------------------------------------------------------ writing
+    def on_change(self, callback: ChangeListener) -> None:
+        """Call ``callback(name, value)`` after every accepted change."""
+        self._listeners.append(callback)
+
+    def set(self, name: str, value: object) -> SetResult:
+        """Set ``name`` to ``value`` (in the parameter's unit) if every rule allows it.
+
+        Refused: unknown names, non-numbers, NaN or infinity, INT32 values that are not
+        integral, values outside ``[min, max]``, a read-only parameter set to another value,
+        and ``ATT_*`` values that would break Theorem 1.
+        """
+        return self.set_many({name: value})[name]
+
+    def set_from_wire(self, name: str, wire: float) -> SetResult:
+        """:meth:`set` from a PARAM_SET ``param_value``, decoded with the parameter's type."""
+        d = self.definition(name)
+        if d is None:
+            return SetResult(False, None, f"unknown parameter {name!r}", False)
+        return self.set(name, decode_wire(wire, d.type))
+
+    def set_many(self, values: Mapping[str, object]) -> dict[str, SetResult]:
+        """Set several parameters at once; the ``ATT_*`` gains among them are checked together.
+
+        Each value is checked on its own first; then the accepted ``ATT_*`` values are
+        checked against Theorem 1 *together* (so a file can raise ``ATT_KAPPA`` and
+        ``ATT_GMAX_*`` in one go); if together they break it, all of them are refused.
+        Listeners are called once per changed parameter, after every value is in place.
+        """
+        results: dict[str, SetResult] = {}
+        pending: dict[str, Number] = {}
+        for name, raw in values.items():
+            i = self._index.get(name)
+            if i is None:
+                results[name] = SetResult(False, None, f"unknown parameter {name!r}", False)
+                continue
+            d = self._defs[i]
+            current = self._values[i]
+            value, reason = self._coerce(d, raw)
+            if reason is None and d.read_only and value != current:
+                reason = f"{name} is read-only ({current})"
+            if reason is None and name not in ATT_GAIN_NAMES:
+                reason = self._range_reason(d, value)
+            if reason is not None:
+                results[name] = SetResult(False, current, reason, False)
+            else:
+                pending[name] = value
+        gain_names = [n for n in pending if n in ATT_GAIN_NAMES]
+        if gain_names:
+            reason = self._theorem1_reason({n: pending[n] for n in gain_names})
+            if reason is None:
+                for n in gain_names:
+                    reason = reason or self._range_reason(self._defs[self._index[n]],
+                                                          pending[n])
+            if reason is not None:
+                for n in gain_names:
+                    del pending[n]
+                    results[n] = SetResult(False, self.value(n), reason, False)
+        changed: list[str] = []
+        for name, value in pending.items():
+            i = self._index[name]
+            is_new = value != self._values[i]
+            self._values[i] = value
+            results[name] = SetResult(True, value, None, is_new)
+            if is_new:
+                changed.append(name)
+        for name in changed:
+            for callback in self._listeners:
+                callback(name, self.value(name))
+        return {name: results[name] for name in values}
+
+    # ------------------------------------------------------------------ rules
+    @staticmethod
+    def _coerce(d: ParamDef, raw: object) -> tuple[Number, str | None]:
+        """``raw`` in the parameter's type, or a reason why it cannot be."""
+        if isinstance(raw, bool) or not isinstance(raw, numbers.Real):
+            return 0, f"{d.name}: {raw!r} is not a number"
+        raw = int(raw) if isinstance(raw, numbers.Integral) else float(raw)
+        if isinstance(raw, float) and not math.isfinite(raw):
+            return 0, f"{d.name}: {raw!r} is not a finite number"
+        if d.type == ParamType.INT32:
+            as_int = _integral(raw)
+            if as_int is None:
+                return 0, f"{d.name} is an integer parameter, got {raw!r}"
+            if not INT32_MIN <= as_int <= INT32_MAX:
+                return 0, f"{d.name}: {as_int} is outside the int32 range"
+            if is_signalling_nan_pattern(as_int):
+                return 0, f"{d.name}: {as_int} cannot be sent exactly over MAVLink"
+            return as_int, None
+        try:
+            value = to_float32(float(raw))
+        except OverflowError:
+            return 0, f"{d.name}: {raw!r} is beyond the float32 range"
+        return value, None
+
+    @staticmethod
+    def _range_reason(d: ParamDef, value: Number) -> str | None:
+        lo = None if d.min is None else (to_float32(d.min) if d.type == ParamType.REAL32
+                                         else d.min)
+        hi = None if d.max is None else (to_float32(d.max) if d.type == ParamType.REAL32
+                                         else d.max)
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            unit = f" {d.unit}" if d.unit else ""
+            bounds = f"[{'-inf' if d.min is None else f'{d.min:g}'}, " \
+                     f"{'inf' if d.max is None else f'{d.max:g}'}]"
+            return f"{d.name}: {value:g} is outside {bounds}{unit}"
+        return None
+
+    def _theorem1_reason(self, candidate: Mapping[str, Number]) -> str | None:
+        """The GainError message for the gains with ``candidate`` applied, or None."""
+
+        def v(name: str) -> Number:
+            return candidate.get(name, self.value(name))
+
+        try:
+            Gains(kappa=v("ATT_KAPPA"),
+                  rho_rad_s=(v("ATT_RHO_X"), v("ATT_RHO_Y"), v("ATT_RHO_Z")),
+                  gamma_max_nm=(v("ATT_GMAX_X"), v("ATT_GMAX_Y"), v("ATT_GMAX_Z")))
+        except GainError as exc:
+            return str(exc)
+        return None
+
+    # ------------------------------------------------------------------ persistence
+    def changed_values(self) -> dict[str, Number]:
+        """The values that differ from the defaults, in index order, JSON-ready."""
+        out: dict[str, Number] = {}
+        for d, value, default in zip(self._defs, self._values, self._defaults, strict=True):
+            if value != default:
+                out[d.name] = _short_float32(value) if d.type == ParamType.REAL32 else value
+        return out
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write :meth:`changed_values` to ``path`` as JSON, atomically.
+
+        The file is written next to ``path`` under a temporary name, flushed to disk, then
+        renamed over ``path`` (``os.replace``), so a crash leaves the old file or the new
+        one, never half of one.
+        """
+        target = Path(path)
+        text = json.dumps(self.changed_values(), indent=2) + "\n"
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp",
+                                   dir=target.parent)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                f.write(text)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, target)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
+
+    def load(self, path: str | os.PathLike[str]) -> list[str]:
+        """Apply a file written by :meth:`save`; return warnings (empty when all went well).
+
+        A missing file changes nothing and gives no warning.  An unreadable file, invalid
+        JSON or anything but a JSON object gives one warning and keeps every value.  Unknown
+        names are ignored with a warning; values :meth:`set` refuses (e.g. gains breaking
+        Theorem 1) are ignored with a warning naming the reason.
+        """
+        target = Path(path)
+        try:
+            text = target.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            return []
+        except (OSError, UnicodeDecodeError) as exc:
+            return [f"{target}: cannot read parameters ({exc}); defaults kept"]
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            return [f"{target}: invalid JSON ({exc}); defaults kept"]
+        if not isinstance(data, dict):
+            return [f"{target}: expected a JSON object of name: value; defaults kept"]
+        warnings: list[str] = []
+        known = {}
+        for name, value in data.items():
+            if name in self._index:
+                known[name] = value
+            else:
+                warnings.append(f"{target}: unknown parameter {name!r} ignored")
+        for name, result in self.set_many(known).items():
+            if not result.accepted:
+                warnings.append(f"{target}: {name} = {data[name]!r} ignored: {result.reason}")
+        return warnings
+
+
+def _short_float32(value: float) -> float:
+    """The shortest decimal that rounds to the same float32 as ``value`` (for JSON)."""
+    for digits in range(6, 10):
+        candidate = float(f"{value:.{digits}g}")
+        if to_float32(candidate) == value:
+            return candidate
+    return value

@@ -1,0 +1,232 @@
+"""Telemetry rates of one MAVLink link, as PX4's MAVLink streams (pure; times in us).
+
+Each link has a :class:`StreamTable`: which messages it streams and how often.  The
+defaults depend on the kind of link, as PX4's ``MAVLINK_MODE_NORMAL`` (the GCS link, UDP
+18570 -> 14550) and ``MAVLINK_MODE_ONBOARD`` (the offboard-API link, 14580 -> 14540).
+Source: PX4-Autopilot ``src/modules/mavlink/mavlink_main.cpp``, ``Mavlink::task_main``
+(HEARTBEAT 1 Hz on every link) and ``Mavlink::configure_streams_to_default``:
+
+    message                  normal    onboard      source / note
+    HEARTBEAT                1 Hz      1 Hz         PX4; fixed (heartbeat protocol)
+    SYS_STATUS               1 Hz      5 Hz         PX4
+    EXTENDED_SYS_STATE       1 Hz      5 Hz         PX4
+    ATTITUDE                 15 Hz     100 Hz       PX4; 100 Hz > loop rate: every loop
+    ATTITUDE_QUATERNION      10 Hz     50 Hz        PX4
+    ATTITUDE_TARGET          2 Hz      10 Hz        PX4
+    HOME_POSITION            0.5 Hz    0.5 Hz       PX4
+    SERVO_OUTPUT_RAW         1 Hz      10 Hz        PX4 (its SERVO_OUTPUT_RAW_0 stream)
+    ACTUATOR_OUTPUT_STATUS   1 Hz      10 Hz        ours, as SERVO_OUTPUT_RAW (PX4: off)
+    BA_CONTROLLER_STATUS     10 Hz     every loop   ours: the law's torques, Lyapunov W
+    HIL_STATE_QUATERNION     off       every loop   ours: SITL ground truth for API tools
+    TIMESYNC                 off       10 Hz        PX4
+    SYSTEM_TIME              off       1 Hz         PX4
+
+MAVSDK's ``attitude_euler`` and ``attitude_quaternion`` streams come from ATTITUDE and
+ATTITUDE_QUATERNION respectively, so both are on on both links.  A rate above the control
+loop's (76 Hz) means "every loop": messages are only built once per control step.
+
+MAV_CMD_SET_MESSAGE_INTERVAL (:meth:`StreamTable.set_interval`): param2 ``< 0`` disables
+(the spec says -1; PX4 takes any negative), ``0`` restores the default, ``> 0`` is the
+interval (us).  Results: ``MAV_RESULT_ACCEPTED``; ``MAV_RESULT_DENIED`` for a message this
+link cannot stream (unknown id, or one the autopilot does not produce), for HEARTBEAT (its
+rate is fixed, as in PX4), and for NaN / non-integral ids or NaN / out-of-int32 intervals
+("supported command, invalid parameter": retrying will not work).  PX4 answers the same
+cases with MAV_RESULT_FAILED; both are errors to MAVSDK and QGroundControl.
+
+MESSAGE_INTERVAL (:meth:`StreamTable.interval_us`): ``-1`` disabled, ``0`` not available
+(a message the link cannot stream), else the interval at which it is really sent: never
+less than the loop period.
+
+Scheduling (:meth:`StreamTable.due`): a message is sent at the first loop at or after
+``next - loop/2``, then ``next`` advances by one interval, so the average rate is exact
+despite loop jitter; after a stall of half an interval or more, or when time goes
+backwards, the schedule restarts from now instead of sending a burst.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from enum import StrEnum
+
+from mavlink_dialect import mavlink
+
+EVERY_LOOP = math.inf
+"""Rate (Hz) meaning "every control step"."""
+OFF = 0.0
+"""Rate (Hz) meaning "not streamed"."""
+DISABLED = -1
+"""Interval (us) of a disabled stream, as MESSAGE_INTERVAL reports it."""
+NOT_AVAILABLE = 0
+"""Interval (us) MESSAGE_INTERVAL reports for a message the link cannot stream."""
+
+_INT32_MAX = 2**31 - 1
+_MSG_ID_MAX = 2**24 - 1
+
+
+class LinkKind(StrEnum):
+    """Kinds of link, after PX4's MAVLink modes."""
+
+    NORMAL = "normal"
+    ONBOARD = "onboard"
+
+
+_M = mavlink
+# (message id, normal Hz, onboard Hz); see the module docstring for the sources.
+_DEFAULTS: tuple[tuple[int, float, float], ...] = (
+    (_M.MAVLINK_MSG_ID_HEARTBEAT, 1.0, 1.0),
+    (_M.MAVLINK_MSG_ID_SYS_STATUS, 1.0, 5.0),
+    (_M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 1.0, 5.0),
+    (_M.MAVLINK_MSG_ID_ATTITUDE, 15.0, 100.0),
+    (_M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 10.0, 50.0),
+    (_M.MAVLINK_MSG_ID_ATTITUDE_TARGET, 2.0, 10.0),
+    (_M.MAVLINK_MSG_ID_HOME_POSITION, 0.5, 0.5),
+    (_M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 1.0, 10.0),
+    (_M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, 1.0, 10.0),
+    (_M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS, 10.0, EVERY_LOOP),
+    (_M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, OFF, EVERY_LOOP),
+    (_M.MAVLINK_MSG_ID_TIMESYNC, OFF, 10.0),
+    (_M.MAVLINK_MSG_ID_SYSTEM_TIME, OFF, 1.0),
+)
+FIXED_RATE: frozenset[int] = frozenset({_M.MAVLINK_MSG_ID_HEARTBEAT})
+"""Messages whose rate SET_MESSAGE_INTERVAL may not change."""
+
+
+def default_rates_hz(kind: LinkKind | str) -> dict[int, float]:
+    """Default rate (Hz) of every message a link of ``kind`` can stream, in table order."""
+    column = 1 if LinkKind(kind) is LinkKind.NORMAL else 2
+    return {row[0]: row[column] for row in _DEFAULTS}
+
+
+def _interval_from_hz(hz: float, loop_period_us: int) -> int:
+    """Interval (us) for a rate: DISABLED for 0, the loop period for EVERY_LOOP."""
+    if not hz > 0.0:
+        return DISABLED
+    if math.isinf(hz):
+        return loop_period_us
+    return max(1, round(1e6 / hz))
+
+
+def _as_int(value: float) -> int | None:
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, int):
+        return value
+    if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+        return int(value)
+    return None
+
+
+class StreamTable:
+    """Which messages one link streams, at what interval, and when each is due.
+
+    Args:
+        kind: ``"normal"`` (GCS link) or ``"onboard"`` (offboard-API link).
+        loop_period_us: control loop period (us); the scheduler's time quantum.
+        rates_hz: overrides of (or additions to) the defaults, message id -> Hz
+            (:data:`OFF`, :data:`EVERY_LOOP` or a rate).
+
+    """
+
+    def __init__(self, kind: LinkKind | str = LinkKind.NORMAL, *, loop_period_us: int,
+                 rates_hz: Mapping[int, float] | None = None) -> None:
+        if loop_period_us <= 0:
+            raise ValueError(f"loop period must be > 0 us, got {loop_period_us}")
+        self.kind = LinkKind(kind)
+        self.loop_period_us = int(loop_period_us)
+        rates = default_rates_hz(self.kind)
+        rates.update(rates_hz or {})
+        self._default_us = {m: _interval_from_hz(hz, self.loop_period_us)
+                            for m, hz in rates.items()}
+        self._interval_us = dict(self._default_us)
+        self._next_us: dict[int, int] = {}
+        self._last_us: dict[int, int] = {}
+
+    # ------------------------------------------------------------------ configuration
+    def supports(self, msg_id: int) -> bool:
+        """True when this link can stream ``msg_id``."""
+        return msg_id in self._default_us
+
+    def set_interval(self, msg_id: float, interval_us: float) -> int:
+        """Apply MAV_CMD_SET_MESSAGE_INTERVAL (param1, param2); return the MAV_RESULT.
+
+        See the module docstring for the semantics and the result codes.
+        """
+        mid = _as_int(msg_id)
+        if mid is None or not 0 <= mid <= _MSG_ID_MAX or mid not in self._default_us \
+                or mid in FIXED_RATE:
+            return mavlink.MAV_RESULT_DENIED
+        if not isinstance(interval_us, int | float) or math.isnan(interval_us):
+            return mavlink.MAV_RESULT_DENIED
+        if interval_us < 0:
+            new = DISABLED
+        elif interval_us == 0:
+            new = self._default_us[mid]
+        elif interval_us > _INT32_MAX:
+            return mavlink.MAV_RESULT_DENIED
+        else:
+            new = max(1, round(interval_us))
+        self._interval_us[mid] = new
+        self._next_us.pop(mid, None)
+        self._last_us.pop(mid, None)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def set_rate_hz(self, msg_id: int, hz: float) -> int:
+        """Set a rate in Hz (:data:`OFF`, :data:`EVERY_LOOP` or a rate); MAV_RESULT."""
+        if not isinstance(hz, int | float) or math.isnan(hz):
+            return mavlink.MAV_RESULT_DENIED
+        interval = _interval_from_hz(hz, self.loop_period_us)
+        return self.set_interval(msg_id, float(interval))
+
+    def interval_us(self, msg_id: int) -> int:
+        """MESSAGE_INTERVAL's ``interval_us`` for ``msg_id``.
+
+        -1 disabled, 0 not available, else the interval it is really sent at (at least the
+        loop period).
+        """
+        interval = self._interval_us.get(msg_id)
+        if interval is None:
+            return NOT_AVAILABLE
+        if interval == DISABLED:
+            return DISABLED
+        return max(interval, self.loop_period_us)
+
+    def default_interval_us(self, msg_id: int) -> int:
+        """The default interval of ``msg_id`` (same conventions as :meth:`interval_us`)."""
+        interval = self._default_us.get(msg_id)
+        if interval is None:
+            return NOT_AVAILABLE
+        return DISABLED if interval == DISABLED else max(interval, self.loop_period_us)
+
+    def streamed(self) -> list[tuple[int, int]]:
+        """``(msg_id, interval_us)`` of every enabled stream, in table order."""
+        return [(m, self.interval_us(m)) for m, i in self._interval_us.items()
+                if i != DISABLED]
+
+    # ------------------------------------------------------------------ scheduling
+    def due(self, msg_id: int, now_us: int) -> bool:
+        """True when ``msg_id`` should be sent now; a True is recorded as a send."""
+        interval = self._interval_us.get(msg_id, DISABLED)
+        if interval == DISABLED:
+            return False
+        next_us = self._next_us.get(msg_id)
+        last_us = self._last_us.get(msg_id)
+        if next_us is None or last_us is None or now_us < last_us:
+            self._next_us[msg_id] = now_us + interval
+        elif now_us >= next_us - self.loop_period_us // 2:
+            late = now_us - next_us
+            self._next_us[msg_id] = next_us + interval if 2 * late < interval \
+                else now_us + interval
+        else:
+            return False
+        self._last_us[msg_id] = now_us
+        return True
+
+    def due_all(self, now_us: int) -> list[int]:
+        """Every message due now (each recorded as sent), in table order."""
+        return [m for m in self._interval_us if self.due(m, now_us)]
+
+    def restart(self) -> None:
+        """Forget every send: each enabled stream is due at its next :meth:`due`."""
+        self._next_us.clear()
+        self._last_us.clear()
