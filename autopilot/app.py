@@ -36,7 +36,7 @@ from autopilot.law import BoundedLaw, Gains, lyapunov_w_scalar
 from autopilot.perf import LoopTiming
 from autopilot.target import AttitudeTarget, TargetRejected, apply_set_attitude_target
 from mavlink_dialect import mavlink
-from mavlink_dialect.links import Address, Link, StreamLink, UdpLink
+from mavlink_dialect.links import Address, Link, TcpLink, UdpLink
 from sitl.vehicle import Vehicle
 
 log = logging.getLogger("autopilot")
@@ -93,7 +93,7 @@ class Autopilot:
         self.fault_watchdog = False
         self.sample = Sample()
         self.last_output: ControlOutput | None = None
-        self.sim_link: StreamLink | None = None
+        self.sim_link: TcpLink | None = None
         self.gcs_links: list[UdpLink] = []
         self._sim_time_us = 0
         self._last_heartbeat_us: int | None = None
@@ -234,22 +234,25 @@ class Autopilot:
 
     async def _sim_session(self) -> None:
         host, port = self.config.sim
+        loop = asyncio.get_running_loop()
         while not self._stopping.is_set():
             try:
-                reader, writer = await asyncio.open_connection(host, port)
+                _, link = await loop.create_connection(
+                    lambda: TcpLink("sim", self.config.system_id, self.config.component_id,
+                                    self._on_sim_link_message), host, port)
             except OSError:
                 await asyncio.sleep(SIM_RETRY_S)
                 continue
-            link = StreamLink("sim", reader, writer, self.config.system_id,
-                              self.config.component_id)
             self.sim_link = link
             self.timing.restart()
             log.info("connected to simulator tcp:%s:%d", host, port)
-            async for msg in link.messages():
-                self.on_sim_message(msg)
+            await link.wait_closed()
             self.sim_link = None
             log.warning("simulator connection closed")
             await asyncio.sleep(SIM_RETRY_S)
+
+    def _on_sim_link_message(self, msg: Any, link: Link, peer: Address | None) -> None:
+        self.on_sim_message(msg)
 
     async def _watchdog(self) -> None:
         timeout_us = int(WATCHDOG_PERIODS * self.period_s * 1e6)
@@ -365,7 +368,7 @@ class Autopilot:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await task
         if self.sim_link is not None:
-            await self.sim_link.close()
+            self.sim_link.close()
         for link in self.gcs_links:
             link.close()
 

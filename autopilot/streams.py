@@ -37,10 +37,14 @@ MESSAGE_INTERVAL (:meth:`StreamTable.interval_us`): ``-1`` disabled, ``0`` not a
 (a message the link cannot stream), else the interval at which it is really sent: never
 less than the loop period.
 
-Scheduling (:meth:`StreamTable.due`): a message is sent at the first loop at or after
-``next - loop/2``, then ``next`` advances by one interval, so the average rate is exact
-despite loop jitter; after a stall of half an interval or more, or when time goes
-backwards, the schedule restarts from now instead of sending a burst.
+Scheduling (:meth:`StreamTable.due`, called once per control step): a stream whose
+interval is at most the loop period is sent at every call.  Slower streams are sent at the
+first call at or after ``next - loop/2``, then ``next`` advances by exactly one interval:
+the tolerance of half a loop absorbs jitter, and because the schedule is phase-locked
+(not restarted from the actual send time, as PX4's ``elapsed >= interval - loop/2`` rule
+does) the average rate is the requested one instead of being quantised to whole loops
+(10 Hz at 76 Hz would otherwise give 9.5 Hz).  After a stall of half an interval or more,
+or when time goes backwards, the schedule restarts from now instead of sending a burst.
 """
 
 from __future__ import annotations
@@ -211,7 +215,9 @@ class StreamTable:
             return False
         next_us = self._next_us.get(msg_id)
         last_us = self._last_us.get(msg_id)
-        if next_us is None or last_us is None or now_us < last_us:
+        if interval <= self.loop_period_us:
+            pass  # every loop: each call is one control step
+        elif next_us is None or last_us is None or now_us < last_us:
             self._next_us[msg_id] = now_us + interval
         elif now_us >= next_us - self.loop_period_us // 2:
             late = now_us - next_us

@@ -9,7 +9,6 @@ one parser per peer stream.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import time
 from collections.abc import Callable
@@ -68,65 +67,90 @@ class Link:
         raise NotImplementedError
 
 
-class StreamLink(Link):
-    """MAVLink over one TCP connection (client or accepted server side)."""
+class TcpLink(Link, asyncio.Protocol):
+    """MAVLink over one TCP connection (client or accepted server side).
+
+    An asyncio protocol: ``on_open(link)`` is called when connected, each decoded message
+    is handed to ``on_message(msg, link, peer)`` as the bytes arrive, and
+    ``on_close(link)`` is called once when the connection ends.
+    Create it with ``loop.create_connection`` / ``loop.create_server``.
+    """
 
     def __init__(
-        self, name: str, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
-        system_id: int, component_id: int,
+        self, name: str, system_id: int, component_id: int, on_message: MessageHandler,
+        on_close: Callable[[TcpLink], None] | None = None,
+        on_open: Callable[[TcpLink], None] | None = None,
     ) -> None:
         super().__init__(name, system_id, component_id)
-        self.reader = reader
-        self.writer = writer
+        self._on_message = on_message
+        self._on_close = on_close
+        self._on_open = on_open
         self._parser = make_codec(system_id, component_id)
-        self._closed = False
-        try:
-            peer = writer.get_extra_info("peername")
-            self.peer: Address | None = (peer[0], peer[1]) if peer else None
-        except (TypeError, IndexError):
-            self.peer = None
+        self._transport: asyncio.Transport | None = None
+        self._closed = asyncio.get_running_loop().create_future()
+        self.peer: Address | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        """Keep the transport and the peer's address."""
+        assert isinstance(transport, asyncio.Transport)
+        self._transport = transport
+        peer = transport.get_extra_info("peername")
+        self.peer = (peer[0], peer[1]) if peer else None
+        if self._on_open is not None:
+            self._on_open(self)
+
+    def data_received(self, data: bytes) -> None:
+        """Parse and dispatch every complete frame."""
+        for msg in self._parser.parse_buffer(data) or ():
+            if msg.get_type() == "BAD_DATA":
+                continue
+            self.received += 1
+            try:
+                self._on_message(msg, self, self.peer)
+            except Exception:  # a bad handler must not drop the connection
+                log.exception("handler failed on %s from %s", msg.get_type(), self.peer)
+            if self._transport is None:
+                return
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        """Note the end of the connection and tell the owner."""
+        self._transport = None
+        if not self._closed.done():
+            self._closed.set_result(None)
+        if self._on_close is not None:
+            self._on_close(self)
 
     def send_bytes(self, frame: bytes) -> None:
         """Write a frame; dropped silently once the connection is closed."""
-        if self._closed or self.writer.is_closing():
+        transport = self._transport
+        if transport is None or transport.is_closing():
             return
-        self.writer.write(frame)
+        transport.write(frame)
         self.sent += 1
 
     @property
     def connected(self) -> bool:
         """True until the connection closes."""
-        return not self._closed and not self.writer.is_closing()
+        return self._transport is not None and not self._transport.is_closing()
 
-    async def messages(self) -> Any:
-        """Yield decoded messages until the peer closes the connection."""
-        try:
-            while True:
-                data = await self.reader.read(65536)
-                if not data:
-                    return
-                for msg in self._parser.parse_buffer(data) or ():
-                    if msg.get_type() == "BAD_DATA":
-                        continue
-                    self.received += 1
-                    yield msg
-        except (ConnectionError, OSError):
-            return
-        finally:
-            self._closed = True
+    @property
+    def write_buffer_size(self) -> int:
+        """Bytes written but not yet taken by the kernel."""
+        return self._transport.get_write_buffer_size() if self._transport is not None else 0
 
-    async def drain(self) -> None:
-        """Wait until the kernel took the written frames (back-pressure)."""
-        if self.connected:
-            with contextlib.suppress(ConnectionError, OSError):
-                await self.writer.drain()
+    def abort(self) -> None:
+        """Drop the connection now, discarding unsent data."""
+        if self._transport is not None:
+            self._transport.abort()
 
-    async def close(self) -> None:
-        """Close the connection."""
-        self._closed = True
-        self.writer.close()
-        with contextlib.suppress(ConnectionError, OSError):
-            await self.writer.wait_closed()
+    def close(self) -> None:
+        """Close after sending what is buffered."""
+        if self._transport is not None:
+            self._transport.close()
+
+    async def wait_closed(self) -> None:
+        """Wait until the connection has ended."""
+        await asyncio.shield(self._closed)
 
 
 class _UdpProtocol(asyncio.DatagramProtocol):

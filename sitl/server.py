@@ -72,7 +72,7 @@ from typing import Any, TextIO
 
 from autopilot.quaternion import ned_to_body
 from mavlink_dialect import mavlink
-from mavlink_dialect.links import StreamLink
+from mavlink_dialect.links import Address, TcpLink
 from sitl.ahrs import AhrsSample
 from sitl.disturbance import ZERO3, Disturbance, Frame
 from sitl.ground import AIRBORNE, ContactEvent, Ground, contact
@@ -425,14 +425,13 @@ class Server:
         self.core = core
         self.config = config
         self.log = log
-        self.link: StreamLink | None = None
+        self.link: TcpLink | None = None
         self.connections = 0
         self.dropped = 0
         self.late_ticks = 0
         self.slipped = 0
         self._stop: asyncio.Event | None = None
         self._connected: asyncio.Event | None = None
-        self._handlers: set[asyncio.Task[Any]] = set()
         self.exit_code = 0
 
     async def run(self) -> int:
@@ -441,7 +440,7 @@ class Server:
         self._stop, self._connected = asyncio.Event(), asyncio.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, self._stop.set)
-        server = await asyncio.start_server(self._accept, self.config.host, self.config.port)
+        server = await loop.create_server(self._make_link, self.config.host, self.config.port)
         host, port = server.sockets[0].getsockname()[:2]
         print(f"sitl serve: listening on tcp:{host}:{port}", flush=True)
         ticker = None if self.config.lockstep else asyncio.create_task(self._realtime())
@@ -455,11 +454,11 @@ class Server:
                     await ticker
             link = self.link
             if link is not None:
-                with contextlib.suppress(asyncio.TimeoutError):
-                    await asyncio.wait_for(link.drain(), 1.0)
-                link.writer.transport.abort()
-            if self._handlers:  # they end on the aborted transport's EOF
-                await asyncio.wait(self._handlers, timeout=1.0)
+                link.close()  # sends what is buffered first
+                try:
+                    await asyncio.wait_for(link.wait_closed(), 1.0)
+                except TimeoutError:
+                    link.abort()
             await server.wait_closed()
         c, p = self.core, self.core.plant
         print(f"sitl serve: stopped at t={p.t_s:.3f} s after {p.k} periods: "
@@ -468,34 +467,28 @@ class Server:
               f"{self.dropped} samples dropped", file=self.log, flush=True)
         return self.exit_code
 
-    async def _accept(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        link = StreamLink("autopilot", reader, writer, self.config.system_id, SIM_COMPONENT_ID)
+    def _make_link(self) -> TcpLink:
+        return TcpLink("autopilot", self.config.system_id, SIM_COMPONENT_ID,
+                       self._on_link_message, self._on_link_closed, self._on_link_open)
+
+    def _on_link_open(self, link: TcpLink) -> None:
         old, self.link = self.link, link
         if old is not None:
-            old.writer.transport.abort()
+            old.abort()
         self.connections += 1
         assert self._connected is not None
         self._connected.set()
-        task = asyncio.current_task()
-        if task is not None:
-            self._handlers.add(task)
-        try:
-            self._send(link, [], self.core.sample())
-            async for msg in link.messages():
-                if link is not self.link:
-                    break
-                self._on_message(link, msg)
-        except asyncio.CancelledError:
-            pass  # shutdown; returning keeps asyncio's stream callback from logging it
-        except Exception as exc:  # noqa: BLE001 - a bad peer must not stop the simulator
-            print(f"sitl serve: connection {link.peer} dropped: {exc!r}", file=self.log)
-        finally:
-            if self.link is link:
-                self.link = None
-            writer.transport.abort()
-            self._handlers.discard(task)  # type: ignore[arg-type]
+        self._send(link, [], self.core.sample())
 
-    def _on_message(self, link: StreamLink, msg: Any) -> None:
+    def _on_link_message(self, msg: Any, link: TcpLink, peer: Address | None) -> None:
+        if link is self.link:
+            self._on_message(link, msg)
+
+    def _on_link_closed(self, link: TcpLink) -> None:
+        if self.link is link:
+            self.link = None
+
+    def _on_message(self, link: TcpLink, msg: Any) -> None:
         kind = msg.get_type()
         if kind == "HIL_ACTUATOR_CONTROLS":
             if self.core.actuator(msg, lockstep=self.config.lockstep) and self.config.lockstep:
@@ -511,11 +504,11 @@ class Server:
         if self.core.done and self._stop is not None:
             self._stop.set()
 
-    def _send(self, link: StreamLink | None, events: Sequence[Any], sample: Sequence[Any]) -> None:
+    def _send(self, link: TcpLink | None, events: Sequence[Any], sample: Sequence[Any]) -> None:
         """One write of the events and the sample; dropped when the peer does not read."""
         if link is None or not link.connected:
             return
-        if link.writer.transport.get_write_buffer_size() > WRITE_BUFFER_LIMIT_B:
+        if link.write_buffer_size > WRITE_BUFFER_LIMIT_B:
             self.dropped += 1
             return
         link.send_bytes(b"".join(link.encode(m) for m in (*events, *sample)))

@@ -1,0 +1,178 @@
+"""Benchmark of the two-process MAVLink loop: ``.venv/bin/python bench/bench_loop.py``.
+
+1. Lockstep: ``sitl serve --lockstep`` and ``autopilot --lockstep`` as child processes, a
+   ground station arms the vehicle and watches; prints the real-time factor (simulated
+   seconds per wall second), the CPU seconds each process used, and the per-step cost
+   split measured in process: MAVLink encode/decode of one step's messages, the law and
+   mixer, the physics; the rest of the wall time per step is sockets and event loops.
+2. Real time (``--realtime S``): a flight of S seconds at 1x; prints the autopilot's
+   control-period statistics from its BA_CONTROLLER_STATUS (mean, max, RMS error) and
+   the p50/p99 of |period - 1/76 s| measured from the status timestamps.
+Targets (issue 3): lockstep >= 50x real time; real time p99 period error <= 1 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import time
+import timeit
+from typing import Any
+
+import numpy as np
+
+from autopilot.controller import AttitudeController
+from autopilot.law import BoundedLaw, Gains
+from gcs.client import GcsClient
+from gcs.stack import Stack
+from mavlink_dialect import mavlink
+from mavlink_dialect.links import make_codec
+from sitl.plant import Plant
+from sitl.vehicle import load_vehicle
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of a process (Linux /proc)."""
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+async def lockstep(seconds: float, watch: bool) -> dict[str, Any]:
+    """Fly armed in lockstep for ``seconds`` of wall time; return the measured figures."""
+    client = await GcsClient(("127.0.0.1", 0)).open()
+    stack = Stack(gcs_port=client.local[1], lockstep=True,
+                  sim_args=["--init-euler-deg", "-28,13,-23"])
+    await stack.start()
+    times: list[int] = []
+    try:
+        if watch:
+            client.subscribe("HIL_STATE_QUATERNION", lambda m: times.append(m.time_usec))
+        else:
+            unsub = client.subscribe("HIL_STATE_QUATERNION", lambda m: times.append(m.time_usec))
+        await client.wait_heartbeat(20)
+        await client.wait_message("HIL_STATE_QUATERNION", 20)
+        while await client.arm() != mavlink.MAV_RESULT_ACCEPTED:
+            await asyncio.sleep(0.1)
+        await asyncio.sleep(0.2)
+        assert stack.sim and stack.autopilot
+        pids = {"simulator": stack.sim.process.pid, "autopilot": stack.autopilot.process.pid}
+        if not watch:
+            unsub()
+            client.close()  # nobody listens: the autopilot's datagrams go nowhere
+        cpu0 = {k: cpu_seconds(p) for k, p in pids.items()}
+        t0 = times[-1]
+        w0 = time.perf_counter()
+        await asyncio.sleep(seconds)
+        wall = time.perf_counter() - w0
+        cpu = {k: cpu_seconds(p) - cpu0[k] for k, p in pids.items()}
+        if watch:
+            sim_s = (times[-1] - t0) * 1e-6
+        else:
+            # Ask for one more heartbeat-driven state: reopen a client on the same port.
+            client2 = await GcsClient(client.local).open()
+            msg = await client2.wait_message("HIL_STATE_QUATERNION", 5)
+            sim_s = (msg.time_usec - t0) * 1e-6
+            wall = time.perf_counter() - w0
+            client2.close()
+    finally:
+        client.close()
+        await stack.stop()
+    return {"sim_s": sim_s, "wall_s": wall, "rtf": sim_s / wall, "cpu": cpu}
+
+
+async def realtime(seconds: float) -> dict[str, float]:
+    """A real-time flight; control-period figures from the autopilot's own timestamps."""
+    client = await GcsClient(("127.0.0.1", 0)).open()
+    stack = Stack(gcs_port=client.local[1], lockstep=False)
+    await stack.start()
+    stamps: list[int] = []
+    last: list[Any] = []
+    try:
+        await client.wait_heartbeat(20)
+        await client.wait_message("HIL_STATE_QUATERNION", 20)
+        while await client.arm() != mavlink.MAV_RESULT_ACCEPTED:
+            await asyncio.sleep(0.1)
+
+        def take(m: Any) -> None:
+            stamps.append(m.time_usec)
+            last[:] = [m]
+
+        client.subscribe("BA_CONTROLLER_STATUS", take)
+        await asyncio.sleep(seconds)
+    finally:
+        client.close()
+        await stack.stop()
+    periods = np.diff(np.array(stamps)) * 1e-6
+    err = np.abs(periods - 1.0 / 76.0)
+    status = last[0]
+    return {"steps": len(periods), "p50_ms": float(np.percentile(err, 50) * 1e3),
+            "p99_ms": float(np.percentile(err, 99) * 1e3), "max_ms": float(err.max() * 1e3),
+            "ap_mean_ms": status.period_mean_s * 1e3, "ap_max_ms": status.period_max_s * 1e3,
+            "ap_rms_ms": status.period_rms_s * 1e3, "ap_late": status.late_count}
+
+
+def cost_split() -> dict[str, float]:
+    """In-process cost (us) of the pieces of one lockstep step."""
+    vehicle = load_vehicle()
+    law = BoundedLaw(Gains.paper())
+    ctrl = AttitudeController(law, vehicle.geometry)
+    plant = Plant(vehicle, init_euler_deg=(-28, 13, -23))
+    sim, ap, gcs = make_codec(1, 25), make_codec(1, 1), make_codec(255, 190)
+    s = plant.sample()
+    hil = mavlink.MAVLink_hil_state_quaternion_message(1, [1, 0, 0, 0], 0, 0, 0, 0, 0, 488000,
+                                                       0, 0, 0, 0, 0, 0, 0, 0)
+    att = mavlink.MAVLink_attitude_quaternion_message(1, *s.q, *s.omega_rad_s, [0, 0, 0, 0])
+    act = mavlink.MAVLink_hil_actuator_controls_message(1, [0.5] * 16, 129, 1)
+    status = mavlink.MAVLink_ba_controller_status_message(1, [0, 0, 0], [0, 0, 0], 0, 0, 0.075,
+                                                          0.1, 0.013, 0.013, 0.013, 0, 0, 1)
+    sample_frames = hil.pack(sim) + att.pack(sim)
+    act_frame = act.pack(ap)
+    tele_frame = hil.pack(ap) + att.pack(ap) + status.pack(ap)
+    n = 5000
+
+    def per(fn: Any) -> float:
+        return min(timeit.repeat(fn, number=n, repeat=3)) / n * 1e6
+
+    cmd = vehicle.geometry.speeds_from_commands((0.77, 0.77, 0.77, 0.77))
+    return {
+        "encode (sim 2 + autopilot 4 msgs)": per(lambda: (hil.pack(sim), att.pack(sim),
+                                                           act.pack(ap), hil.pack(ap),
+                                                           att.pack(ap), status.pack(ap))),
+        "decode (autopilot 2, sim 1)": per(lambda: (ap.parse_buffer(sample_frames),
+                                                     sim.parse_buffer(act_frame))),
+        "decode (ground station 3)": per(lambda: gcs.parse_buffer(tele_frame)),
+        "law + mixer": per(lambda: ctrl.step(s.q, s.omega_rad_s, (1, 0, 0, 0), 4.59)),
+        "physics (2 RK4 steps) + AHRS": per(lambda: (plant.advance(cmd), plant.sample())),
+    }
+
+
+def main() -> None:
+    """Run the benchmarks and print the figures."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--seconds", type=float, default=5.0, help="lockstep wall seconds")
+    parser.add_argument("--realtime", type=float, default=0.0, metavar="S",
+                        help="also fly S seconds in real time (60 for the issue's figure)")
+    args = parser.parse_args()
+    for watch in (False, True):
+        r = asyncio.run(lockstep(args.seconds, watch))
+        who = "with a ground station receiving telemetry" if watch else "no ground station"
+        print(f"lockstep, {who}: {r['rtf']:.1f}x real time ({r['sim_s']:.1f} s simulated in "
+              f"{r['wall_s']:.1f} s); CPU s: " + ", ".join(f"{k} {v:.2f}"
+                                                         for k, v in r["cpu"].items()))
+        steps = r["sim_s"] * 76.0
+        print(f"  wall per step {r['wall_s'] / steps * 1e6:.0f} us; CPU per step " + ", ".join(
+            f"{k} {v / steps * 1e6:.0f} us" for k, v in r["cpu"].items()))
+    for name, us in cost_split().items():
+        print(f"  {name:36s}: {us:6.1f} us/step")
+    if args.realtime > 0:
+        r = asyncio.run(realtime(args.realtime))
+        print(f"real time 1x, {args.realtime:g} s, {r['steps']} periods: |period - 1/76 s| "
+              f"p50 {r['p50_ms']:.3f} ms, p99 {r['p99_ms']:.3f} ms, max {r['max_ms']:.3f} ms; "
+              f"autopilot perf: mean {r['ap_mean_ms']:.3f} ms, max {r['ap_max_ms']:.3f} ms, "
+              f"rms err {r['ap_rms_ms']:.3f} ms, late {r['ap_late']}")
+
+
+if __name__ == "__main__":
+    main()
