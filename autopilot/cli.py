@@ -8,11 +8,12 @@ import logging
 import signal
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from autopilot.app import Autopilot, AutopilotConfig
 from autopilot.cliargs import CliParser, finite_float_arg, floats_arg, port_arg
 from autopilot.law import GainError, Gains
-from mavlink_dialect.links import parse_endpoint
+from mavlink_dialect.links import parse_endpoint, run
 from sitl.vehicle import VehicleError, load_vehicle
 
 
@@ -38,6 +39,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rho", type=floats_arg(3, "rad/s"), metavar="X,Y,Z", help="rho_i (rad/s)")
     p.add_argument("--gamma-max", type=floats_arg(3, "N m"), metavar="X,Y,Z",
                    help="torque bounds (N m)")
+    p.add_argument("--params", metavar="FILE",
+                   help="parameter file: loaded at start, saved on every change")
+    p.add_argument("--log-dir", metavar="DIR", default="logs",
+                   help="where the flight's .tlog is written (default ./logs)")
+    p.add_argument("--no-log", action="store_true", help="do not write a flight log")
     p.add_argument("--log-level", default="WARNING",
                    choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return p
@@ -60,6 +66,8 @@ def config_from_args(args: argparse.Namespace) -> AutopilotConfig:
         sim=sim, lockstep=args.lockstep,
         gcs_local=(host, args.gcs_local_port), gcs_remote=(host, args.gcs_port),
         api_local=(host, args.api_local_port), api_remote=(host, args.api_port),
+        params_file=Path(args.params) if args.params else None,
+        log_dir=None if args.no_log else Path(args.log_dir),
     )
 
 
@@ -75,7 +83,7 @@ async def _serve(config: AutopilotConfig) -> None:
           f" -> {config.gcs_remote[1]}, api udp {api.local[0]}:{api.local[1]}"
           f" -> {config.api_remote[1]}", flush=True)
     try:
-        await autopilot._stopping.wait()
+        await autopilot.wait_stopped()
     finally:
         await autopilot.stop()
 
@@ -90,7 +98,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"autopilot: error: {exc}", file=sys.stderr)
         return 2
     try:
-        asyncio.run(_serve(config))
+        run(_serve(config))
     except OSError as exc:
         print(f"autopilot: error: {exc}", file=sys.stderr)
         return 1

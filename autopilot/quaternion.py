@@ -171,6 +171,17 @@ def to_euler_zyx(q: ArrayLike) -> NDArray[np.float64]:
     return np.stack([roll, pitch, yaw], axis=-1)
 
 
+def euler_zyx(q: Sequence[float]) -> tuple[float, float, float]:
+    """:func:`to_euler_zyx` for one quaternion on plain floats (the 76 Hz loop)."""
+    q0, q1, q2, q3 = q
+    s = 2.0 * (q0 * q2 - q3 * q1)
+    return (
+        math.atan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2)),
+        math.asin(1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)),
+        math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3)),
+    )
+
+
 def multiply_batch(p: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
     """Hamilton product of ``(N, 4)`` (or broadcastable) arrays."""
     p = np.asarray(p, dtype=float)

@@ -145,6 +145,15 @@ class StreamTable:
         self._interval_us = dict(self._default_us)
         self._next_us: dict[int, int] = {}
         self._last_us: dict[int, int] = {}
+        self._enabled: list[int] = []
+        self._quiet_until: int | None = None  # no timed stream is due before this
+        self._quiet_from = 0
+        self._reindex()
+
+    def _reindex(self) -> None:
+        """Refresh the list of enabled streams (after a change of interval)."""
+        self._enabled = [m for m, i in self._interval_us.items() if i != DISABLED]
+        self._quiet_until = None
 
     # ------------------------------------------------------------------ configuration
     def supports(self, msg_id: int) -> bool:
@@ -173,6 +182,7 @@ class StreamTable:
         self._interval_us[mid] = new
         self._next_us.pop(mid, None)
         self._last_us.pop(mid, None)
+        self._reindex()
         return mavlink.MAV_RESULT_ACCEPTED
 
     def set_rate_hz(self, msg_id: int, hz: float) -> int:
@@ -229,10 +239,28 @@ class StreamTable:
         return True
 
     def due_all(self, now_us: int) -> list[int]:
-        """Every message due now (each recorded as sent), in table order."""
-        return [m for m in self._interval_us if self.due(m, now_us)]
+        """Every message due now (each recorded as sent), in table order.
+
+        Equivalent to :meth:`due` on every enabled stream; between two sends of the timed
+        (slower than the loop) streams only the every-loop ones are looked at.
+        """
+        loop = self.loop_period_us
+        quiet = self._quiet_until
+        if quiet is not None and self._quiet_from <= now_us < quiet:
+            out = [m for m in self._enabled if self._interval_us[m] <= loop]
+            for m in out:
+                self._last_us[m] = now_us
+            return out
+        out = [m for m in self._enabled if self.due(m, now_us)]
+        # The earliest time a timed stream can be due again: next - loop/2.
+        nexts = [self._next_us[m] - loop // 2 for m in self._enabled
+                 if self._interval_us[m] > loop and m in self._next_us]
+        self._quiet_until = min(nexts) if nexts else None
+        self._quiet_from = now_us
+        return out
 
     def restart(self) -> None:
         """Forget every send: each enabled stream is due at its next :meth:`due`."""
         self._next_us.clear()
         self._last_us.clear()
+        self._quiet_until = None

@@ -39,46 +39,48 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+async def sim_time_s(client: GcsClient) -> float:
+    """The simulator's time (s), asked of the autopilot with REQUEST_MESSAGE."""
+    waiter = asyncio.create_task(client.wait_message("HIL_STATE_QUATERNION", 5))
+    await asyncio.sleep(0)
+    await client.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE,
+                              (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,))
+    return (await waiter).time_usec * 1e-6
+
+
 async def lockstep(seconds: float, watch: bool) -> dict[str, Any]:
-    """Fly armed in lockstep for ``seconds`` of wall time; return the measured figures."""
+    """Fly armed in lockstep for ``seconds`` of wall time; return the measured figures.
+
+    With ``watch`` the ground station asks for what ``gcs fly`` asks for: ground truth,
+    attitude and controller status every loop.  Without, the default stream rates.
+    """
     client = await GcsClient(("127.0.0.1", 0)).open()
     stack = Stack(gcs_port=client.local[1], lockstep=True,
                   sim_args=["--init-euler-deg", "-28,13,-23"])
     await stack.start()
-    times: list[int] = []
     try:
-        if watch:
-            client.subscribe("HIL_STATE_QUATERNION", lambda m: times.append(m.time_usec))
-        else:
-            unsub = client.subscribe("HIL_STATE_QUATERNION", lambda m: times.append(m.time_usec))
         await client.wait_heartbeat(20)
-        await client.wait_message("HIL_STATE_QUATERNION", 20)
+        if watch:
+            for msg_id in (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
+                           mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                           mavlink.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS):
+                await client.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1000))
         while await client.arm() != mavlink.MAV_RESULT_ACCEPTED:
             await asyncio.sleep(0.1)
         await asyncio.sleep(0.2)
         assert stack.sim and stack.autopilot
         pids = {"simulator": stack.sim.process.pid, "autopilot": stack.autopilot.process.pid}
-        if not watch:
-            unsub()
-            client.close()  # nobody listens: the autopilot's datagrams go nowhere
+        t0 = await sim_time_s(client)
         cpu0 = {k: cpu_seconds(p) for k, p in pids.items()}
-        t0 = times[-1]
         w0 = time.perf_counter()
         await asyncio.sleep(seconds)
-        wall = time.perf_counter() - w0
         cpu = {k: cpu_seconds(p) - cpu0[k] for k, p in pids.items()}
-        if watch:
-            sim_s = (times[-1] - t0) * 1e-6
-        else:
-            # Ask for one more heartbeat-driven state: reopen a client on the same port.
-            client2 = await GcsClient(client.local).open()
-            msg = await client2.wait_message("HIL_STATE_QUATERNION", 5)
-            sim_s = (msg.time_usec - t0) * 1e-6
-            wall = time.perf_counter() - w0
-            client2.close()
+        t1 = await sim_time_s(client)
+        wall = time.perf_counter() - w0
     finally:
         client.close()
         await stack.stop()
+    sim_s = t1 - t0
     return {"sim_s": sim_s, "wall_s": wall, "rtf": sim_s / wall, "cpu": cpu}
 
 
@@ -157,7 +159,8 @@ def main() -> None:
     args = parser.parse_args()
     for watch in (False, True):
         r = asyncio.run(lockstep(args.seconds, watch))
-        who = "with a ground station receiving telemetry" if watch else "no ground station"
+        who = ("a ground station taking truth, attitude and status every loop" if watch
+               else "default stream rates")
         print(f"lockstep, {who}: {r['rtf']:.1f}x real time ({r['sim_s']:.1f} s simulated in "
               f"{r['wall_s']:.1f} s); CPU s: " + ", ".join(f"{k} {v:.2f}"
                                                          for k, v in r["cpu"].items()))

@@ -3,23 +3,28 @@
 from __future__ import annotations
 
 import argparse
-import asyncio
+import importlib
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Coroutine, Sequence
+from typing import Any
 
-from autopilot.cliargs import CliParser, positive_float_arg
+from autopilot.cliargs import (
+    CliParser,
+    finite_float_arg,
+    floats_arg,
+    positive_float_arg,
+)
 from autopilot.law import GainError
+from gcs import tools
 from gcs.client import GcsClient, LinkTimeout
 from gcs.fly import FlightError, fly
 from gcs.stack import Stack, StackError
-from mavlink_dialect.links import parse_endpoint
+from gcs.tlog import TlogError
+from gcs.tools import ToolError, UsageError
+from mavlink_dialect.links import parse_endpoint, run
 from sitl.cli import add_run_options, gains_from_args, scenario_from_args, write_outputs
 from sitl.metrics import summarize
 from sitl.vehicle import VehicleError, load_vehicle
-
-
-class UsageError(ValueError):
-    """Options that do not go together."""
 
 
 def _stack_args(args: argparse.Namespace) -> tuple[list[str], list[str]]:
@@ -67,7 +72,8 @@ async def _fly(args: argparse.Namespace) -> int:
         if stack is not None:
             await stack.start()
         traj = await fly(client, scenario, vehicle, gains, seed=args.seed,
-                         noise=not args.no_noise, lockstep=lockstep)
+                         noise=not args.no_noise, lockstep=lockstep,
+                         offboard_timeout_s=5.0 if (lockstep and stack is not None) else None)
     finally:
         client.close()
         if stack is not None:
@@ -80,10 +86,46 @@ async def _fly(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Parser of ``python -m gcs``."""
-    parser = CliParser(prog="gcs", description="Ground-station tools for the bounded autopilot.")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=CliParser)
+def _lazy(target: str) -> Callable[[argparse.Namespace], Coroutine[Any, Any, int]]:
+    """The command ``module:function``, imported when run (matplotlib is slow to import)."""
+    module_name, name = target.split(":")
+
+    def command(args: argparse.Namespace) -> Coroutine[Any, Any, int]:
+        return getattr(importlib.import_module(module_name), name)(args)
+
+    return command
+
+
+def unit_interval_arg(text: str) -> float:
+    """Argparse type: a number in 0..1."""
+    value = finite_float_arg(text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be in 0..1, got {text!r}")
+    return value
+
+
+def non_negative_arg(text: str) -> float:
+    """Argparse type: a finite number >= 0."""
+    value = finite_float_arg(text)
+    if value < 0.0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return value
+
+
+def _add_setpoint_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--thrust", type=unit_interval_arg, metavar="0..1",
+                   help="normalised collective thrust (default: not sent, the vehicle keeps "
+                   "its own)")
+    p.add_argument("--duration", type=positive_float_arg, metavar="S",
+                   help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--rate-hz", type=positive_float_arg, default=20.0, metavar="HZ",
+                   help="setpoint rate (default 20 Hz)")
+    p.add_argument("--offboard", action="store_true",
+                   help="switch to OFFBOARD (DO_SET_MODE) once streaming has started; when "
+                   "the stream stops the vehicle falls back to STABILIZED after COM_OF_LOSS_T")
+
+
+def _add_fly(sub: Any) -> None:
     fly_p = sub.add_parser("fly", help="fly a built-in scenario over MAVLink")
     add_run_options(fly_p)
     mode = fly_p.add_mutually_exclusive_group()
@@ -96,6 +138,116 @@ def build_parser() -> argparse.ArgumentParser:
                        help="listen here for an already running stack (e.g. udp:127.0.0.1:14550)"
                        " instead of starting one")
     fly_p.set_defaults(func=_fly)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Parser of ``python -m gcs``."""
+    parser = CliParser(prog="gcs", description="Ground-station tools for the bounded autopilot.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=CliParser)
+    _add_fly(sub)
+
+    p = sub.add_parser("watch", help="live view of the vehicle (mode, attitude, torques, "
+                       "motors, loop timing, messages)")
+    tools.add_link_options(p)
+    p.add_argument("--duration", type=positive_float_arg, metavar="S",
+                   help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--once", action="store_true", help="print one snapshot and exit")
+    p.set_defaults(func=_lazy("gcs.watch:cmd_watch"))
+
+    p = sub.add_parser("attitude", help="stream a constant attitude setpoint "
+                       "(SET_ATTITUDE_TARGET)")
+    tools.add_link_options(p)
+    for axis in tools.AXES:
+        p.add_argument(f"--{axis}", type=finite_float_arg, default=0.0, metavar="DEG",
+                       help=f"{axis} angle (deg, ZYX Euler; default 0)")
+    _add_setpoint_options(p)
+    p.set_defaults(func=tools.cmd_attitude)
+
+    p = sub.add_parser("track", help="stream a sine or step reference on one axis")
+    tools.add_link_options(p)
+    p.add_argument("--axis", choices=tools.AXES, required=True)
+    p.add_argument("--offset", type=finite_float_arg, default=0.0, metavar="DEG",
+                   help="offset (deg, default 0)")
+    p.add_argument("--amplitude", type=finite_float_arg, required=True, metavar="DEG",
+                   help="amplitude (deg)")
+    p.add_argument("--period", type=positive_float_arg, required=True, metavar="S",
+                   help="period (s)")
+    p.add_argument("--profile", choices=("sine", "step"), default="sine",
+                   help="sine (default) or step (square wave)")
+    _add_setpoint_options(p)
+    p.set_defaults(func=tools.cmd_track)
+
+    p = sub.add_parser("disturb", help="inject a disturbance into the simulator")
+    tools.add_link_options(p)
+    p.add_argument("--torque", type=floats_arg(3, "N m"), required=True, metavar="X,Y,Z",
+                   help="torque (N m)")
+    p.add_argument("--force", type=floats_arg(3, "N"), default=(0.0, 0.0, 0.0),
+                   metavar="X,Y,Z", help="force at the centre of mass (N, default 0)")
+    p.add_argument("--duration", type=positive_float_arg, required=True, metavar="S",
+                   help="duration (s)")
+    p.add_argument("--frame", choices=("body", "world"), default="body",
+                   help="body (FRD, default) or world (NED)")
+    p.add_argument("--at", type=non_negative_arg, metavar="T",
+                   help="start at simulated time T (s; default now)")
+    p.add_argument("--via", choices=("message", "command"), default="message",
+                   help="BA_DISTURBANCE (default) or COMMAND_LONG MAV_CMD_BA_DISTURBANCE "
+                   "(body frame, now, checked against its COMMAND_ACK)")
+    p.set_defaults(func=tools.cmd_disturb)
+
+    p = sub.add_parser("param", help="list, read or set parameters")
+    actions = p.add_subparsers(dest="action", required=True, parser_class=CliParser)
+    a = actions.add_parser("list", help="every parameter (PARAM_REQUEST_LIST)")
+    tools.add_link_options(a)
+    a = actions.add_parser("get", help="one parameter (PARAM_REQUEST_READ)")
+    a.add_argument("name", metavar="NAME")
+    tools.add_link_options(a)
+    a = actions.add_parser("set", help="set one parameter (PARAM_SET) and check the echo")
+    a.add_argument("name", metavar="NAME")
+    a.add_argument("value", metavar="VALUE")
+    tools.add_link_options(a)
+    p.set_defaults(func=tools.cmd_param)
+
+    p = sub.add_parser("arm", help="arm (MAV_CMD_COMPONENT_ARM_DISARM)")
+    tools.add_link_options(p)
+    p.set_defaults(func=tools.cmd_arm)
+    p = sub.add_parser("disarm", help="disarm (MAV_CMD_COMPONENT_ARM_DISARM)")
+    tools.add_link_options(p)
+    p.add_argument("--force", action="store_true", help="force (21196), as in the air")
+    p.set_defaults(func=tools.cmd_arm)
+    p = sub.add_parser("mode", help="change the flight mode (MAV_CMD_DO_SET_MODE)")
+    p.add_argument("mode", type=tools.mode_arg, metavar="NAME",
+                   help="stabilized, offboard or hold")
+    tools.add_link_options(p)
+    p.set_defaults(func=tools.cmd_mode)
+
+    p = sub.add_parser("record", help="record everything received as a .tlog")
+    p.add_argument("out", metavar="OUT.tlog")
+    tools.add_link_options(p)
+    p.add_argument("--duration", type=positive_float_arg, metavar="S",
+                   help="stop after S seconds (default: until Ctrl-C)")
+    p.set_defaults(func=_lazy("gcs.record:cmd_record"))
+
+    p = sub.add_parser("replay", help="send a log's frames to a UDP address again")
+    p.add_argument("log", metavar="LOG.tlog")
+    p.add_argument("--to", default="udp:127.0.0.1:14550", metavar="URL",
+                   help="destination (default udp:127.0.0.1:14550)")
+    p.add_argument("--speed", type=positive_float_arg, default=1.0, metavar="X",
+                   help="time scale: X times faster than recorded (default 1)")
+    p.set_defaults(func=_lazy("gcs.replay:cmd_replay"))
+
+    p = sub.add_parser("check-replay", help="re-run the law on a flight log and compare")
+    p.add_argument("log", metavar="LOG.tlog")
+    p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the paper's)")
+    p.add_argument("--tolerance", type=non_negative_arg, default=1e-6,
+                   metavar="X", help="largest deviation accepted (default 1e-6)")
+    p.set_defaults(func=_lazy("gcs.replay:cmd_check_replay"))
+
+    p = sub.add_parser("plot", help="paper-style figures of a flight log")
+    p.add_argument("log", metavar="LOG.tlog")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.png")
+    p.add_argument("--per-panel", action="store_true",
+                   help="one PNG per panel: OUT-angles.png, OUT-rates.png, ...")
+    p.set_defaults(func=_lazy("gcs.plot:cmd_plot"))
     return parser
 
 
@@ -104,13 +256,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return asyncio.run(args.func(args))
+        return run(args.func(args))
     except KeyboardInterrupt:
         print(f"gcs {args.command}: interrupted", file=sys.stderr)
         return 130
     except (GainError, VehicleError, UsageError, ValueError) as exc:
         print(f"gcs {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except (FlightError, StackError, LinkTimeout, OSError) as exc:
+    except (FlightError, StackError, LinkTimeout, ToolError, TlogError, OSError) as exc:
         print(f"gcs {args.command}: error: {exc}", file=sys.stderr)
         return 1

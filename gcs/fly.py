@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from autopilot import modes
 from autopilot.law import BoundedLaw, Gains
 from gcs.client import GcsClient, LinkTimeout
 from mavlink_dialect import mavlink
@@ -59,6 +60,8 @@ class Recorder:
 
     rows: list[_Row] = field(default_factory=list)
     released_us: int | None = None
+    t0_us: int | None = None
+    fell_back: str | None = None
     statustexts: list[str] = field(default_factory=list)
     latest_us: int = 0
     new_row: asyncio.Event = field(default_factory=asyncio.Event)
@@ -88,6 +91,8 @@ class Recorder:
         """Note STATUSTEXTs; the simulator's release message sets the scenario origin."""
         text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
         self.statustexts.append(text)
+        if "offboard setpoints lost" in text and self.t0_us is not None:
+            self.fell_back = text
         match = RELEASED.search(text)
         if match and self.released_us is None:
             self.released_us = round(float(match.group(1)) * 1e6)
@@ -102,28 +107,56 @@ async def fly(
     seed: int,
     noise: bool,
     lockstep: bool,
+    offboard_timeout_s: float | None = None,
 ) -> Trajectory:
-    """Fly ``scenario`` with the vehicle behind ``client``; returns the gathered trajectory."""
+    """Fly ``scenario`` with the vehicle behind ``client``; returns the gathered trajectory.
+
+    The vehicle is put in OFFBOARD, with setpoints streamed once per control period in
+    reaction to its state, then armed.  ``offboard_timeout_s`` sets ``COM_OF_LOSS_T``
+    first (used in lockstep, where the ground station is not part of the lockstep and
+    0.5 s of simulated time can be a few milliseconds of wall time).
+    """
     rec = Recorder()
     client.subscribe(("HIL_STATE_QUATERNION", "ATTITUDE_QUATERNION", "BA_CONTROLLER_STATUS"),
                      rec)
     client.subscribe("STATUSTEXT", rec.on_statustext)
     await client.wait_heartbeat(START_TIMEOUT_S)
+    reference = scenario.reference
+    if offboard_timeout_s is not None:
+        await _set_param(client, "COM_OF_LOSS_T", offboard_timeout_s)
+    every_loop_us = 1000  # shorter than the control period: every loop
+    for msg_id in (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
+                   mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                   mavlink.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS):
+        result = await client.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                           (msg_id, every_loop_us))
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            raise FlightError(f"the autopilot refused to stream message {msg_id} "
+                              f"(COMMAND_ACK result {result})")
     try:
         await client.wait_message("HIL_STATE_QUATERNION", START_TIMEOUT_S)
     except LinkTimeout:
         raise FlightError("the autopilot sends no simulator state (HIL_STATE_QUATERNION): "
                           "is the simulator running?") from None
-    reference = scenario.reference
-    client.set_attitude_target(reference.quaternion(0.0))
+    period_us = vehicle.control_period_s * 1e6
+
+    def stream(msg: Any) -> None:
+        """One setpoint per control period, reacting to the vehicle's state (OFFBOARD)."""
+        t0 = rec.t0_us
+        tau = 0.0 if t0 is None else (msg.time_usec + period_us - t0) * 1e-6
+        if not reference.is_identity or len(rec.rows) % 2 == 0:
+            client.set_attitude_target(reference.quaternion(max(tau, 0.0)))
+
+    client.subscribe("HIL_STATE_QUATERNION", stream)
+    await _offboard(client, reference.quaternion(0.0))
     await _arm(client)
     armed_after = len(rec.rows)
     wall0 = time.perf_counter()
     t0_us = await _release_time(rec, armed_after)
+    rec.t0_us = t0_us
     for d in scenario.disturbances:
         client.disturbance(d.torque_nm, d.force_n, duration_s=d.duration_s,
                            start_time_usec=t0_us + round(d.start_s * 1e6), frame=int(d.frame))
-    period_us = vehicle.control_period_s * 1e6
     end_us = t0_us + round(scenario.duration_s * 1e6)
     stall_s = 5.0 if lockstep else 2.0
     while rec.latest_us < end_us:
@@ -132,13 +165,44 @@ async def fly(
             await asyncio.wait_for(rec.new_row.wait(), stall_s)
         except TimeoutError:
             raise FlightError(f"telemetry stopped at t={rec.latest_us * 1e-6:.3f} s") from None
-        if not reference.is_identity:
-            tau = (rec.latest_us + period_us - t0_us) * 1e-6
-            client.set_attitude_target(reference.quaternion(tau))
-        elif len(rec.rows) % 8 == 0:
-            client.set_attitude_target(reference.quaternion(0.0))
+        if rec.fell_back:
+            raise FlightError(f"the vehicle left OFFBOARD: {rec.fell_back}")
     wall = time.perf_counter() - wall0
     return _trajectory(rec, scenario, vehicle, gains, t0_us, end_us, seed, noise, wall)
+
+
+async def _set_param(client: GcsClient, name: str, value: float) -> None:
+    """PARAM_SET of a REAL32 parameter, checked against the PARAM_VALUE echo."""
+    waiter = asyncio.create_task(client.wait_message(
+        "PARAM_VALUE", 2.0, lambda m: _name(m.param_id) == name))
+    await asyncio.sleep(0)
+    client.send(mavlink.MAVLink_param_set_message(client.target_system, 1, name.encode(),
+                                                  value, mavlink.MAV_PARAM_TYPE_REAL32))
+    echo = await waiter
+    if abs(echo.param_value - value) > 1e-6 * max(1.0, abs(value)):
+        raise FlightError(f"the autopilot refused {name} = {value}")
+
+
+def _name(raw: Any) -> str:
+    text = raw.decode(errors="replace") if isinstance(raw, bytes) else str(raw)
+    return text.split("\x00", 1)[0]
+
+
+async def _offboard(client: GcsClient, q0: tuple[float, ...]) -> None:
+    """Stream the first setpoint, then switch to OFFBOARD (as PX4 requires)."""
+    deadline = time.monotonic() + ARM_TIMEOUT_S
+    offboard = modes.FlightMode.OFFBOARD
+    while True:
+        for _ in range(3):
+            client.set_attitude_target(q0)
+            await asyncio.sleep(0.01)
+        result = await client.command_long(
+            mavlink.MAV_CMD_DO_SET_MODE, (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                          offboard.main_mode, offboard.sub_mode))
+        if result == mavlink.MAV_RESULT_ACCEPTED:
+            return
+        if time.monotonic() > deadline:
+            raise FlightError(f"OFFBOARD refused (COMMAND_ACK result {result})")
 
 
 async def _arm(client: GcsClient) -> None:

@@ -122,6 +122,8 @@ class Stack:
     autopilot_args: Sequence[str] = ()
     system_id: int = 1
     host: str = "127.0.0.1"
+    log_dir: str | None = None
+    """Where the autopilot writes its flight log; None: no log (unless in autopilot_args)."""
     sim: Child | None = None
     autopilot: Child | None = None
     sim_port: int = 0
@@ -138,11 +140,15 @@ class Stack:
             self.sim_port = int(match.group(2))
             self.sim.start_draining()
             self.api_port = free_udp_port(self.host)
+            if self.log_dir is not None:
+                logging = ["--log-dir", self.log_dir]
+            else:
+                logging = [] if "--log-dir" in self.autopilot_args else ["--no-log"]
             self.autopilot = await spawn("autopilot", [
                 "-m", "autopilot", "--sim", f"tcp:{self.host}:{self.sim_port}", "--host",
                 self.host, "--gcs-port", str(self.gcs_port), "--gcs-local-port", "0",
                 "--api-port", str(self.api_port), "--api-local-port", "0",
-                "--system-id", str(self.system_id), *lock, *self.autopilot_args])
+                "--system-id", str(self.system_id), *lock, *logging, *self.autopilot_args])
             await self.autopilot.first_line(r"^autopilot: system")
             self.autopilot.start_draining()
         except BaseException:

@@ -72,7 +72,7 @@ from typing import Any, TextIO
 
 from autopilot.quaternion import ned_to_body
 from mavlink_dialect import mavlink
-from mavlink_dialect.links import Address, TcpLink
+from mavlink_dialect.links import Address, TcpLink, run
 from sitl.ahrs import AhrsSample
 from sitl.disturbance import ZERO3, Disturbance, Frame
 from sitl.ground import AIRBORNE, ContactEvent, Ground, contact
@@ -553,6 +553,6 @@ def serve(config: ServeConfig, vehicle: Vehicle) -> int:
     """
     server = Server(SimCore(vehicle, config), config)
     try:
-        return asyncio.run(server.run())
+        return run(server.run())
     except KeyboardInterrupt:
         return 0

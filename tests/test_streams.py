@@ -282,3 +282,18 @@ def test_due_all_and_restart() -> None:
     assert t.due_all(LOOP_US) == []
     t.restart()
     assert t.due_all(2 * LOOP_US) == first
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 40_000), min_size=1, max_size=400),
+       st.sampled_from(["normal", "onboard"]))
+def test_due_all_fast_path_equals_due_on_every_stream(steps: list[int], kind: str) -> None:
+    fast = StreamTable(kind, loop_period_us=13_158)
+    slow = StreamTable(kind, loop_period_us=13_158)
+    fast.set_interval(m.MAVLINK_MSG_ID_ATTITUDE_TARGET, 40_000)
+    slow.set_interval(m.MAVLINK_MSG_ID_ATTITUDE_TARGET, 40_000)
+    now = 0
+    for dt in steps:
+        now += dt
+        expected = [mid for mid, _ in slow.streamed() if slow.due(mid, now)]
+        assert fast.due_all(now) == expected

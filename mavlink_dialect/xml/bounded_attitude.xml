@@ -23,6 +23,18 @@
   <include>common.xml</include>
   <include>bounded_attitude_compat.xml</include>
   <enums>
+    <enum name="MAV_CMD">
+      <entry value="61000" name="MAV_CMD_BA_DISTURBANCE" hasLocation="false" isDestination="false">
+        <description>Inject a disturbance into the simulator now, in body axes (FRD): the COMMAND_LONG form of BA_DISTURBANCE, for ground stations that can send raw commands (MAVProxy "long", MAVSDK's raw command). The autopilot forwards it to the simulator and ACKs it. Command id 61000, in this dialect's private range 61000-61099 (see the top of this file).</description>
+        <param index="1" label="Torque X">Torque about body x (N m).</param>
+        <param index="2" label="Torque Y">Torque about body y (N m).</param>
+        <param index="3" label="Torque Z">Torque about body z (N m).</param>
+        <param index="4" label="Force X">Force along body x (N).</param>
+        <param index="5" label="Force Y">Force along body y (N).</param>
+        <param index="6" label="Force Z">Force along body z (N).</param>
+        <param index="7" label="Duration" units="s" minValue="0">Duration (s).</param>
+      </entry>
+    </enum>
     <enum name="BA_DISTURBANCE_FRAME">
       <description>Frame in which the torque and force of a BA_DISTURBANCE are expressed.</description>
       <entry value="0" name="BA_DISTURBANCE_FRAME_BODY_FRD">

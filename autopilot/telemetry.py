@@ -1,0 +1,122 @@
+"""Telemetry messages of the autopilot, built from plain values (pure; no I/O, no clock).
+
+Each function returns one pymavlink message object of our dialect; the autopilot decides
+when to send it (:mod:`autopilot.streams`).  Units: SI inside, MAVLink's on the wire.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from autopilot import quaternion as quat
+from autopilot.modes import FlightMode, base_mode_flags, encode
+from mavlink_dialect import mavlink
+
+_M = mavlink
+VERSION = (0, 1, 0)
+"""Flight software version (major, minor, patch) reported in AUTOPILOT_VERSION."""
+FIRMWARE_VERSION_TYPE_OFFICIAL = 255
+
+CAPABILITIES = (_M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | _M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | _M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | _M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | _M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET)
+"""AUTOPILOT_VERSION capabilities: MAVLink 2, byte-wise parameters, MISSION_INT,
+COMMAND_INT, SET_ATTITUDE_TARGET."""
+
+SENSORS = (_M.MAV_SYS_STATUS_SENSOR_3D_GYRO | _M.MAV_SYS_STATUS_AHRS
+           | _M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+           | _M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+           | _M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+
+
+def flight_sw_version() -> int:
+    """``major << 24 | minor << 16 | patch << 8 | type`` as MAVLink packs versions."""
+    major, minor, patch = VERSION
+    return major << 24 | minor << 16 | patch << 8 | FIRMWARE_VERSION_TYPE_OFFICIAL
+
+
+def heartbeat(mode: FlightMode, *, armed: bool, critical: bool) -> Any:
+    """HEARTBEAT as PX4 sends it: quadrotor, autopilot PX4, PX4 custom mode."""
+    if critical:
+        status = _M.MAV_STATE_CRITICAL
+    else:
+        status = _M.MAV_STATE_ACTIVE if armed else _M.MAV_STATE_STANDBY
+    return _M.MAVLink_heartbeat_message(_M.MAV_TYPE_QUADROTOR, _M.MAV_AUTOPILOT_PX4,
+                                        base_mode_flags(mode, armed=armed), encode(mode),
+                                        status, 3)
+
+
+def autopilot_version(system_id: int) -> Any:
+    """AUTOPILOT_VERSION with our capabilities and a non-zero version."""
+    zeros8 = [0] * 8
+    return _M.MAVLink_autopilot_version_message(
+        CAPABILITIES, flight_sw_version(), 0, 0, 1, zeros8, zeros8, zeros8, 0, 0,
+        0x4241_0000_0000_0000 | system_id)
+
+
+def protocol_version() -> Any:
+    """PROTOCOL_VERSION: MAVLink 2 (200), minimum 1 (100)."""
+    return _M.MAVLink_protocol_version_message(200, 100, 200, [0] * 8, [0] * 8)
+
+
+def attitude(time_boot_ms: int, q: Sequence[float], omega_rad_s: Sequence[float]) -> Any:
+    """ATTITUDE (ZYX Euler, rad) of the AHRS attitude."""
+    roll, pitch, yaw = quat.euler_zyx(q)
+    return _M.MAVLink_attitude_message(time_boot_ms, roll, pitch, yaw, *omega_rad_s)
+
+
+def attitude_quaternion(time_boot_ms: int, q: Sequence[float],
+                        omega_rad_s: Sequence[float]) -> Any:
+    """ATTITUDE_QUATERNION of the AHRS attitude."""
+    return _M.MAVLink_attitude_quaternion_message(time_boot_ms, *q, *omega_rad_s, [0.0] * 4)
+
+
+def attitude_target(time_boot_ms: int, q_ref: Sequence[float], thrust: float) -> Any:
+    """ATTITUDE_TARGET: the reference the law tracked in this step (rates ignored)."""
+    return _M.MAVLink_attitude_target_message(time_boot_ms, 7, list(q_ref), 0.0, 0.0, 0.0,
+                                              thrust)
+
+
+def sys_status(*, load: float, ahrs_healthy: bool) -> Any:
+    """SYS_STATUS with the loop load (fraction of the period spent computing)."""
+    health = SENSORS if ahrs_healthy else SENSORS & ~(_M.MAV_SYS_STATUS_AHRS
+                                                      | _M.MAV_SYS_STATUS_SENSOR_3D_GYRO)
+    per_mille = max(0, min(1000, round(load * 1000.0))) if math.isfinite(load) else 0
+    return _M.MAVLink_sys_status_message(SENSORS, SENSORS, health, per_mille, 65535, -1, -1,
+                                         0, 0, 0, 0, 0, 0)
+
+
+def extended_sys_state(altitude_m: float | None, *, armed: bool) -> Any:
+    """EXTENDED_SYS_STATE: multicopter; on the ground below 5 cm of height (SITL truth)."""
+    if altitude_m is None:
+        landed = _M.MAV_LANDED_STATE_UNDEFINED
+    elif altitude_m < 0.05:
+        landed = _M.MAV_LANDED_STATE_ON_GROUND
+    else:
+        landed = _M.MAV_LANDED_STATE_IN_AIR
+    return _M.MAVLink_extended_sys_state_message(_M.MAV_VTOL_STATE_UNDEFINED, landed)
+
+
+def home_position(lat_e7: int, lon_e7: int, alt_mm: int) -> Any:
+    """HOME_POSITION at the place the vehicle started."""
+    return _M.MAVLink_home_position_message(lat_e7, lon_e7, alt_mm, 0.0, 0.0, 0.0,
+                                            [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+
+
+def actuator_output_status(time_usec: int, commands: Sequence[float]) -> Any:
+    """ACTUATOR_OUTPUT_STATUS: the four normalised motor commands."""
+    return _M.MAVLink_actuator_output_status_message(time_usec, 4, [*commands, *[0.0] * 28])
+
+
+def servo_output_raw(time_usec: int, commands: Sequence[float]) -> Any:
+    """SERVO_OUTPUT_RAW: the motor commands as PWM, 1000 us (off) to 2000 us (full)."""
+    pwm = [round(1000 + 1000 * min(max(u, 0.0), 1.0)) for u in commands]
+    return _M.MAVLink_servo_output_raw_message(time_usec % 2**32, 0, *pwm, 0, 0, 0, 0)
+
+
+def statustext(severity: int, text: str) -> Any:
+    """STATUSTEXT (cut to MAVLink's 50 characters)."""
+    return _M.MAVLink_statustext_message(severity, text[:50].encode())

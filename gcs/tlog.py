@@ -1,0 +1,308 @@
+"""Telemetry logs (``.tlog``): write them cheaply, read them back robustly.
+
+The format is QGroundControl's and MAVProxy's: a sequence of records, each an 8-byte
+big-endian unsigned timestamp in microseconds followed by one raw MAVLink frame::
+
+    record = uint64_be t_us | frame
+    frame  = 0xFD len incompat compat seq sys comp msgid[3] payload[len] crc[2] [sig[13]]
+             (MAVLink 2: 12 + len bytes, + 13 when incompat & 1 = signed)
+           | 0xFE len seq sys comp msgid payload[len] crc[2]   (MAVLink 1: 8 + len bytes)
+
+pymavlink's ``mavutil.mavlink_connection(path)`` and ``mavlogdump.py`` read these files.
+
+:class:`TlogWriter` is meant for a hot loop: one buffered ``write`` per record, and
+``file.flush()`` (one syscall) only when ``flush_interval_s`` has passed on its clock since
+the last flush, so that a process killed with SIGKILL loses at most that much of its log.
+
+:func:`read_tlog` reads a file, skipping damage (a truncated last record, garbage, a bad
+CRC) with a one-line warning naming the byte offset, and resynchronises on the next
+plausible record: a timestamp followed by a frame of a known message whose CRC checks.
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+from collections.abc import Callable, Collection, Iterator
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any, NamedTuple
+
+from mavlink_dialect import mavlink
+
+MAGIC_V1 = 0xFE
+MAGIC_V2 = 0xFD
+TIMESTAMP_LEN = 8
+V1_OVERHEAD = 8  # magic len seq sys comp msgid + crc[2]
+V2_OVERHEAD = 12  # magic len incompat compat seq sys comp msgid[3] + crc[2]
+SIGNATURE_LEN = 13
+MIN_FRAME_LEN = V1_OVERHEAD
+IFLAG_SIGNED = 0x01
+DEFAULT_FLUSH_INTERVAL_S = 0.1
+WRITE_BUFFER_BYTES = 1 << 16
+
+_TIMESTAMP = struct.Struct(">Q")
+_pack_timestamp = _TIMESTAMP.pack
+WarningHandler = Callable[[str], None]
+
+
+class TlogError(OSError):
+    """A log file that cannot be opened or read (not damage inside it)."""
+
+
+def frame_length(data: bytes | bytearray | memoryview, pos: int = 0) -> int | None:
+    """Length (bytes) of the MAVLink frame starting at ``data[pos]`` from its header.
+
+    None when ``data[pos]`` is not a frame magic or the header is incomplete; the frame
+    itself may extend past the end of ``data``.
+    """
+    if pos + 3 > len(data):
+        return None
+    magic = data[pos]
+    if magic == MAGIC_V2:
+        return V2_OVERHEAD + data[pos + 1] + (SIGNATURE_LEN if data[pos + 2] & IFLAG_SIGNED
+                                              else 0)
+    if magic == MAGIC_V1:
+        return V1_OVERHEAD + data[pos + 1]
+    return None
+
+
+def split_frames(data: bytes | bytearray) -> Iterator[bytes]:
+    """The complete frames of a buffer of concatenated frames, garbage skipped.
+
+    Frames are delimited by their header's length only (no CRC check): a byte that is
+    not a frame magic is skipped, as is an incomplete frame at the end.
+    """
+    pos, end = 0, len(data)
+    while pos < end:
+        n = frame_length(data, pos)
+        if n is None:
+            pos += 1
+            continue
+        if pos + n > end:
+            return
+        yield bytes(data[pos:pos + n])
+        pos += n
+
+
+class TlogWriter:
+    """Append records to a ``.tlog``, flushed to the OS every ``flush_interval_s``.
+
+    Not thread-safe, no threads: call it from one thread (the event loop).  The parent
+    directories are created.  ``clock`` (s, monotonic) is only used for the flush policy.
+    """
+
+    def __init__(self, path: str | Path, *, flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        if not flush_interval_s >= 0.0:
+            raise ValueError(f"flush_interval_s must be >= 0, got {flush_interval_s!r}")
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file: IO[bytes] | None = open(self.path, "wb", buffering=WRITE_BUFFER_BYTES)  # noqa: SIM115
+        self._write = self._file.write
+        self._clock = clock
+        self.flush_interval_s = float(flush_interval_s)
+        self._next_flush = clock() + self.flush_interval_s
+        self.records = 0
+
+    def write(self, t_us: int, frame: bytes) -> None:
+        """Append one record: ``t_us`` (us, 0..2**64-1) and exactly one MAVLink ``frame``."""
+        # frame_length() inlined: this is called for every frame of the autopilot
+        size = len(frame)
+        if size < MIN_FRAME_LEN or size != (
+                V2_OVERHEAD + frame[1] + (SIGNATURE_LEN if frame[2] & IFLAG_SIGNED else 0)
+                if frame[0] == MAGIC_V2 else
+                V1_OVERHEAD + frame[1] if frame[0] == MAGIC_V1 else -1):
+            raise ValueError(f"not exactly one MAVLink frame ({size} bytes)")
+        self._write(_pack_timestamp(t_us) + frame)
+        self.records += 1
+        if self._clock() >= self._next_flush:
+            self.flush()
+
+    def write_frames(self, t_us: int, data: bytes | bytearray) -> int:
+        """Append one record per complete frame of ``data`` (see :func:`split_frames`).
+
+        Returns the number of records written.
+        """
+        count = 0
+        stamp = _TIMESTAMP.pack(t_us)
+        write = self._write
+        for frame in split_frames(data):
+            write(stamp)
+            write(frame)
+            count += 1
+        self.records += count
+        if count and self._clock() >= self._next_flush:
+            self.flush()
+        return count
+
+    def flush(self) -> None:
+        """Hand the buffered records to the OS now."""
+        if self._file is not None:
+            self._file.flush()
+        self._next_flush = self._clock() + self.flush_interval_s
+
+    def close(self) -> None:
+        """Flush and close (idempotent)."""
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+            self._write = _closed_write
+
+    @property
+    def closed(self) -> bool:
+        """True after :meth:`close`."""
+        return self._file is None
+
+    def __enter__(self) -> TlogWriter:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+
+def _closed_write(data: bytes) -> int:
+    raise ValueError("write to a closed TlogWriter")
+
+
+class TlogRecord(NamedTuple):
+    """One record of a log: its timestamp (us), the decoded message, the raw frame."""
+
+    t_us: int
+    msg: Any
+    raw: bytes
+
+
+def _decoder() -> Any:
+    return mavlink.MAVLink(None, srcSystem=255, srcComponent=0)
+
+
+def _decode(codec: Any, data: bytes, pos: int, *, verified: bool) -> tuple[Any, int] | str:
+    """Decode the record at ``pos``: ``(msg, record length)`` or why it is no record.
+
+    ``verified``: only accept a known message whose CRC checks (when resynchronising).
+    """
+    fpos = pos + TIMESTAMP_LEN
+    n = frame_length(data, fpos)
+    if n is None:
+        if fpos >= len(data) or data[fpos] in (MAGIC_V1, MAGIC_V2):
+            return "truncated record"
+        return f"no frame magic (0x{data[fpos]:02x})"
+    if fpos + n > len(data):
+        return "truncated record"
+    if data[fpos] == MAGIC_V2 and data[fpos + 2] & ~IFLAG_SIGNED:
+        return f"bad incompat_flags 0x{data[fpos + 2]:02x}"
+    try:
+        msg = codec.decode(bytearray(data[fpos:fpos + n]))
+    except Exception as exc:  # pymavlink raises MAVError and, on odd input, others
+        return str(getattr(exc, "message", exc)).splitlines()[0]
+    if verified and isinstance(msg, mavlink.MAVLink_unknown):
+        return "unknown message id"
+    return msg, TIMESTAMP_LEN + n
+
+
+def _msg_id(data: bytes, fpos: int) -> int:
+    if data[fpos] == MAGIC_V2:
+        return data[fpos + 7] | data[fpos + 8] << 8 | data[fpos + 9] << 16
+    return data[fpos + 5]
+
+
+def _crc_ok(data: bytes, fpos: int, n: int, crc_extra: int) -> bool:
+    """True when the frame's CRC (with ``crc_extra``) checks, without decoding it."""
+    sig = SIGNATURE_LEN if data[fpos] == MAGIC_V2 and data[fpos + 2] & IFLAG_SIGNED else 0
+    end = fpos + n - sig
+    crc = mavlink.x25crc(data[fpos + 1:end - 2])
+    crc.accumulate(bytes((crc_extra,)))
+    return crc.crc == (data[end - 2] | data[end - 1] << 8)
+
+
+def read_tlog(path: str | Path, *, on_warning: WarningHandler | None = None,
+              types: Collection[str] | None = None) -> Iterator[TlogRecord]:
+    """The records of a ``.tlog``, decoded with our dialect, damage skipped.
+
+    Damage never raises: each damaged span is reported once to ``on_warning`` (one line
+    with the byte offset) and reading resumes at the next plausible record.  A frame of a
+    message id our dialect does not know is yielded (as pymavlink's ``UNKNOWN_<id>``)
+    only where the record structure is intact before and after it.  ``msg._timestamp``
+    is set to ``t_us / 1e6`` as mavutil does.  ``types``: only records of these message
+    types are decoded and yielded (the others are still checked, by length and CRC, which
+    is several times faster than decoding them).  Raises :class:`TlogError` when the file
+    cannot be read.
+    """
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise TlogError(f"cannot read {path}: {exc.strerror or exc}") from None
+    warn = on_warning if on_warning is not None else (lambda text: None)
+    codec = _decoder()
+    skip: dict[int, int] = {}  # message id -> crc_extra of the types not wanted
+    if types is not None:
+        wanted = set(types)
+        skip = {i: cls.crc_extra for i, cls in mavlink.mavlink_map.items()
+                if cls.msgname not in wanted}
+    pos, end = 0, len(data)
+    while pos < end:
+        if skip:
+            fpos = pos + TIMESTAMP_LEN
+            n = frame_length(data, fpos)
+            if n is not None and fpos + n <= end:
+                extra = skip.get(_msg_id(data, fpos))
+                if extra is not None and (data[fpos] == MAGIC_V1 or not data[fpos + 2] & 0xFE) \
+                        and _crc_ok(data, fpos, n, extra):
+                    pos += TIMESTAMP_LEN + n
+                    continue
+        got = _decode(codec, data, pos, verified=False)
+        if isinstance(got, tuple) and isinstance(got[0], mavlink.MAVLink_unknown):
+            nxt = pos + got[1]
+            if nxt < end and not isinstance(_decode(codec, data, nxt, verified=True), tuple):
+                got = "unknown message id, next record implausible"
+        if isinstance(got, tuple) and types is not None and got[0].get_type() not in types:
+            pos += got[1]  # not wanted (an unknown id, or a frame the fast path passed on)
+            continue
+        if isinstance(got, tuple):
+            msg, n = got
+            t_us = _TIMESTAMP.unpack_from(data, pos)[0]
+            msg._timestamp = t_us * 1e-6
+            yield TlogRecord(t_us, msg, bytes(data[pos + TIMESTAMP_LEN:pos + n]))
+            pos += n
+            continue
+        reason = got
+        resume = _resync(codec, data, pos + 1)
+        if resume is None:
+            if reason == "truncated record" or end - pos < TIMESTAMP_LEN + MIN_FRAME_LEN:
+                warn(f"offset {pos}: truncated record at the end of the file "
+                     f"({end - pos} bytes), ignored")
+            else:
+                warn(f"offset {pos}: {reason}; no valid record after it "
+                     f"({end - pos} bytes ignored)")
+            return
+        warn(f"offset {pos}: {reason}; skipped {resume - pos} bytes, "
+             f"resynchronised at offset {resume}")
+        pos = resume
+
+
+def _resync(codec: Any, data: bytes, start: int) -> int | None:
+    """Offset of the next plausible record at or after ``start``, None if there is none.
+
+    Plausible: a frame magic 8 bytes after it, starting a known message whose CRC checks.
+    """
+    end = len(data)
+    i = start + TIMESTAMP_LEN
+    while i < end:
+        j1 = data.find(b"\xfd", i)
+        j2 = data.find(b"\xfe", i)
+        candidates = [j for j in (j1, j2) if j >= 0]
+        if not candidates:
+            return None
+        j = min(candidates)
+        if isinstance(_decode(codec, data, j - TIMESTAMP_LEN, verified=True), tuple):
+            return j - TIMESTAMP_LEN
+        i = j + 1
+    return None
+
+
+def read_messages(path: str | Path, *, on_warning: WarningHandler | None = None
+                  ) -> list[TlogRecord]:
+    """All the records of a log as a list (see :func:`read_tlog`)."""
+    return list(read_tlog(path, on_warning=on_warning))

@@ -1,0 +1,268 @@
+"""Tests of gcs.replay: the check-replay comparison on synthetic logs, and replay's pacing."""
+
+from __future__ import annotations
+
+import math
+import socket
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from autopilot.controller import AttitudeController
+from autopilot.law import BoundedLaw, Gains
+from autopilot.params import ParamType, encode_wire
+from gcs.replay import (
+    ReplayError,
+    batches,
+    check_records,
+    check_steps,
+    control_steps,
+)
+from gcs.tlog import TlogWriter, read_tlog
+from mavlink_dialect import mavlink
+from mavlink_dialect.links import make_codec
+from sitl.plant import euler_deg_to_quaternion
+from sitl.vehicle import load_vehicle
+
+VEHICLE = load_vehicle()
+GEO = VEHICLE.geometry
+MAX_THRUST_N = 4.0 * GEO.thrust_coeff_n_s2 * GEO.max_speed_rad_s**2
+PERIOD_US = round(1e6 / 76)
+
+
+def f32(values):
+    return [float(np.float32(v)) for v in values]
+
+
+def param_frames(codec, gains: Gains, sign_sel: int) -> list[bytes]:
+    values = {"ATT_KAPPA": gains.kappa,
+              **{f"ATT_RHO_{a}": gains.rho_rad_s[i] for i, a in enumerate("XYZ")},
+              **{f"ATT_GMAX_{a}": gains.gamma_max_nm[i] for i, a in enumerate("XYZ")}}
+    frames = [mavlink.MAVLink_param_value_message(
+        name.encode(), encode_wire(v, ParamType.REAL32), ParamType.REAL32, 16, i).pack(codec)
+        for i, (name, v) in enumerate(values.items())]
+    frames.append(mavlink.MAVLink_param_value_message(
+        b"ATT_SIGN_SEL", encode_wire(sign_sel, ParamType.INT32), ParamType.INT32, 16,
+        7).pack(codec))
+    frames.append(mavlink.MAVLink_param_value_message(  # not a law parameter: ignored
+        b"MPC_THR_HOVER", 0.4, ParamType.REAL32, 16, 9).pack(codec))
+    return frames
+
+
+def synthetic_log(path: Path, *, steps: int = 120, change_at: int | None = None,
+                  tamper: dict[int, float] | None = None, disarmed: range = range(0),
+                  noise_frames: bool = True) -> None:
+    """A log as the autopilot writes it, with the law computed here (float32 on the wire)."""
+    sim = make_codec(1, 25)
+    ap = make_codec(1, 1)
+    gcs = make_codec(255, 190)
+    rng = np.random.default_rng(3)
+    gains = [Gains.paper(), Gains(kappa=0.05, rho_rad_s=(2.0, 2.0, 1.0),
+                                  gamma_max_nm=(0.3, 0.3, 0.12))]
+    sign = [1, 0]
+    active = 0
+    ctrl = AttitudeController(BoundedLaw(gains[0], sign_selection=True), GEO)
+    with TlogWriter(path) as w:
+        for f in param_frames(ap, gains[0], sign[0]):
+            w.write(0, f)
+        for k in range(steps):
+            t = 1_000_000 + k * PERIOD_US
+            if change_at is not None and k == change_at:
+                active = 1
+                for f in param_frames(ap, gains[1], sign[1]):
+                    w.write(t - 1, f)
+                ctrl = AttitudeController(BoundedLaw(gains[1], sign_selection=False), GEO)
+            euler = (40 * math.sin(0.05 * k), -25 * math.cos(0.03 * k), 170 * math.sin(0.01 * k))
+            q = f32(euler_deg_to_quaternion(euler))
+            omega = f32(rng.normal(0.0, 2.0, 3))
+            q_ref = f32(euler_deg_to_quaternion((5.0, -3.0, 9.0 * math.sin(0.02 * k))))
+            thrust = f32([0.35 + 0.1 * math.sin(0.1 * k)])[0]
+            out = ctrl.step(q, omega, q_ref, thrust * MAX_THRUST_N)
+            armed = k not in disarmed
+            commands = list(out.motor_commands) if armed else [0.0] * 4
+            if tamper and k in tamper:
+                commands[2] += tamper[k]
+            w.write(t, mavlink.MAVLink_attitude_quaternion_message(
+                t // 1000, *q, *omega, [0.0] * 4).pack(sim))
+            if noise_frames:  # a GCS setpoint and an autopilot stream in between
+                w.write(t, mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(gcs))
+                w.write(t, mavlink.MAVLink_attitude_quaternion_message(
+                    t // 1000, *q, *omega, [0.0] * 4).pack(ap))
+            w.write(t, mavlink.MAVLink_hil_actuator_controls_message(
+                t, [*commands, *[0.0] * 12], 128 if armed else 0, 1).pack(ap))
+            w.write(t, mavlink.MAVLink_attitude_target_message(
+                t // 1000, 7, q_ref, 0.0, 0.0, 0.0, thrust).pack(ap))
+            w.write(t, mavlink.MAVLink_ba_controller_status_message(
+                t, list(out.law.demand_nm), list(out.law.gamma_nm), 0, 0,
+                gains[active].kappa, 0.0, 0.013, 0.013, 0.013, 0.0, 0, k).pack(ap))
+        # a last sample without its outputs (the log was cut)
+        w.write(t + PERIOD_US, mavlink.MAVLink_attitude_quaternion_message(
+            0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, [0.0] * 4).pack(sim))
+
+
+def test_exact_log_passes(tmp_path: Path) -> None:
+    path = tmp_path / "exact.tlog"
+    synthetic_log(path)
+    result = check_records(read_tlog(path), VEHICLE)
+    assert result.steps == 120
+    assert result.armed_steps == 120
+    assert result.incomplete == 1
+    assert result.param_sets == 1
+    assert result.max_deviation <= 1.2e-7  # at most one float32 ulp of values < 1
+    assert set(result.by_quantity) == {"motor command", "gamma_nm", "gamma_unsat_nm"}
+
+
+def test_tampered_command_is_found(tmp_path: Path) -> None:
+    path = tmp_path / "bad.tlog"
+    synthetic_log(path, tamper={57: 3e-5})
+    result = check_records(read_tlog(path), VEHICLE)
+    w = result.worst
+    assert w is not None
+    assert w.quantity == "motor command" and w.index == 2 and w.step == 57
+    assert w.value == pytest.approx(3e-5, rel=0.02)
+
+
+def test_parameter_change_is_followed(tmp_path: Path) -> None:
+    path = tmp_path / "change.tlog"
+    synthetic_log(path, change_at=60)
+    result = check_records(read_tlog(path), VEHICLE)
+    assert result.param_sets == 2
+    assert result.max_deviation <= 1.2e-7
+    # the same steps checked with the first parameters only do not pass
+    steps = list(control_steps(read_tlog(path)))
+    frozen = [s.__class__(**{**{f: getattr(s, f) for f in s.__dataclass_fields__},
+                             "params": steps[0].params}) for s in steps]
+    assert check_steps(frozen, VEHICLE).max_deviation > 1e-3
+
+
+def test_disarmed_steps_expect_zero_commands(tmp_path: Path) -> None:
+    path = tmp_path / "disarmed.tlog"
+    synthetic_log(path, disarmed=range(0, 30))
+    result = check_records(read_tlog(path), VEHICLE)
+    assert result.armed_steps == 90
+    assert result.max_deviation <= 1.2e-7
+    # logged non-zero commands while disarmed are a deviation
+    path2 = tmp_path / "disarmed-bad.tlog"
+    synthetic_log(path2, disarmed=range(0, 30), tamper={10: 0.25})
+    assert check_records(read_tlog(path2), VEHICLE).max_deviation == pytest.approx(0.25)
+
+
+def test_missing_parameters_are_an_error(tmp_path: Path) -> None:
+    path = tmp_path / "noparams.tlog"
+    synthetic_log(path, steps=5)
+    records = [r for r in read_tlog(path) if r.msg.get_type() != "PARAM_VALUE"]
+    with pytest.raises(ReplayError, match="ATT_KAPPA"):
+        check_records(records, VEHICLE)
+
+
+def test_check_replay_cli(tmp_path: Path) -> None:
+    good, bad = tmp_path / "good.tlog", tmp_path / "bad.tlog"
+    synthetic_log(good, steps=40)
+    synthetic_log(bad, steps=40, tamper={20: 1e-3})
+
+    def run(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "gcs", "check-replay", *args],
+                              capture_output=True, text=True, timeout=60)
+
+    r = run(str(good))
+    assert r.returncode == 0, r.stderr
+    assert "PASS" in r.stdout and "40 control steps" in r.stdout
+    r = run(str(bad))
+    assert r.returncode == 1
+    assert "FAIL" in r.stdout and "motor command[2] at step 20" in r.stdout
+    assert run(str(bad), "--tolerance", "0.01").returncode == 0
+    r = run(str(tmp_path / "missing.tlog"))
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in r.stderr
+    empty = tmp_path / "empty.tlog"
+    empty.write_bytes(b"")
+    r = run(str(empty))
+    assert r.returncode == 1 and "no complete control step" in r.stderr
+
+
+def test_batches_join_frames_of_one_instant(tmp_path: Path) -> None:
+    path = tmp_path / "b.tlog"
+    synthetic_log(path, steps=3, noise_frames=False)
+    records = list(read_tlog(path))
+    out = list(batches(records))
+    assert b"".join(d for _, d in out) == b"".join(r.raw for r in records)
+    assert all(len(d) <= 1400 for _, d in out)
+    # 3 steps of 4 frames at one time each, the params at t=0, the cut sample
+    assert [t for t, _ in out] == [0, 1_000_000, 1_000_000 + PERIOD_US,
+                                   1_000_000 + 2 * PERIOD_US, 1_000_000 + 3 * PERIOD_US]
+
+
+def test_replay_timing_and_content(tmp_path: Path) -> None:
+    """Frames arrive unchanged, with the recorded spacing divided by --speed."""
+    path = tmp_path / "timed.tlog"
+    codec = make_codec(1, 1)
+    frames = [mavlink.MAVLink_system_time_message(k, k).pack(codec) for k in range(5)]
+    with TlogWriter(path) as w:
+        for k, f in enumerate(frames):
+            w.write(5_000_000 + k * 400_000, f)  # 0.4 s apart: 1.6 s of log
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(10.0)
+    port = sock.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "gcs", "replay", str(path), "--to",
+                             f"udp:127.0.0.1:{port}", "--speed", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        got, times = [], []
+        for _ in frames:
+            data = sock.recv(2048)
+            got.append(data)
+            times.append(time.monotonic())
+        out, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+        proc.wait()
+        sock.close()
+    assert proc.returncode == 0, err
+    assert got == frames
+    gaps = np.diff(times)
+    assert np.all(np.abs(gaps - 0.2) < 0.08), gaps  # 0.4 s / speed 2
+    assert "replayed 5 frames" in out
+
+
+def test_replay_reads_past_damage(tmp_path: Path) -> None:
+    """A damaged log is replayed up to and past the damage, with a warning."""
+    path = tmp_path / "damaged.tlog"
+    codec = make_codec(1, 1)
+    frames = [mavlink.MAVLink_system_time_message(k, k).pack(codec) for k in range(6)]
+    with TlogWriter(path) as w:
+        for k, f in enumerate(frames):
+            w.write(k * 1000, f)
+    data = path.read_bytes()
+    cut = sum(8 + len(f) for f in frames[:3])
+    path.write_bytes(data[:cut] + b"\x00garbage\xfd\x01" + data[cut:] + struct.pack(">Q", 9))
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(10.0)
+    try:
+        r = subprocess.run([sys.executable, "-m", "gcs", "replay", str(path), "--to",
+                            f"udp:127.0.0.1:{sock.getsockname()[1]}", "--speed", "10"],
+                           capture_output=True, text=True, timeout=60)
+        received = b""
+        while len(received) < sum(len(f) for f in frames):
+            received += sock.recv(4096)
+    finally:
+        sock.close()
+    assert r.returncode == 0, r.stderr
+    assert received == b"".join(frames)
+    warnings = r.stderr.strip().splitlines()
+    assert len(warnings) == 2 and all(w.startswith("warning: offset ") for w in warnings)
+
+
+def test_replay_bad_arguments(tmp_path: Path) -> None:
+    for args in (["--speed", "0"], ["--speed", "x"], ["--to", "tcp:127.0.0.1:5"]):
+        r = subprocess.run([sys.executable, "-m", "gcs", "replay", str(tmp_path / "x.tlog"),
+                            *args], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2, (args, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+

@@ -1,0 +1,291 @@
+"""Tests of gcs.tlog: round trip, mavutil compatibility, damage, flush policy, cost."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from gcs.tlog import (
+    TlogError,
+    TlogWriter,
+    frame_length,
+    read_tlog,
+    split_frames,
+)
+from mavlink_dialect import mavlink
+from mavlink_dialect.links import make_codec
+
+
+def sample_frames(n: int = 30) -> list[bytes]:
+    """A mix of common and dialect messages, MAVLink 2, plus one MAVLink 1 frame."""
+    codec = make_codec(1, 1)
+    frames: list[bytes] = []
+    for k in range(n):
+        kind = k % 4
+        if kind == 0:
+            msg = mavlink.MAVLink_heartbeat_message(2, 12, 129, 7 << 16, 4, 3)
+        elif kind == 1:
+            msg = mavlink.MAVLink_attitude_quaternion_message(
+                k * 13, 1.0, 0.01 * k, -0.02, 0.03, 0.1, 0.2, 0.3, [0, 0, 0, 0])
+        elif kind == 2:
+            msg = mavlink.MAVLink_ba_controller_status_message(
+                k, [0.1, -0.2, 0.3], [0.1, -0.2, 0.15], 4, 0, 0.1, 0.5, 0.013, 0.012,
+                0.014, 1e-4, 0, k)
+        else:
+            msg = mavlink.MAVLink_statustext_message(6, f"text {k}".encode())
+        frames.append(msg.pack(codec))
+    v1 = make_codec(1, 1)
+    frames.append(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(
+        v1, force_mavlink1=True))
+    return frames
+
+
+def write_log(path: Path, frames: list[bytes], t0: int = 1_700_000_000_000_000) -> list[int]:
+    stamps = [t0 + 13_158 * k for k in range(len(frames))]
+    with TlogWriter(path) as w:
+        for t, f in zip(stamps, frames, strict=True):
+            w.write(t, f)
+    return stamps
+
+
+def test_frame_length_v1_v2_signed() -> None:
+    frames = sample_frames(4)
+    for f in frames:
+        assert frame_length(f) == len(f)
+    signed = bytearray(frames[0])
+    signed[2] |= 1
+    assert frame_length(bytes(signed)) == len(frames[0]) + 13
+    assert frame_length(b"\x00\x01\x02") is None
+    assert frame_length(b"\xfd") is None
+
+
+def test_round_trip(tmp_path: Path) -> None:
+    frames = sample_frames()
+    path = tmp_path / "a" / "b" / "flight.tlog"  # parents created
+    stamps = write_log(path, frames)
+    assert path.stat().st_size == sum(8 + len(f) for f in frames)
+    warnings: list[str] = []
+    records = list(read_tlog(path, on_warning=warnings.append))
+    assert warnings == []
+    assert [r.t_us for r in records] == stamps
+    assert [r.raw for r in records] == frames
+    assert records[1].msg.get_type() == "ATTITUDE_QUATERNION"
+    assert records[2].msg.get_type() == "BA_CONTROLLER_STATUS"
+    assert records[2].msg.gamma_nm == pytest.approx([0.1, -0.2, 0.15])
+    assert records[-1].msg.get_type() == "HEARTBEAT"
+    assert records[0].msg._timestamp == pytest.approx(stamps[0] * 1e-6)
+
+
+def test_write_refuses_not_one_frame(tmp_path: Path) -> None:
+    frames = sample_frames(2)
+    with TlogWriter(tmp_path / "x.tlog") as w, pytest.raises(ValueError):
+        w.write(0, frames[0] + frames[1])
+    with TlogWriter(tmp_path / "y.tlog") as w, pytest.raises(ValueError):
+        w.write(0, frames[0][:-1])
+
+
+def test_write_frames_splits_and_skips_garbage(tmp_path: Path) -> None:
+    frames = sample_frames(6)
+    data = b"\x00\x11" + frames[0] + frames[1] + b"zz" + b"".join(frames[2:]) + frames[0][:5]
+    assert list(split_frames(data)) == frames
+    path = tmp_path / "w.tlog"
+    with TlogWriter(path) as w:
+        assert w.write_frames(42, data) == len(frames)
+    records = list(read_tlog(path))
+    assert [r.raw for r in records] == frames
+    assert {r.t_us for r in records} == {42}
+
+
+def test_readable_by_mavutil(tmp_path: Path) -> None:
+    frames = sample_frames()
+    path = tmp_path / "m.tlog"
+    stamps = write_log(path, frames)
+    ours = [(r.msg.get_type(), r.t_us) for r in read_tlog(path)]
+    # In a child process: the dialect switch of mavutil is process-global.
+    script = (
+        "import sys\n"
+        "from mavlink_dialect import install_as_pymavlink_dialect, DIALECT_NAME\n"
+        "install_as_pymavlink_dialect()\n"
+        "from pymavlink import mavutil\n"
+        "m = mavutil.mavlink_connection(sys.argv[1], dialect=DIALECT_NAME)\n"
+        "while True:\n"
+        "    msg = m.recv_msg()\n"
+        "    if msg is None: break\n"
+        "    print(msg.get_type(), round(msg._timestamp * 1e6))\n")
+    out = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True,
+                         text=True, timeout=60, check=True).stdout.split("\n")
+    theirs = [(line.split()[0], int(line.split()[1])) for line in out if line]
+    assert len(theirs) == len(frames)
+    assert [k for k, _ in theirs] == [k for k, _ in ours]
+    # float seconds in mavutil: within a microsecond
+    assert all(abs(a - b) <= 1 for (_, a), (_, b) in zip(theirs, ours, strict=True))
+    assert [t for _, t in ours] == stamps
+
+
+def test_truncated_last_record(tmp_path: Path) -> None:
+    frames = sample_frames(10)
+    path = tmp_path / "t.tlog"
+    write_log(path, frames)
+    data = path.read_bytes()
+    for cut in (3, 8 + 5, 8 + len(frames[-1]) - 1):
+        path.write_bytes(data[:len(data) - cut])
+        warnings: list[str] = []
+        records = list(read_tlog(path, on_warning=warnings.append))
+        assert [r.raw for r in records] == frames[:-1]
+        assert len(warnings) == 1 and "truncated" in warnings[0]
+        assert f"offset {len(data) - 8 - len(frames[-1])}" in warnings[0]
+
+
+def test_garbage_in_the_middle(tmp_path: Path) -> None:
+    frames = sample_frames(20)
+    path = tmp_path / "g.tlog"
+    write_log(path, frames)
+    data = path.read_bytes()
+    offset = sum(8 + len(f) for f in frames[:7])
+    # garbage with frame magics in it, inserted between two records
+    garbage = b"\xfd\x09\x00garbage\xfe\x03junk" * 3
+    path.write_bytes(data[:offset] + garbage + data[offset:])
+    warnings: list[str] = []
+    records = list(read_tlog(path, on_warning=warnings.append))
+    assert [r.raw for r in records] == frames
+    assert len(warnings) == 1 and f"offset {offset}" in warnings[0]
+    assert f"resynchronised at offset {offset + len(garbage)}" in warnings[0]
+
+
+def test_overwritten_bytes_and_bad_crc(tmp_path: Path) -> None:
+    frames = sample_frames(20)
+    path = tmp_path / "c.tlog"
+    write_log(path, frames)
+    data = bytearray(path.read_bytes())
+    start5 = sum(8 + len(f) for f in frames[:5])
+    data[start5 + 8 + 12] ^= 0xFF  # a payload byte of record 5: its CRC fails
+    start12 = sum(8 + len(f) for f in frames[:12])
+    data[start12 + 3:start12 + 20] = b"\xff" * 17  # record 12 smashed
+    path.write_bytes(bytes(data))
+    warnings: list[str] = []
+    records = list(read_tlog(path, on_warning=warnings.append))
+    expected = [f for k, f in enumerate(frames) if k not in (5, 12)]
+    assert [r.raw for r in records] == expected
+    assert len(warnings) == 2
+    assert f"offset {start5}" in warnings[0] and "CRC" in warnings[0]
+    assert f"offset {start12}" in warnings[1]
+
+
+def test_missing_file_raises_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(TlogError, match="cannot read"):
+        list(read_tlog(tmp_path / "nope.tlog"))
+
+
+def test_empty_and_pure_garbage(tmp_path: Path) -> None:
+    path = tmp_path / "e.tlog"
+    path.write_bytes(b"")
+    assert list(read_tlog(path)) == []
+    path.write_bytes(os.urandom(5000).replace(b"\xfd", b"\x00").replace(b"\xfe", b"\x00"))
+    warnings: list[str] = []
+    assert list(read_tlog(path, on_warning=warnings.append)) == []
+    assert len(warnings) == 1 and "offset 0" in warnings[0]
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_flush_policy(tmp_path: Path) -> None:
+    frames = sample_frames(4)
+    clock = FakeClock()
+    path = tmp_path / "f.tlog"
+    w = TlogWriter(path, flush_interval_s=0.1, clock=clock)
+    w.write(1, frames[0])
+    clock.t += 0.05
+    w.write(2, frames[1])
+    assert path.stat().st_size == 0  # still in the process's buffer
+    clock.t += 0.06  # 0.11 s since the last flush: flushed on this write
+    w.write(3, frames[2])
+    size3 = sum(8 + len(f) for f in frames[:3])
+    assert path.stat().st_size == size3
+    clock.t += 0.05
+    w.write(4, frames[3])
+    assert path.stat().st_size == size3
+    w.flush()
+    assert path.stat().st_size == size3 + 8 + len(frames[3])
+    w.close()
+    w.close()
+    assert w.closed
+    with pytest.raises(ValueError):
+        w.write(5, frames[0])
+
+
+def test_sigkill_loses_at_most_the_flush_interval(tmp_path: Path) -> None:
+    path = tmp_path / "k.tlog"
+    # the child stamps each record with CLOCK_MONOTONIC (shared with this process)
+    script = (
+        "import sys, time\n"
+        "from gcs.tlog import TlogWriter\n"
+        "from mavlink_dialect import mavlink\n"
+        "from mavlink_dialect.links import make_codec\n"
+        "c = make_codec(1, 1)\n"
+        "w = TlogWriter(sys.argv[1], flush_interval_s=0.1)\n"
+        "k = 0\n"
+        "while True:\n"
+        "    f = mavlink.MAVLink_system_time_message(k, k).pack(c)\n"
+        "    w.write(round(time.monotonic() * 1e6), f)\n"
+        "    k += 1\n"
+        "    if k == 50: print('go', flush=True)\n"
+        "    time.sleep(0.002)\n")
+    proc = subprocess.Popen([sys.executable, "-c", script, str(path)], stdout=subprocess.PIPE)
+    try:
+        assert proc.stdout is not None
+        assert proc.stdout.readline().strip() == b"go"
+        time.sleep(0.6)
+        killed_at = time.monotonic()
+        proc.kill()
+    finally:
+        proc.kill()
+        proc.wait()
+    records = list(read_tlog(path))
+    assert records, "nothing flushed"
+    assert all(r.msg.time_boot_ms == k for k, r in enumerate(records))
+    lost_s = killed_at - records[-1].t_us * 1e-6
+    # 0.1 s of flush interval, plus one sleep and scheduling slack
+    assert 0.0 <= lost_s < 0.1 + 0.08, lost_s
+
+
+def test_write_cost(tmp_path: Path) -> None:
+    """write() must be cheap: report it (a few hundred ns on a laptop)."""
+    frame = sample_frames(2)[1]
+    n = 100_000
+    with TlogWriter(tmp_path / "cost.tlog") as w:
+        t0 = time.perf_counter()
+        for k in range(n):
+            w.write(k, frame)
+        cost = (time.perf_counter() - t0) / n
+    print(f"TlogWriter.write: {cost * 1e9:.0f} ns per record")
+    assert cost < 20e-6
+
+
+def test_types_filter_still_checks_skipped_records(tmp_path: Path) -> None:
+    frames = sample_frames(24)
+    path = tmp_path / "types.tlog"
+    write_log(path, frames)
+    full = list(read_tlog(path))
+    wanted = {"BA_CONTROLLER_STATUS", "HEARTBEAT"}
+    some = list(read_tlog(path, types=wanted))
+    assert some == [r for r in full if r.msg.get_type() in wanted]
+    assert len(some) == 13  # 6 status, 6 heartbeats and the MAVLink 1 heartbeat
+    data = bytearray(path.read_bytes())
+    start = sum(8 + len(f) for f in frames[:3])  # a STATUSTEXT (not wanted): CRC broken
+    data[start + 8 + 11] ^= 0x55
+    path.write_bytes(bytes(data))
+    warnings: list[str] = []
+    again = list(read_tlog(path, types=wanted, on_warning=warnings.append))
+    assert again == some
+    assert len(warnings) == 1 and f"offset {start}" in warnings[0] and "CRC" in warnings[0]
