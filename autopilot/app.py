@@ -410,19 +410,23 @@ class Autopilot:
         loop = asyncio.get_running_loop()
         while not self._stopping.is_set():
             try:
+                # on_open: the simulator's first sample may arrive before this task resumes.
                 _, link = await loop.create_connection(
                     lambda: TcpLink("sim", self.config.system_id, self.config.component_id,
-                                    self._on_sim_link_message), host, port)
+                                    self._on_sim_link_message, on_open=self._sim_connected),
+                    host, port)
             except OSError:
                 await asyncio.sleep(SIM_RETRY_S)
                 continue
-            self.sim_link = link
-            self.timing.restart()
             log.info("connected to simulator tcp:%s:%d", host, port)
             await link.wait_closed()
             self.sim_link = None
             log.warning("simulator connection closed")
             await asyncio.sleep(SIM_RETRY_S)
+
+    def _sim_connected(self, link: TcpLink) -> None:
+        self.sim_link = link
+        self.timing.restart()
 
     def _on_sim_link_message(self, msg: Any, link: Link, peer: Address | None) -> None:
         self.on_sim_message(msg)

@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import shutil
 import sys
+import tempfile
+import time
 from collections.abc import Callable, Coroutine, Sequence
+from pathlib import Path
 from typing import Any
 
 from autopilot.cliargs import (
@@ -59,15 +63,23 @@ async def _fly(args: argparse.Namespace) -> int:
     gains = gains_from_args(args)
     scenario = scenario_from_args(args)
     lockstep = not args.realtime
+    log_dir = tempfile.mkdtemp(prefix="gcs-fly-") if args.tlog else None
+    recorder = None
     if args.connect:
         _, local = parse_endpoint(args.connect)
         client = await GcsClient(local).open()
         stack = None
+        if args.tlog:  # no access to the autopilot's log: keep what this station receives
+            from gcs.tlog import TlogWriter
+
+            recorder = TlogWriter(args.tlog)
+            client.subscribe("*", lambda m: recorder.write(time.time_ns() // 1000,
+                                                           m.get_msgbuf()))
     else:
         client = await GcsClient(("127.0.0.1", 0)).open()
         sim_args, ap_args = _stack_args(args)
         stack = Stack(gcs_port=client.local[1], lockstep=lockstep, sim_args=sim_args,
-                      autopilot_args=ap_args)
+                      autopilot_args=ap_args, log_dir=log_dir)
     try:
         if stack is not None:
             await stack.start()
@@ -76,8 +88,15 @@ async def _fly(args: argparse.Namespace) -> int:
                          offboard_timeout_s=5.0 if (lockstep and stack is not None) else None)
     finally:
         client.close()
+        if recorder is not None:
+            recorder.close()
         if stack is not None:
             await stack.stop()
+        if log_dir is not None:
+            logs = sorted(Path(log_dir).glob("*.tlog"))
+            if logs and stack is not None:
+                shutil.move(str(logs[-1]), args.tlog)
+            shutil.rmtree(log_dir, ignore_errors=True)
     summary = summarize(traj)
     summary.pop("max_abs_applied_torque_nm", None)  # not in the telemetry
     summary["transport"] = "mavlink"
@@ -137,6 +156,9 @@ def _add_fly(sub: Any) -> None:
     fly_p.add_argument("--connect", metavar="URL",
                        help="listen here for an already running stack (e.g. udp:127.0.0.1:14550)"
                        " instead of starting one")
+    fly_p.add_argument("--tlog", metavar="PATH",
+                       help="write the autopilot's flight log (.tlog) here; with --connect, "
+                       "the telemetry this ground station received")
     fly_p.set_defaults(func=_fly)
 
 

@@ -17,6 +17,7 @@ import hashlib
 import importlib.util
 import io
 import os
+import py_compile
 import sys
 import tempfile
 import xml.etree.ElementTree as ET
@@ -323,12 +324,30 @@ def load(
     The module is not registered in :data:`sys.modules`; the caller decides.
     """
     path = generate(cache_dir, definitions=definitions)
+    _precompile(path)
     spec = importlib.util.spec_from_file_location(module_name, path)
     if spec is None or spec.loader is None:  # pragma: no cover
         raise DialectError(f"cannot import {path}")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def _precompile(path: Path) -> None:
+    """Write the generated module's bytecode once.
+
+    Also under PYTHONDONTWRITEBYTECODE, which would otherwise make every process compile
+    the 1.8 MB module again (about 0.2 s).
+    """
+    pyc = Path(importlib.util.cache_from_source(str(path)))
+    if pyc.is_file():
+        return
+    try:
+        staged = pyc.with_name(f"{pyc.name}.{os.getpid()}.tmp")
+        py_compile.compile(str(path), cfile=str(staged), doraise=True)
+        os.replace(staged, pyc)
+    except (OSError, py_compile.PyCompileError):
+        return  # read-only cache: compile in memory each time, as before
 
 
 def check(definitions: Path | str | None = None) -> list[str]:
