@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from autopilot.cliargs import CliParser, finite_float_arg, floats_arg, port_arg, positive_float_arg
 from autopilot.law import GainError, Gains, make_law
@@ -75,11 +76,12 @@ def write_outputs(summary: dict, traj: Trajectory | None, args: argparse.Namespa
     if args.json == "-":
         print(text)
     else:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            fh.write(text + "\n")
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(text + "\n", encoding="utf-8")
     if args.plot and traj is not None:
         from sitl.figures import plot_trajectory
 
+        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
         plot_trajectory(traj, args.plot)
 
 
