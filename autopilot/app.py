@@ -93,6 +93,9 @@ class AutopilotConfig:
     api_remote: Address | None = ("127.0.0.1", 14540)
     params_file: Path | None = None
     log_dir: Path | None = None
+    extra_links: list[Callable[[Autopilot], Any]] = field(default_factory=list)
+    """Factories of more ground-station links (e.g. Zenoh): called at start with the
+    autopilot, each returns an awaitable giving ``(link, stream_table)``."""
 
 
 @dataclass(slots=True)
@@ -107,9 +110,9 @@ class Sample:
 
 @dataclass(slots=True)
 class GcsLink:
-    """A ground-station UDP link and its stream table."""
+    """A ground-station link (UDP, or another transport) and its stream table."""
 
-    link: UdpLink
+    link: Any
     streams: StreamTable
 
 
@@ -752,6 +755,9 @@ class Autopilot:
                 rates[_M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS] = 20.0
             streams = StreamTable(kind, loop_period_us=loop_us, rates_hz=rates)
             self.gcs.append(GcsLink(link, streams))
+        for factory in cfg.extra_links:
+            link, streams = await factory(self)
+            self.gcs.append(GcsLink(link, streams))
         self.open_log()
         for text in self.param_warnings:
             log.warning("params: %s", text)
@@ -771,7 +777,9 @@ class Autopilot:
         if self.sim_link is not None:
             self.sim_link.close()
         for g in self.gcs:
-            g.link.close()
+            closing = g.link.close()
+            if asyncio.iscoroutine(closing):
+                await closing
         if self.tlog is not None:
             self.tlog.close()
             self.tlog = None
