@@ -58,7 +58,7 @@ class Vehicle:
     motor_time_constant_s: float
     rotor_inertia_kg_m2: float
     ahrs: AhrsParams
-    physics_substeps: int = 2
+    physics_substeps: int = 1
 
     def __post_init__(self) -> None:
         """Check that the parameters describe a physical vehicle."""
@@ -137,7 +137,7 @@ def vehicle_from_dict(data: dict[str, Any]) -> Vehicle:
             motor_time_constant_s=float(rotors["time_constant_s"]),
             rotor_inertia_kg_m2=float(rotors.get("rotor_inertia_kg_m2", 0.0)),
             ahrs=ahrs,
-            physics_substeps=int(sim.get("physics_substeps", 2)),
+            physics_substeps=int(sim.get("physics_substeps", 1)),
         )
     except KeyError as exc:
         raise VehicleError(f"vehicle file lacks {exc.args[0]!r}") from exc

@@ -236,9 +236,9 @@ RIGID_TUMBLE = [(J_PAPER, (6.0, -5.0, 4.0)), (J_FULL, (-3.0, 7.0, 5.0))]
 @pytest.mark.parametrize(("j", "w0"), RIGID_TUMBLE, ids=["diagonal", "full"])
 def test_rk4_rigid_body_against_dop853(j: np.ndarray, w0: tuple) -> None:
     # Tumbling (|omega| ~ 9 rad/s, beyond the gyro-saturation scenario) under constant torque
-    # for 5 s at the vehicle's step h = 1/152 s.  RK4's global error ~ (h |omega|)^4 ~ 1e-5
-    # per radian; observed ~2e-7 rad.  Bound 1e-5 rad: 50x margin, while a 2nd-order method
-    # at this step would be ~1e-3 rad off.
+    # for 5 s at the vehicle's step h = 1/76 s (one RK4 step per control period).  Observed:
+    # 1.6e-5 rad (2e-7 rad at h = 1/152, the 16x of a 4th-order method).  Bound 1e-4 rad,
+    # while a 2nd-order method at this step would be ~1e-2 rad off.
     body = RigidBody(j)
     tq = (0.01, -0.02, 0.005)
     y0 = [*quat.from_euler_zyx(0.3, -0.2, 1.0), *w0]
@@ -252,14 +252,14 @@ def test_rk4_rigid_body_against_dop853(j: np.ndarray, w0: tuple) -> None:
     for k in range(n):
         y = renormalise_quaternion(rk4_step(body.derivative, y, H_DEFAULT, tq), 0)
         worst = max(worst, geodesic(np.array(y[0:4]), ref.y[0:4, k + 1]))
-    assert worst < 1e-5
+    assert worst < 1e-4
     np.testing.assert_allclose(y[4:7], ref.y[4:7, -1], atol=1e-4)
 
 
 def test_rk4_quadrotor_against_dop853() -> None:
     # Quadrotor tumbling with unequal rotor speeds that still relax (tau = 30 ms, h/tau =
-    # 0.22), external torque and force.  Observed: attitude 2e-7 rad, rates 5e-7 rad/s,
-    # position 2e-6 m over 5 s.
+    # 0.44), external torque and force.  Observed at h = 1/76 s: attitude 1.1e-5 rad over 5 s
+    # (2e-7 rad at h = 1/152).  Bound 1e-4 rad.
     cmd = (S_HOVER * 1.05, S_HOVER * 0.97, S_HOVER * 1.02, S_HOVER * 0.99)
     text, fext = (0.001, 0.0, -0.002), (0.1, 0.0, 0.0)
     y0 = quad_state(q=tuple(quat.from_euler_zyx(0.3, -0.2, 1.0)), w=(5.0, -4.0, 6.0),
@@ -275,7 +275,7 @@ def test_rk4_quadrotor_against_dop853() -> None:
         y = renormalise_quaternion(rk4_step(QUAD.derivative, y, H_DEFAULT, cmd, text, fext),
                                    Quadrotor.Q_START)
         worst = max(worst, geodesic(np.array(y[6:10]), ref.y[6:10, k + 1]))
-    assert worst < 1e-5
+    assert worst < 1e-4
     np.testing.assert_allclose(y[10:13], ref.y[10:13, -1], atol=1e-4)
     np.testing.assert_allclose(y[13:17], ref.y[13:17, -1], atol=1e-6)
     np.testing.assert_allclose(y[0:6], ref.y[0:6, -1], atol=1e-4)
