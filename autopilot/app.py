@@ -27,9 +27,12 @@ Wiring only; the arithmetic is in :mod:`autopilot.controller`, the reference rul
 - Disarming is allowed in the air (it stops the motors, as a kill switch would): the
   vehicle has no land detector of its own.
 - Flight log: every frame sent and received on every link goes to a .tlog (standard
-  format, autopilot clock timestamps: simulated time in lockstep); each control step also
-  logs the ATTITUDE_TARGET it tracked and its BA_CONTROLLER_STATUS, and every parameter is
-  logged at the start and on each change, so ``gcs check-replay`` can re-run the law.
+  format, autopilot clock timestamps: simulated time in lockstep).  Per control step, in
+  this order: the simulator's HIL_STATE_QUATERNION and ATTITUDE_QUATERNION (the sample),
+  the HIL_ACTUATOR_CONTROLS answer, the ATTITUDE_TARGET the law tracked and the
+  BA_CONTROLLER_STATUS (logged every step whatever the stream rates), then the streamed
+  telemetry; every parameter is logged at the start and on each change.  That is what
+  ``gcs check-replay`` needs to re-run the law exactly.
 """
 
 from __future__ import annotations
@@ -155,6 +158,7 @@ class Autopilot:
         self.gcs: list[GcsLink] = []
         self.tlog: Any = None
         self._sim_time_us = 0
+        self._statustext_id = 0
         self._last_step_wall = time.monotonic()
         self._tasks: list[asyncio.Task[Any]] = []
         self._stopping = asyncio.Event()
@@ -242,11 +246,12 @@ class Autopilot:
         """A STATUSTEXT to every ground station (or to one), also written to the log."""
         log.log(logging.WARNING if severity <= _M.MAV_SEVERITY_WARNING else logging.INFO,
                 "%s", text)
-        msg = tm.statustext(severity, text)
-        if link is not None:
-            self.reply(msg, link, address)
-        else:
-            self.broadcast(msg)
+        self._statustext_id = self._statustext_id % 65535 + 1
+        for msg in tm.statustext(severity, text, self._statustext_id):
+            if link is not None:
+                self.reply(msg, link, address)
+            else:
+                self.broadcast(msg)
 
     def build(self, msg_id: int) -> Any:
         """The current value of a telemetry message, or None if it cannot be sent now."""
@@ -384,11 +389,13 @@ class Autopilot:
 
     # ----------------------------------------------------------------- simulator side
     def on_sim_message(self, msg: Any) -> None:
-        """Handle one message from the simulator."""
-        self._log(msg.get_msgbuf())
+        """Handle one message from the simulator (logged once the clock has its time)."""
         kind = msg.get_type()
         if kind == "HIL_STATE_QUATERNION":
             self._sim_time_us = msg.time_usec
+            if isinstance(self.clock, SampleClock):
+                self.clock.set_us(msg.time_usec)
+            self._log(msg.get_msgbuf())
             self.truth = msg
             if self.home is None:
                 self.home = (msg.lat, msg.lon, msg.alt)
@@ -398,6 +405,7 @@ class Autopilot:
                 sim_us = msg.time_boot_ms * 1000
             if isinstance(self.clock, SampleClock):
                 self.clock.set_us(sim_us)
+            self._log(msg.get_msgbuf())
             self.sample = Sample((msg.q1, msg.q2, msg.q3, msg.q4),
                                  (msg.rollspeed, msg.pitchspeed, msg.yawspeed), sim_us,
                                  self.now_us)
@@ -405,8 +413,10 @@ class Autopilot:
                 self.fault_watchdog = False
                 self.statustext(_M.MAV_SEVERITY_NOTICE, "AHRS: samples resumed")
             self.control_step()
-        elif kind == "STATUSTEXT":
-            self.broadcast(msg)
+        else:
+            self._log(msg.get_msgbuf())
+            if kind == "STATUSTEXT":
+                self.broadcast(msg)
 
     async def _sim_session(self) -> None:
         host, port = self.config.sim

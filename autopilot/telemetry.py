@@ -117,6 +117,21 @@ def servo_output_raw(time_usec: int, commands: Sequence[float]) -> Any:
     return _M.MAVLink_servo_output_raw_message(time_usec % 2**32, 0, *pwm, 0, 0, 0, 0)
 
 
-def statustext(severity: int, text: str) -> Any:
-    """STATUSTEXT (cut to MAVLink's 50 characters)."""
-    return _M.MAVLink_statustext_message(severity, text[:50].encode())
+STATUSTEXT_CHUNK = 50
+
+
+def statustext(severity: int, text: str, chunk_id: int = 0) -> list[Any]:
+    """STATUSTEXT messages for ``text``: one when it fits in 50 bytes, else MAVLink 2 chunks.
+
+    Chunks share a non-zero ``id`` (``chunk_id``) and count up in ``chunk_seq``; a text
+    that is an exact multiple of 50 bytes ends with an empty chunk, as the protocol asks.
+    """
+    data = text.encode("utf-8", errors="replace")
+    if len(data) <= STATUSTEXT_CHUNK:
+        return [_M.MAVLink_statustext_message(severity, data)]
+    parts = [data[i:i + STATUSTEXT_CHUNK] for i in range(0, len(data), STATUSTEXT_CHUNK)]
+    if len(parts[-1]) == STATUSTEXT_CHUNK:
+        parts.append(b"")
+    ident = chunk_id or 1
+    return [_M.MAVLink_statustext_message(severity, part, ident, seq)
+            for seq, part in enumerate(parts)]

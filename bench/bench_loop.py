@@ -146,7 +146,8 @@ def cost_split() -> dict[str, float]:
                                                      sim.parse_buffer(act_frame))),
         "decode (ground station 3)": per(lambda: gcs.parse_buffer(tele_frame)),
         "law + mixer": per(lambda: ctrl.step(s.q, s.omega_rad_s, (1, 0, 0, 0), 4.59)),
-        "physics (2 RK4 steps) + AHRS": per(lambda: (plant.advance(cmd), plant.sample())),
+        f"physics ({vehicle.physics_substeps} RK4 step(s)) + AHRS":
+            per(lambda: (plant.advance(cmd), plant.sample())),
     }
 
 

@@ -244,8 +244,6 @@ def save(fig: Figure, out: str | Path, *, per_panel: bool) -> list[Path]:
 async def cmd_plot(args: argparse.Namespace) -> int:
     """``plot LOG.tlog -o OUT.png [--per-panel]``."""
     records = load_records(args.log, PLOT_TYPES)
-    if not records:
-        raise ToolError(f"{args.log}: no MAVLink records")
     series = log_series(records)
     if not series.bounds_from_log:
         print("warning: no ATT_GMAX_* in the log: the paper's bounds are drawn",

@@ -16,7 +16,7 @@ import time
 from typing import Any
 
 from gcs.tlog import TlogWriter
-from gcs.tools import ToolError, stop_signals, vehicle_link, wait_stop
+from gcs.tools import ToolError, listen_address, stop_signals, vehicle_link, wait_stop
 from mavlink_dialect import mavlink
 
 
@@ -42,6 +42,7 @@ class Recorder:
 
 async def cmd_record(args: argparse.Namespace) -> int:
     """``record OUT.tlog [--duration S]``."""
+    listen_address(args.connect)  # a bad --connect: no file
     try:
         writer = TlogWriter(args.out)
     except OSError as exc:

@@ -184,12 +184,13 @@ async def cmd_watch(args: argparse.Namespace) -> int:
                 raise ToolError(f"no attitude from the vehicle within {ONCE_WAIT_S:g} s")
             console.print(render(state))
             return 0
+        # refreshed from the event loop (no refresh thread)
         with stop_signals() as stop, Live(render(state), console=console,
-                                          refresh_per_second=REFRESH_HZ) as live:
+                                          auto_refresh=False) as live:
             async def refresh() -> None:
                 while True:
                     await asyncio.sleep(1.0 / REFRESH_HZ)
-                    live.update(render(state))
+                    live.update(render(state), refresh=True)
 
             task = asyncio.create_task(refresh())
             try:

@@ -70,6 +70,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any, TextIO
 
+from autopilot import telemetry
 from autopilot.quaternion import ned_to_body
 from mavlink_dialect import mavlink
 from mavlink_dialect.links import Address, TcpLink, run
@@ -99,7 +100,6 @@ MAX_BURST = 4
 #: Real time: a sample is dropped while this much is still unsent to the peer (bytes).
 WRITE_BUFFER_LIMIT_B = 1 << 20
 #: Longest STATUSTEXT text (characters).
-STATUSTEXT_LEN = 50
 
 _ZERO4: Vec4 = (0.0, 0.0, 0.0, 0.0)
 _INT16 = (-32768, 32767)
@@ -228,10 +228,9 @@ def attitude_quaternion(t_us: int, sample: AhrsSample) -> Any:
         (t_us // 1000) % 2**32, q0, q1, q2, q3, w1, w2, w3, [0.0, 0.0, 0.0, 0.0])
 
 
-def statustext(severity: int, text: str) -> Any:
-    """``STATUSTEXT`` (MAV_SEVERITY ``severity``), text cut to 50 ASCII characters."""
-    data = text.encode("ascii", "replace")[:STATUSTEXT_LEN]
-    return mavlink.MAVLink_statustext_message(severity, data)
+def statustext(severity: int, text: str) -> list[Any]:
+    """``STATUSTEXT`` (MAV_SEVERITY ``severity``), in MAVLink 2 chunks beyond 50 bytes."""
+    return telemetry.statustext(severity, text)
 
 
 def disturbance_from_message(msg: Any, now_s: float) -> Disturbance | str:
@@ -358,10 +357,10 @@ class SimCore:
             return []
         d = disturbance_from_message(msg, self.plant.t_s)
         if isinstance(d, str):
-            return [statustext(mavlink.MAV_SEVERITY_WARNING, f"sim: disturbance rejected: {d}")]
+            return statustext(mavlink.MAV_SEVERITY_WARNING, f"sim: disturbance rejected: {d}")
         self.disturbances.append(d)
-        return [statustext(mavlink.MAV_SEVERITY_INFO,
-                           f"sim: disturbance at t={d.start_s:.3f} s for {d.duration_s:.3f} s")]
+        return statustext(mavlink.MAV_SEVERITY_INFO,
+                           f"sim: disturbance at t={d.start_s:.3f} s for {d.duration_s:.3f} s")
 
     def step(self) -> list[Any]:
         """Advance one period with the command in force; returns STATUSTEXT events."""
@@ -373,7 +372,7 @@ class SimCore:
         if self.hold.start_period(armed, t):
             p.restart_ahrs()
             p.sample()  # the sample at release: the hold sample, now drawn from the AHRS
-            events.append(statustext(mavlink.MAV_SEVERITY_INFO, f"sim: released at t={t:.3f} s"))
+            events.extend(statustext(mavlink.MAV_SEVERITY_INFO, f"sim: released at t={t:.3f} s"))
         if self.hold.held:
             p.k += 1  # held by hand: time goes on, the state does not
         else:
@@ -384,10 +383,10 @@ class SimCore:
                         weight_n=self.vehicle.hover_thrust_n)
             p.state, self.ground = c.state, c.ground
             if c.event is ContactEvent.TOUCHDOWN:
-                events.append(statustext(mavlink.MAV_SEVERITY_WARNING,
+                events.extend(statustext(mavlink.MAV_SEVERITY_WARNING,
                                          f"sim: ground contact at {c.impact_speed_m_s:.2f} m/s"))
             elif c.event is ContactEvent.LIFTOFF:
-                events.append(statustext(mavlink.MAV_SEVERITY_INFO, "sim: lift-off"))
+                events.extend(statustext(mavlink.MAV_SEVERITY_INFO, "sim: lift-off"))
         now = p.t_s
         self.disturbances = [d for d in self.disturbances if now < d.start_s + d.duration_s]
         self._sample = self._make_sample()

@@ -35,14 +35,15 @@ def make_log(path: Path, *, steps: int = 760, params: bool = True, truth: bool =
     with TlogWriter(path) as w:
         if params:
             for i, (name, v) in enumerate(
-                    [("ATT_KAPPA", 0.05), *zip(("ATT_RHO_X", "ATT_RHO_Y", "ATT_RHO_Z"), RHO),
-                     *zip(("ATT_GMAX_X", "ATT_GMAX_Y", "ATT_GMAX_Z"), GMAX)]):
-                w.write(T0_US - 5000, mavlink.MAVLink_param_value_message(
+                    [("ATT_KAPPA", 0.05),
+                     *zip(("ATT_RHO_X", "ATT_RHO_Y", "ATT_RHO_Z"), RHO, strict=True),
+                     *zip(("ATT_GMAX_X", "ATT_GMAX_Y", "ATT_GMAX_Z"), GMAX, strict=True)]):
+                w.write(T0_US + sim_offset_us - 5000, mavlink.MAVLink_param_value_message(
                     name.encode(), encode_wire(v, ParamType.REAL32), ParamType.REAL32, 16,
                     i).pack(ap))
         for k in range(steps):
-            t = T0_US + k * PERIOD_US
-            sim_t = t - sim_offset_us
+            sim_t = T0_US + k * PERIOD_US
+            t = sim_t + sim_offset_us
             ts = k * PERIOD_US * 1e-6
             roll = 20.0 * math.sin(ts)
             q = euler_deg_to_quaternion((roll, -3.0, 45.0))
@@ -50,14 +51,14 @@ def make_log(path: Path, *, steps: int = 760, params: bool = True, truth: bool =
             rates = (math.radians(20.0) * math.cos(ts), 0.0, 0.0)
             if truth:
                 w.write(t, mavlink.MAVLink_hil_state_quaternion_message(
-                    sim_t, list(q), *rates, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0).pack(sim))
+                    sim_t, list(q), *rates, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0).pack(sim))
             w.write(t, mavlink.MAVLink_attitude_quaternion_message(
                 sim_t // 1000, *q_ahrs, *rates, [0.0] * 4).pack(sim))
             w.write(t, mavlink.MAVLink_hil_actuator_controls_message(
                 sim_t, [0.5, 0.6, 0.7, 0.8 * ts / 10] + [0.0] * 12, 128, 1).pack(ap))
             ref = euler_deg_to_quaternion((10.0, 0.0, 45.0))
             w.write(t, mavlink.MAVLink_attitude_target_message(
-                t // 1000, 7, list(ref), 0, 0, 0, 0.5).pack(ap))
+                (t // 1000) % 2**32, 7, list(ref), 0, 0, 0, 0.5).pack(ap))
             status = mavlink.MAVLink_ba_controller_status_message(
                 sim_t, [0.5 * math.sin(ts), 0.0, 0.0], [0.3 * math.sin(ts), 0.0, 0.0], 0, 0,
                 0.05, 0.0, 0.013, 0.013, 0.013, 0.0, 0, k).pack(ap)
@@ -65,7 +66,7 @@ def make_log(path: Path, *, steps: int = 760, params: bool = True, truth: bool =
             w.write(t, status)  # logged twice (step and stream): drawn once
             if k == 76:  # t = 1 s: a BA_DISTURBANCE for t = 3 s (sim time), 0.5 s
                 d = mavlink.MAVLink_ba_disturbance_message(
-                    1, 0, T0_US + 3_000_000 - sim_offset_us, 0.5, [0.1, 0, 0], [0, 0, 0], 0)
+                    1, 0, T0_US + 3_000_000, 0.5, [0.1, 0, 0], [0, 0, 0], 0)
                 w.write(t, d.pack(gcs))
                 w.write(t, d.pack(ap))  # and its forwarded copy: one interval
             if k == 380:  # t = 5 s: the command form, accepted, 0.25 s
@@ -82,7 +83,10 @@ def make_log(path: Path, *, steps: int = 760, params: bool = True, truth: bool =
 def spans(ax: object) -> list[tuple[float, float]]:
     out = []
     for patch in ax.patches:  # type: ignore[attr-defined]
-        x = np.asarray(patch.get_xy())[:, 0]
+        if hasattr(patch, "get_width"):  # Rectangle (matplotlib >= 3.9)
+            x = np.array([patch.get_x(), patch.get_x() + patch.get_width()])
+        else:  # Polygon
+            x = np.asarray(patch.get_xy())[:, 0]
         out.append((round(float(x.min()), 3), round(float(x.max()), 3)))
     return sorted(out)
 
@@ -115,7 +119,9 @@ def test_figure_panels_bounds_and_disturbances(tmp_path: Path) -> None:
     # the disturbances: the message and its copy merged, the command, the "now" one
     expected = [(3.0, 3.5), (5.0, 5.25), (8.0, 8.1)]
     for ax in axes:
-        assert spans(ax) == pytest.approx(expected, abs=2e-3)
+        got = spans(ax)
+        assert len(got) == 3
+        assert np.asarray(got) == pytest.approx(np.asarray(expected), abs=2e-3)
     # data: truth angles, the torque once per step, the motors
     roll = ang.get_lines()[0]
     assert np.asarray(roll.get_ydata())[190] == pytest.approx(
@@ -140,8 +146,8 @@ def test_wall_clock_log_maps_simulated_time(tmp_path: Path) -> None:
     path = tmp_path / "gcs-truth.tlog"
     make_log(path, sim_offset_us=1_700_000_000_000_000)
     series = log_series(list(read_tlog(path)))
-    assert series.disturbances == pytest.approx([(3.0, 3.5), (5.0, 5.25), (8.0, 8.1)],
-                                                abs=2e-3)
+    assert np.asarray(series.disturbances) == pytest.approx(
+        np.asarray([(3.0, 3.5), (5.0, 5.25), (8.0, 8.1)]), abs=2e-3)
 
 
 def run_plot(*args: str) -> subprocess.CompletedProcess[str]:

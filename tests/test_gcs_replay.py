@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import math
 import socket
 import struct
@@ -23,6 +24,7 @@ from gcs.replay import (
     check_steps,
     control_steps,
 )
+from gcs.stack import Stack, free_udp_port
 from gcs.tlog import TlogWriter, read_tlog
 from mavlink_dialect import mavlink
 from mavlink_dialect.links import make_codec
@@ -266,3 +268,130 @@ def test_replay_bad_arguments(tmp_path: Path) -> None:
         assert r.returncode == 2, (args, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1, r.stderr
 
+
+
+# ----------------------------------------------------------------------------- a real flight
+async def _gcs_async(*args: str) -> tuple[int, str, str]:
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "gcs", *args, stdout=asyncio.subprocess.PIPE,
+        stderr=asyncio.subprocess.PIPE)
+    try:
+        out, err = await asyncio.wait_for(proc.communicate(), 40.0)
+    except TimeoutError:
+        proc.kill()
+        await proc.wait()
+        raise
+    return proc.returncode or 0, out.decode(), err.decode()
+
+
+async def _lockstep_flight(log_dir: Path) -> list[tuple[list[str], int, str]]:
+    """Arm, fly an attitude in OFFBOARD, change a gain, disturb, disarm: in lockstep."""
+    port = free_udp_port()
+    link = ["--connect", f"udp:127.0.0.1:{port}", "--timeout", "15"]
+    steps = [
+        # lockstep runs tens of times faster than the wall clock: a longer loss timeout
+        ["param", "set", "COM_OF_LOSS_T", "30"],
+        ["arm"],
+        ["attitude", "--roll", "15", "--yaw", "-20", "--duration", "1.5", "--offboard"],
+        ["param", "set", "ATT_KAPPA", "0.06"],
+        ["disturb", "--torque", "0.05,0,0", "--duration", "0.25", "--via", "command"],
+        ["track", "--axis", "yaw", "--offset", "9", "--amplitude", "9", "--period", "30",
+         "--duration", "1", "--offboard"],
+        ["disarm", "--force"],
+    ]
+    done = []
+    async with Stack(gcs_port=port, lockstep=True, log_dir=str(log_dir)):
+        for args in steps:
+            code, out, err = await _gcs_async(*args, *link)
+            done.append((args, code, out + err))
+            if code != 0:
+                break
+    return done
+
+
+@pytest.fixture(scope="module")
+def flight_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    log_dir = tmp_path_factory.mktemp("lockstep")
+    done = asyncio.run(_lockstep_flight(log_dir))
+    for args, code, text in done:
+        assert code == 0, (args, text)
+    logs = sorted(log_dir.glob("*.tlog"))
+    assert len(logs) == 1
+    return logs[0]
+
+
+def test_check_replay_passes_on_a_lockstep_flight(flight_log: Path) -> None:
+    r = subprocess.run([sys.executable, "-m", "gcs", "check-replay", str(flight_log)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, (r.stdout, r.stderr)
+    assert "PASS" in r.stdout
+    result = check_records(read_tlog(flight_log), VEHICLE)
+    assert result.param_sets >= 2  # the kappa change mid-flight
+    assert result.armed_steps > 76 * 3  # > 3 s flown armed
+    assert result.max_deviation <= 1.2e-7
+    # the flight did happen: the reference was followed while armed
+    steps = list(control_steps(read_tlog(flight_log)))
+    assert max(abs(s.gamma_nm[0]) for s in steps if s.armed) > 0.01
+
+
+def test_check_replay_fails_on_a_changed_command(flight_log: Path, tmp_path: Path) -> None:
+    """One motor command changed by 1e-4 (and re-signed with a valid CRC) is found."""
+    records = list(read_tlog(flight_log))
+    codec = make_codec(1, 1)
+    armed = [i for i, r in enumerate(records) if r.msg.get_type() == "HIL_ACTUATOR_CONTROLS"
+             and r.msg.mode & 128]
+    k = armed[len(armed) // 2]
+    msg = records[k].msg
+    controls = list(msg.controls)
+    controls[1] += 1e-4
+    changed = mavlink.MAVLink_hil_actuator_controls_message(
+        msg.time_usec, controls, msg.mode, msg.flags)
+    out = tmp_path / "changed.tlog"
+    with TlogWriter(out) as w:
+        for i, r in enumerate(records):
+            w.write(r.t_us, changed.pack(codec) if i == k else r.raw)
+    r = subprocess.run([sys.executable, "-m", "gcs", "check-replay", str(out)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1, r.stdout
+    assert "FAIL" in r.stdout and "motor command[1]" in r.stdout
+    assert f"logged {float(np.float32(controls[1]))!r}" in r.stdout
+
+
+def test_damaged_flight_log_is_read_past_the_damage(flight_log: Path, tmp_path: Path) -> None:
+    data = flight_log.read_bytes()
+    middle = len(data) // 2
+    damaged = tmp_path / "damaged.tlog"
+    damaged.write_bytes(data[:middle] + b"\xfe\x05garbage-in-the-middle\xfd" * 4
+                        + data[middle:len(data) - 11])
+    warnings: list[str] = []
+    records = list(read_tlog(damaged, on_warning=warnings.append))
+    full = list(read_tlog(flight_log))
+    assert len(warnings) == 2
+    assert f"offset {middle}" in warnings[0] or f"offset {middle - 1}" in warnings[0] \
+        or "offset" in warnings[0]
+    assert "truncated" in warnings[1]
+    # everything but the record the garbage cut into and the last one
+    assert len(full) - 3 <= len(records) <= len(full) - 1
+    assert records[-1].t_us >= full[-2].t_us - 100_000
+    r = subprocess.run([sys.executable, "-m", "gcs", "check-replay", str(damaged)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, (r.stdout, r.stderr)
+    assert r.stderr.count("warning: offset") == 2 and "Traceback" not in r.stderr
+
+
+def test_plot_of_the_flight_log(flight_log: Path, tmp_path: Path) -> None:
+    from gcs.plot import figure, log_series
+
+    series = log_series(list(read_tlog(flight_log)))
+    assert series.bounds_from_log
+    assert series.gamma_max_nm == pytest.approx((0.4, 0.4, 0.15), rel=1e-6)
+    assert series.attitude_source.startswith("HIL_STATE_QUATERNION")
+    assert len(series.disturbances) == 1
+    fig = figure(series)
+    assert len(fig.axes) == 4
+    assert np.nanmax(np.abs(series.euler_deg[:, 0])) > 10  # the 15 deg roll was flown
+    out = tmp_path / "flight.png"
+    r = subprocess.run([sys.executable, "-m", "gcs", "plot", str(flight_log), "-o", str(out)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert out.stat().st_size > 20_000

@@ -485,7 +485,9 @@ def test_messages_of_a_sample() -> None:
                                       gravity_m_s2=9.81, resting=False) == (0.5, 0.0, -2.0)
     att = server.attitude_quaternion(5_432_100, AhrsSample((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1.0)))
     assert att.time_boot_ms == 5432 and att.yawspeed == 1.0
-    assert len(server.statustext(6, "x" * 80).text) == 50
+    chunks = server.statustext(6, "x" * 80)  # MAVLink 2 chunks of 50 bytes, one id
+    assert [len(c.text) for c in chunks] == [50, 30]
+    assert [c.chunk_seq for c in chunks] == [0, 1] and chunks[0].id == chunks[1].id != 0
 
 
 def test_disturbance_from_message() -> None:
