@@ -458,6 +458,7 @@ class Autopilot:
             if self.fault_watchdog:
                 self.commands = _ZERO4
                 self.send_actuators(_ZERO4, self.sample.sim_time_us)
+                self.send_streams(now)  # HEARTBEAT (CRITICAL) and the rest go on
 
     async def _idle(self) -> None:
         """While no sample drives the loop: heartbeat and streams on the wall clock."""
@@ -758,12 +759,7 @@ class Autopilot:
             link = UdpLink(name, cfg.system_id, cfg.component_id, self.on_gcs_message,
                            local=local, remote=remote)
             await link.open()
-            # No TIMESYNC requests of our own (we answer them); ground truth on request;
-            # the controller status at 20 Hz on the API link (every loop on request).
-            rates = {_M.MAVLINK_MSG_ID_TIMESYNC: 0.0, _M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: 0.0}
-            if kind is LinkKind.ONBOARD:
-                rates[_M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS] = 20.0
-            streams = StreamTable(kind, loop_period_us=loop_us, rates_hz=rates)
+            streams = StreamTable(kind, loop_period_us=loop_us)
             self.gcs.append(GcsLink(link, streams))
         for factory in cfg.extra_links:
             link, streams = await factory(self)

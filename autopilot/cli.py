@@ -13,6 +13,7 @@ from pathlib import Path
 from autopilot.app import Autopilot, AutopilotConfig
 from autopilot.cliargs import CliParser, finite_float_arg, floats_arg, port_arg
 from autopilot.law import GainError, Gains
+from autopilot.zenoh_link import add_autopilot_options, describe_links, links_from_args
 from mavlink_dialect.links import parse_endpoint, run
 from sitl.vehicle import VehicleError, load_vehicle
 
@@ -46,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-log", action="store_true", help="do not write a flight log")
     p.add_argument("--log-level", default="WARNING",
                    choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    add_autopilot_options(p)
     return p
 
 
@@ -64,11 +66,19 @@ def config_from_args(args: argparse.Namespace) -> AutopilotConfig:
     return AutopilotConfig(
         vehicle=load_vehicle(args.vehicle), gains=gains, system_id=args.system_id,
         sim=sim, lockstep=args.lockstep,
-        gcs_local=(host, args.gcs_local_port), gcs_remote=(host, args.gcs_port),
-        api_local=(host, args.api_local_port), api_remote=(host, args.api_port),
+        gcs_local=(host, args.gcs_local_port),
+        gcs_remote=None if args.no_gcs_remote else (host, args.gcs_port),
+        api_local=(host, args.api_local_port),
+        api_remote=None if args.no_api_remote else (host, args.api_port),
         params_file=Path(args.params) if args.params else None,
         log_dir=None if args.no_log else Path(args.log_dir),
+        extra_links=links_from_args(args),
     )
+
+
+def _port(remote: tuple[str, int] | None) -> str:
+    """The remote port of a UDP link for the start-up line ("none": no default remote)."""
+    return "none" if remote is None else str(remote[1])
 
 
 async def _serve(config: AutopilotConfig) -> None:
@@ -77,11 +87,11 @@ async def _serve(config: AutopilotConfig) -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, autopilot.request_stop)
     await autopilot.start()
-    gcs, api = autopilot.gcs_links
+    gcs, api = autopilot.gcs_links[:2]
     print(f"autopilot: system {config.system_id}, sim tcp:{config.sim[0]}:{config.sim[1]}"
           f"{' (lockstep)' if config.lockstep else ''}, gcs udp {gcs.local[0]}:{gcs.local[1]}"
-          f" -> {config.gcs_remote[1]}, api udp {api.local[0]}:{api.local[1]}"
-          f" -> {config.api_remote[1]}", flush=True)
+          f" -> {_port(config.gcs_remote)}, api udp {api.local[0]}:{api.local[1]}"
+          f" -> {_port(config.api_remote)}{describe_links(autopilot)}", flush=True)
     try:
         await autopilot.wait_stopped()
     finally:

@@ -63,6 +63,25 @@ def positive_float_arg(text: str) -> float:
     return value
 
 
+def nonnegative_float_arg(text: str) -> float:
+    """Argparse type for a finite number >= 0."""
+    value = finite_float_arg(text)
+    if value < 0.0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return value
+
+
+def seed_arg(text: str) -> int:
+    """Argparse type for a random seed: an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"a seed must be >= 0, got {value}")
+    return value
+
+
 def port_arg(text: str) -> int:
     """Argparse type for a port number 0..65535."""
     try:

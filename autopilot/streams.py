@@ -16,10 +16,13 @@ Source: PX4-Autopilot ``src/modules/mavlink/mavlink_main.cpp``, ``Mavlink::task_
     HOME_POSITION            0.5 Hz    0.5 Hz       PX4
     SERVO_OUTPUT_RAW         1 Hz      10 Hz        PX4 (its SERVO_OUTPUT_RAW_0 stream)
     ACTUATOR_OUTPUT_STATUS   1 Hz      10 Hz        ours, as SERVO_OUTPUT_RAW (PX4: off)
-    BA_CONTROLLER_STATUS     10 Hz     every loop   ours: the law's torques, Lyapunov W
-    HIL_STATE_QUATERNION     off       every loop   ours: SITL ground truth for API tools
-    TIMESYNC                 off       10 Hz        PX4
+    BA_CONTROLLER_STATUS     10 Hz     20 Hz        ours: the law's torques, Lyapunov W
+    HIL_STATE_QUATERNION     off       off          ours: SITL ground truth, on request
+    TIMESYNC                 off       off          PX4 sends 10 Hz on onboard; we answer only
     SYSTEM_TIME              off       1 Hz         PX4
+
+Messages go out in table order, ground truth first, so that a ground station can group
+each control period's messages behind its HIL_STATE_QUATERNION.
 
 MAVSDK's ``attitude_euler`` and ``attitude_quaternion`` streams come from ATTITUDE and
 ATTITUDE_QUATERNION respectively, so both are on on both links.  A rate above the control
@@ -79,6 +82,7 @@ _M = mavlink
 # (message id, normal Hz, onboard Hz); see the module docstring for the sources.
 _DEFAULTS: tuple[tuple[int, float, float], ...] = (
     (_M.MAVLINK_MSG_ID_HEARTBEAT, 1.0, 1.0),
+    (_M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, OFF, OFF),
     (_M.MAVLINK_MSG_ID_SYS_STATUS, 1.0, 5.0),
     (_M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 1.0, 5.0),
     (_M.MAVLINK_MSG_ID_ATTITUDE, 15.0, 100.0),
@@ -87,9 +91,8 @@ _DEFAULTS: tuple[tuple[int, float, float], ...] = (
     (_M.MAVLINK_MSG_ID_HOME_POSITION, 0.5, 0.5),
     (_M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 1.0, 10.0),
     (_M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, 1.0, 10.0),
-    (_M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS, 10.0, EVERY_LOOP),
-    (_M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, OFF, EVERY_LOOP),
-    (_M.MAVLINK_MSG_ID_TIMESYNC, OFF, 10.0),
+    (_M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS, 10.0, 20.0),
+    (_M.MAVLINK_MSG_ID_TIMESYNC, OFF, OFF),
     (_M.MAVLINK_MSG_ID_SYSTEM_TIME, OFF, 1.0),
 )
 FIXED_RATE: frozenset[int] = frozenset({_M.MAVLINK_MSG_ID_HEARTBEAT})

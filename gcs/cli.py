@@ -19,9 +19,9 @@ from autopilot.cliargs import (
     positive_float_arg,
 )
 from autopilot.law import GainError
-from gcs import tools
+from gcs import bridge, fleet_record, router, tools
 from gcs.client import GcsClient, LinkTimeout
-from gcs.fly import FlightError, fly
+from gcs.fly import FlightError, fly, simulator_args
 from gcs.stack import Stack, StackError
 from gcs.tlog import TlogError
 from gcs.tools import ToolError, UsageError
@@ -33,14 +33,7 @@ from sitl.vehicle import VehicleError, load_vehicle
 
 def _stack_args(args: argparse.Namespace) -> tuple[list[str], list[str]]:
     """Command-line options passed on to the simulator and the autopilot children."""
-    sim: list[str] = ["--seed", str(args.seed)]
-    scenario = scenario_from_args(args)
-    sim += ["--init-euler-deg", ",".join(repr(v) for v in scenario.init_euler_deg),
-            "--init-rates-deg-s", ",".join(repr(v) for v in scenario.init_rates_deg_s)]
-    if scenario.rate_range_deg_s is not None:
-        sim += ["--rate-range-deg-s", ",".join(repr(v) for v in scenario.rate_range_deg_s)]
-    if args.no_noise:
-        sim.append("--no-noise")
+    sim = simulator_args(scenario_from_args(args), seed=args.seed, noise=not args.no_noise)
     if args.realtime and args.speed != 1.0:
         sim += ["--speed", repr(args.speed)]
     ap: list[str] = []
@@ -98,7 +91,7 @@ async def _fly(args: argparse.Namespace) -> int:
                 shutil.move(str(logs[-1]), args.tlog)
             shutil.rmtree(log_dir, ignore_errors=True)
     summary = summarize(traj)
-    summary.pop("max_abs_applied_torque_nm", None)  # not in the telemetry
+    summary["max_abs_applied_torque_nm"] = None  # the rotors' torque is not in the telemetry
     summary["transport"] = "mavlink"
     summary["lockstep"] = lockstep
     write_outputs(summary, traj, args)
@@ -243,11 +236,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=tools.cmd_mode)
 
     p = sub.add_parser("record", help="record everything received as a .tlog")
-    p.add_argument("out", metavar="OUT.tlog")
+    p.add_argument("out", metavar="OUT.tlog", nargs="?")
     tools.add_link_options(p)
     p.add_argument("--duration", type=positive_float_arg, metavar="S",
                    help="stop after S seconds (default: until Ctrl-C)")
-    p.set_defaults(func=_lazy("gcs.record:cmd_record"))
+    fleet_record.add_options(p)  # record --zenoh --out-dir DIR: a Zenoh fleet
+    p.set_defaults(func=fleet_record.cmd_record)
+
+    bridge.add_parser(sub)  # a Zenoh fleet as one MAVLink UDP link
+    router.add_parser(sub)  # a Zenoh router
 
     p = sub.add_parser("replay", help="send a log's frames to a UDP address again")
     p.add_argument("log", metavar="LOG.tlog")

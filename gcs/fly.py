@@ -98,6 +98,18 @@ class Recorder:
             self.released_us = round(float(match.group(1)) * 1e6)
 
 
+def simulator_args(scenario: Scenario, *, seed: int, noise: bool = True) -> list[str]:
+    """``sitl serve`` options that start the simulator in ``scenario``'s initial state."""
+    args = ["--seed", str(seed), "--altitude-m", repr(scenario.altitude_m),
+            "--init-euler-deg", ",".join(repr(v) for v in scenario.init_euler_deg),
+            "--init-rates-deg-s", ",".join(repr(v) for v in scenario.init_rates_deg_s)]
+    if scenario.rate_range_deg_s is not None:
+        args += ["--rate-range-deg-s", ",".join(repr(v) for v in scenario.rate_range_deg_s)]
+    if not noise:
+        args.append("--no-noise")
+    return args
+
+
 async def fly(
     client: GcsClient,
     scenario: Scenario,

@@ -67,10 +67,12 @@ class Child:
                              f"{self.error_text()}") from None
 
     def start_draining(self) -> None:
-        """Keep reading the child's output so that it never blocks on a full pipe."""
-        for stream in (self.process.stdout, self.process.stderr):
-            if stream is not None:
-                self._drain.append(asyncio.create_task(self._read_all(stream)))
+        """Keep reading the child's stdout so that it never blocks on a full pipe.
+
+        (stderr is drained from the start by :func:`spawn`.)
+        """
+        if self.process.stdout is not None:
+            self._drain.append(asyncio.create_task(self._read_all(self.process.stdout)))
 
     async def _read_all(self, stream: asyncio.StreamReader) -> None:
         while True:

@@ -9,7 +9,9 @@ one parser per peer stream.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
+import socket
 import time
 from collections.abc import Callable, Coroutine
 from typing import Any, TypeVar
@@ -24,6 +26,8 @@ MessageHandler = Callable[[Any, "Link", Address | None], None]
 
 #: A UDP peer that has sent nothing for this long (s) is dropped (the default remote stays).
 PEER_TIMEOUT_S = 10.0
+#: Receive buffer asked of the kernel for UDP links (the kernel may grant less).
+RECEIVE_BUFFER_BYTES = 1 << 20
 #: Frames are gathered into datagrams of at most this size (below a 1500-byte MTU).
 DATAGRAM_MAX_BYTES = 1400
 
@@ -198,6 +202,10 @@ class UdpLink(Link):
         transport, _ = await loop.create_datagram_endpoint(
             lambda: _UdpProtocol(self), local_addr=self.local)
         self._transport = transport
+        sock = transport.get_extra_info("socket")
+        if sock is not None:  # room for bursts (lockstep runs many times faster than real time)
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
         host, port = transport.get_extra_info("sockname")[:2]
         self.local = (host, port)
         return self

@@ -8,7 +8,15 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from autopilot.cliargs import CliParser, finite_float_arg, floats_arg, port_arg, positive_float_arg
+from autopilot.cliargs import (
+    CliParser,
+    finite_float_arg,
+    floats_arg,
+    nonnegative_float_arg,
+    port_arg,
+    positive_float_arg,
+    seed_arg,
+)
 from autopilot.law import GainError, Gains, make_law
 from sitl.metrics import summarize
 from sitl.scenarios import SCENARIOS, Scenario
@@ -34,7 +42,9 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--init-rates-deg-s", type=floats_arg(3, "deg/s"), metavar="P,Q,R",
                    help="initial body rates (deg/s)")
     p.add_argument("--duration", type=positive_float_arg, metavar="S", help="simulated seconds")
-    p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    p.add_argument("--altitude-m", type=nonnegative_float_arg, metavar="A",
+                   help="initial height above the ground (m; default: the scenario's)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="noise seed (default 0)")
     p.add_argument("--no-noise", action="store_true", help="AHRS without noise or bias")
     p.add_argument("--kappa", type=finite_float_arg, help="kappa (N m), Theorem 1")
     p.add_argument("--rho", type=floats_arg(3, "rad/s"), metavar="X,Y,Z",
@@ -67,6 +77,8 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         changes["init_rates_deg_s"] = args.init_rates_deg_s
     if args.duration is not None:
         changes["duration_s"] = args.duration
+    if getattr(args, "altitude_m", None) is not None:
+        changes["altitude_m"] = args.altitude_m
     return scenario.replace(**changes) if changes else scenario
 
 
@@ -106,7 +118,7 @@ def add_serve_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed", type=positive_float_arg, default=1.0, metavar="X",
                    help="real-time factor, real time only (default 1)")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the paper's)")
-    p.add_argument("--seed", type=int, default=0, help="AHRS noise seed (default 0)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="AHRS noise seed (default 0)")
     p.add_argument("--no-noise", action="store_true", help="AHRS without noise or bias")
     p.add_argument("--init-euler-deg", type=floats_arg(3, "deg"), metavar="R,P,Y",
                    default=(0.0, 0.0, 0.0), help="initial roll, pitch, yaw (deg, default 0)")

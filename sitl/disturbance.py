@@ -11,6 +11,7 @@ from autopilot import quaternion as quat
 
 Vec3 = tuple[float, float, float]
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
+_HALF_US = 0.5e-6
 
 
 class Frame(IntEnum):
@@ -41,8 +42,13 @@ class Disturbance:
             raise ValueError(f"disturbance duration must be >= 0, got {self.duration_s}")
 
     def active(self, t_s: float) -> bool:
-        """True while the disturbance acts at time ``t_s``."""
-        return self.start_s <= t_s < self.start_s + self.duration_s
+        """True while the disturbance acts at time ``t_s``.
+
+        Times are compared at MAVLink's resolution of a microsecond: a start given as the
+        whole microseconds of a sample time (rounded either way) acts from that sample.
+        """
+        start = self.start_s - _HALF_US
+        return start <= t_s < start + self.duration_s
 
 
 def resultant(

@@ -19,6 +19,7 @@ import numpy as np
 from autopilot import quaternion as quat
 from sitl.ahrs import Ahrs, AhrsSample
 from sitl.disturbance import ZERO3, Disturbance, resultant
+from sitl.ground import AIRBORNE, Contact, Ground, contact
 from sitl.integrator import renormalise_quaternion, rk4_step
 from sitl.quadrotor import Quadrotor
 from sitl.rigid_body import RigidBody
@@ -72,6 +73,7 @@ class Plant:
         self._h = self.period_s / vehicle.physics_substeps
         self._substeps = range(vehicle.physics_substeps)
         self.k = 0
+        self.ground: Ground = AIRBORNE
         q0 = euler_deg_to_quaternion(init_euler_deg)
         w0 = [math.radians(w) for w in init_rates_deg_s]
         self.quadrotor = model is Model.QUADROTOR
@@ -135,6 +137,18 @@ class Plant:
         if not self.quadrotor:
             return (0.0, 0.0, 0.0, 0.0)
         return self._dyn.rotor_wrench(self.state)
+
+    def apply_ground(self) -> Contact | None:
+        """The ground contact of :mod:`sitl.ground` after a period (quadrotor only).
+
+        In the air it leaves the state as it is, so an airborne flight is not changed.
+        """
+        if not self.quadrotor:
+            return None
+        c = contact(self.state, self.ground, thrust_n=self.rotor_wrench()[3],
+                    weight_n=self.vehicle.hover_thrust_n)
+        self.state, self.ground = c.state, c.ground
+        return c
 
     def restart_ahrs(self) -> None:
         """Start the AHRS noise sequence again from the seed (and empty its latency)."""

@@ -63,6 +63,8 @@ class Scenario:
     disturbances: tuple[Disturbance, ...] = ()
     rate_range_deg_s: Vec3 | None = None
     """Rate-gyro range that replaces the vehicle's (Corollary 2), deg/s."""
+    altitude_m: float = 10.0
+    """Initial height above the ground (m): high enough for the run not to reach it."""
 
     def replace(self, **changes: object) -> Scenario:
         """A copy with some fields changed (command-line overrides)."""
@@ -103,6 +105,7 @@ SCENARIOS: dict[str, Scenario] = {
             duration_s=30.0,
             init_euler_deg=(-28.0, 13.0, -23.0),
             disturbances=_paper_disturbances(),
+            altitude_m=100.0,  # the pulses cost about 64 m of height at hover thrust
         ),
         Scenario(
             name="paper-tracking",
@@ -119,6 +122,7 @@ SCENARIOS: dict[str, Scenario] = {
             init_euler_deg=(-28.0, 13.0, -23.0),
             init_rates_deg_s=(400.0, -400.0, 300.0),
             rate_range_deg_s=(250.0, 250.0, 250.0),
+            altitude_m=50.0,  # the tumble costs about 33 m of height
         ),
         Scenario(
             name="slew-limit",
@@ -128,6 +132,7 @@ SCENARIOS: dict[str, Scenario] = {
             init_euler_deg=(-28.0, 13.0, -23.0),
             init_rates_deg_s=(-0.9 * math.degrees(4.2), 0.9 * math.degrees(4.2),
                               -0.9 * math.degrees(1.74)),
+            altitude_m=60.0,  # about 45 m of height are lost
         ),
     )
 }

@@ -76,7 +76,7 @@ from mavlink_dialect import mavlink
 from mavlink_dialect.links import Address, TcpLink, run
 from sitl.ahrs import AhrsSample
 from sitl.disturbance import ZERO3, Disturbance, Frame
-from sitl.ground import AIRBORNE, ContactEvent, Ground, contact
+from sitl.ground import ContactEvent
 from sitl.plant import Model, Plant
 from sitl.vehicle import Vehicle
 
@@ -317,7 +317,6 @@ class SimCore:
                            altitude_m=config.altitude_m, ahrs=ahrs, seed=config.seed,
                            noise=config.noise)
         self.hold = Hold(config.hold)
-        self.ground: Ground = AIRBORNE
         self.command: ActuatorCommand | None = None
         self.disturbances: list[Disturbance] = []
         self.stale = 0
@@ -379,9 +378,8 @@ class SimCore:
             torque, force = p.disturbance(self.disturbances)
             p.advance(self.vehicle.geometry.speeds_from_commands(motor_commands(cmd, t)),
                       torque, force)
-            c = contact(p.state, self.ground, thrust_n=p.rotor_wrench()[3],
-                        weight_n=self.vehicle.hover_thrust_n)
-            p.state, self.ground = c.state, c.ground
+            c = p.apply_ground()
+            assert c is not None  # serve flies the quadrotor only
             if c.event is ContactEvent.TOUCHDOWN:
                 events.extend(statustext(mavlink.MAV_SEVERITY_WARNING,
                                          f"sim: ground contact at {c.impact_speed_m_s:.2f} m/s"))
@@ -403,7 +401,7 @@ class SimCore:
     def _make_sample(self) -> tuple[Any, Any]:
         p = self.plant
         held = self.hold.held
-        resting = held or self.ground.on_ground
+        resting = held or self.plant.ground.on_ground
         ahrs = self._hold_sample if held and self._hold_sample is not None else p.sample()
         force = ZERO3 if resting else p.disturbance(self.disturbances)[1]
         f = specific_force_body(p.q, p.rotor_wrench()[3], force, mass_kg=self.vehicle.mass_kg,

@@ -72,14 +72,15 @@ def simulate(
     model: Model = Model.QUADROTOR,
     seed: int = 0,
     noise: bool = True,
-    altitude_m: float = 10.0,
+    altitude_m: float | None = None,
 ) -> Trajectory:
     """Fly ``scenario`` in process and return the sampled trajectory."""
     ahrs = vehicle.ahrs
     if scenario.rate_range_deg_s is not None:
         ahrs = replace(ahrs, rate_range_deg_s=scenario.rate_range_deg_s)
     plant = Plant(vehicle, model=model, init_euler_deg=scenario.init_euler_deg,
-                  init_rates_deg_s=scenario.init_rates_deg_s, altitude_m=altitude_m,
+                  init_rates_deg_s=scenario.init_rates_deg_s,
+                  altitude_m=scenario.altitude_m if altitude_m is None else altitude_m,
                   ahrs=ahrs, seed=seed, noise=noise)
     steps = max(1, round(scenario.duration_s / plant.period_s))
     geometry = vehicle.geometry
@@ -117,6 +118,7 @@ def simulate(
         if k == steps:
             break
         plant.advance(command, dist_torque, dist_force)
+        plant.apply_ground()
     wall = time.perf_counter() - wall0
 
     data = np.array(rows, dtype=float)

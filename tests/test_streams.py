@@ -61,7 +61,8 @@ PX4_NORMAL_HZ = {HEARTBEAT: 1.0, SYS_STATUS: 1.0, m.MAVLINK_MSG_ID_EXTENDED_SYS_
 PX4_ONBOARD_HZ = {HEARTBEAT: 1.0, SYS_STATUS: 5.0, m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
                   ATTITUDE: 100.0, ATT_Q: 50.0, m.MAVLINK_MSG_ID_ATTITUDE_TARGET: 10.0,
                   HOME: 0.5, m.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 10.0,
-                  m.MAVLINK_MSG_ID_TIMESYNC: 10.0, m.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0}
+                  m.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0}
+# Not PX4's: no TIMESYNC requests of our own on the onboard link (we only answer them).
 
 
 @pytest.mark.parametrize(("kind", "px4"), [("normal", PX4_NORMAL_HZ),
@@ -77,10 +78,11 @@ def test_defaults_follow_px4(kind: str, px4: dict[int, float]) -> None:
 def test_our_defaults() -> None:
     n, o = table("normal"), table("onboard")
     assert n.interval_us(BA) == 100_000
-    assert o.interval_us(BA) == LOOP_US
-    assert n.interval_us(HIL_Q) == DISABLED
-    assert o.interval_us(HIL_Q) == LOOP_US
+    assert o.interval_us(BA) == 50_000
+    assert n.interval_us(HIL_Q) == DISABLED  # ground truth only on request
+    assert o.interval_us(HIL_Q) == DISABLED
     assert n.interval_us(m.MAVLINK_MSG_ID_TIMESYNC) == DISABLED
+    assert o.interval_us(m.MAVLINK_MSG_ID_TIMESYNC) == DISABLED
     assert n.interval_us(m.MAVLINK_MSG_ID_SYSTEM_TIME) == DISABLED
 
 
@@ -238,6 +240,8 @@ def test_sends_stay_phase_locked_within_half_a_loop(interval: int, jitter: list[
 @given(jitter=st.lists(st.integers(-LOOP_US // 3, LOOP_US // 3), min_size=100, max_size=100))
 def test_every_loop_stream_sends_every_loop(jitter: list[int]) -> None:
     t = table("onboard")
+    t.set_interval(BA, 1000)  # as gcs fly asks: shorter than a loop
+    t.set_interval(HIL_Q, 1000)
     times = [10**9 + k * LOOP_US + j for k, j in enumerate(jitter)]
     assert len(count_sends(t, BA, times)) == len(times)
     assert len(count_sends(t, HIL_Q, times)) == len(times)

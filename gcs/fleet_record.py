@@ -1,0 +1,153 @@
+"""``gcs record --zenoh --out-dir DIR``: a whole Zenoh fleet, one ``.tlog`` per vehicle.
+
+Every sample under ``<prefix>/<sysid>/<compid>/<MESSAGE>`` (what the vehicle sends) and
+``<prefix>/<sysid>/in`` (what ground stations sent it) becomes records of that vehicle's
+log, ``DIR/<UTC stamp>-sys<sysid>.tlog``, opened when the vehicle is first heard; each
+record is one frame stamped with the wall-clock Unix time (us) of its reception, as
+``gcs record`` does on UDP.  Files are written by :class:`gcs.tlog.TlogWriter` (flushed to
+the OS every 0.1 s) on the event loop thread.  As QGroundControl on connection, each
+vehicle is asked once for its parameters (PARAM_REQUEST_LIST on its ``in`` key), so that
+the log holds the gains and bounds ``gcs plot`` draws.  ``--system-id`` keeps one vehicle.
+
+Without ``--zenoh`` the command is the UDP ``record OUT.tlog`` of :mod:`gcs.record`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+from autopilot.zenoh_link import (
+    COMMAND_CHUNK,
+    ZenohNode,
+    add_zenoh_options,
+    command_key,
+    fleet_selector,
+    options_from_args,
+)
+from gcs.client import GCS_COMPONENT_ID, GCS_SYSTEM_ID
+from gcs.tlog import TlogWriter
+from gcs.tools import ToolError, UsageError, stop_signals, wait_stop
+from mavlink_dialect import mavlink
+from mavlink_dialect.links import make_codec
+
+log = logging.getLogger("gcs.record")
+
+
+class FleetRecorder:
+    """One :class:`TlogWriter` per vehicle, fed with the fleet's samples."""
+
+    def __init__(self, out_dir: Path, prefix: str, *, system_id: int | None = None,
+                 request_params: Any = None) -> None:
+        self.out_dir = Path(out_dir)
+        self.prefix = prefix
+        self.system_id = system_id
+        self.request_params = request_params
+        self.stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+        self.writers: dict[int, TlogWriter] = {}
+        self.failed: set[int] = set()
+        self.frames = 0
+        self._skip = len(prefix) + 1
+
+    def path_for(self, sysid: int) -> Path:
+        """A new file for vehicle ``sysid`` (never an existing one)."""
+        path = self.out_dir / f"{self.stamp}-sys{sysid}.tlog"
+        n = 1
+        while path.exists():
+            n += 1
+            path = self.out_dir / f"{self.stamp}-sys{sysid}-{n}.tlog"
+        return path
+
+    def on_sample(self, key: str, payload: bytes) -> None:
+        """One sample of the fleet (on the event loop)."""
+        end = key.find("/", self._skip)
+        chunk = key[self._skip:end]
+        if not chunk.isdigit():
+            return
+        sysid = int(chunk)
+        if self.system_id is not None and sysid != self.system_id:
+            return
+        writer = self.writers.get(sysid)
+        if writer is None:
+            if sysid in self.failed:
+                return
+            try:
+                writer = self.writers[sysid] = TlogWriter(self.path_for(sysid))
+            except OSError as exc:
+                self.failed.add(sysid)
+                log.error("cannot write the log of system %d in %s: %s", sysid, self.out_dir,
+                          exc.strerror or exc)
+                return
+            if self.request_params is not None and key[end + 1:] != COMMAND_CHUNK:
+                self.request_params(sysid)
+        self.frames += writer.write_frames(time.time_ns() // 1000, payload)
+
+    def close(self) -> None:
+        """Close every log."""
+        for writer in self.writers.values():
+            writer.close()
+
+
+def add_options(p: argparse.ArgumentParser) -> None:
+    """``--zenoh``, ``--out-dir`` and the Zenoh options, added to ``record``."""
+    g = p.add_argument_group("Zenoh", "record a whole fleet from Zenoh instead of one UDP link")
+    g.add_argument("--zenoh", action="store_true",
+                   help="record every vehicle on Zenoh, one tlog per vehicle (with --out-dir)")
+    g.add_argument("--out-dir", metavar="DIR", help="where the per-vehicle tlogs go (--zenoh)")
+    add_zenoh_options(g)
+
+
+async def cmd_record(args: argparse.Namespace) -> int:
+    """``record OUT.tlog`` (UDP), or ``record --zenoh --out-dir DIR`` (a Zenoh fleet)."""
+    if not args.zenoh:
+        if args.out is None:
+            raise UsageError("give OUT.tlog (or --zenoh --out-dir DIR for a Zenoh fleet)")
+        if args.out_dir is not None:
+            raise UsageError("--out-dir needs --zenoh")
+        from gcs.record import cmd_record as cmd_record_udp
+
+        return await cmd_record_udp(args)
+    if args.out is not None:
+        raise UsageError("with --zenoh give --out-dir DIR (one tlog per vehicle), not OUT.tlog")
+    if args.out_dir is None:
+        raise UsageError("--zenoh needs --out-dir DIR")
+    return await record_fleet(args)
+
+
+async def record_fleet(args: argparse.Namespace) -> int:
+    """Record the fleet until SIGINT, SIGTERM or ``--duration``."""
+    out_dir = Path(args.out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ToolError(f"cannot create {out_dir}: {exc.strerror or exc}") from None
+    prefix = args.zenoh_prefix
+    node = ZenohNode(options_from_args(args), name="record")
+    codec = make_codec(GCS_SYSTEM_ID, GCS_COMPONENT_ID)
+
+    def request_params(sysid: int) -> None:
+        msg = mavlink.MAVLink_param_request_list_message(sysid, 0)
+        node.put(command_key(prefix, sysid), msg.pack(codec))
+
+    recorder = FleetRecorder(out_dir, prefix, system_id=args.system_id,
+                             request_params=request_params)
+    vehicles = "*" if args.system_id is None else args.system_id
+    node.subscribe(fleet_selector(prefix, system_id=vehicles), recorder.on_sample)
+    node.subscribe(f"{prefix}/{vehicles}/{COMMAND_CHUNK}", recorder.on_sample)
+    t0 = time.monotonic()
+    try:
+        await node.start(wait_s=1.0)
+        print(f"record: zenoh {prefix}/{vehicles} ({node.describe()}) -> {out_dir}/",
+              flush=True)
+        with stop_signals() as stop:
+            await wait_stop(stop, args.duration)
+    finally:
+        await node.close()
+        recorder.close()
+    files = ", ".join(f"{w.path.name} ({w.records})" for _, w in sorted(recorder.writers.items()))
+    print(f"recorded {recorder.frames} frames of {len(recorder.writers)} vehicle(s) in "
+          f"{time.monotonic() - t0:.1f} s to {out_dir}: {files or 'nothing'}")
+    return 0
