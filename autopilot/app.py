@@ -56,7 +56,7 @@ from autopilot.law import BoundedLaw, Gains, lyapunov_w_scalar
 from autopilot.modes import FlightMode, ModeManager, from_do_set_mode, from_set_mode
 from autopilot.params import ATT_GAIN_NAMES, ParamStore
 from autopilot.perf import LoopTiming
-from autopilot.streams import LinkKind, StreamTable
+from autopilot.streams import DISABLED, LinkKind, StreamTable
 from autopilot.target import AttitudeTarget, TargetRejected, apply_set_attitude_target
 from mavlink_dialect import mavlink
 from mavlink_dialect.links import Address, Link, TcpLink, UdpLink
@@ -222,10 +222,16 @@ class Autopilot:
             self.tlog.write(self.now_us, frame)
 
     # ----------------------------------------------------------------- sending
-    def broadcast(self, msg: Any) -> None:
-        """Send ``msg`` on every ground-station link (encoded once) and log it."""
+    def broadcast(self, msg: Any, stream: int | None = None) -> None:
+        """Send ``msg`` on every ground-station link (encoded once) and log it.
+
+        With ``stream``, only on the links where that stream is enabled (STATUSTEXT: the
+        texts go out as they occur; SET_MESSAGE_INTERVAL -1 stops them on a link).
+        """
         frame: bytes | None = None
         for g in self.gcs:
+            if stream is not None and g.streams.interval_us(stream) == DISABLED:
+                continue
             if frame is None:
                 frame = g.link.encode(msg)
             g.link.send_bytes(frame)
@@ -251,7 +257,7 @@ class Autopilot:
             if link is not None:
                 self.reply(msg, link, address)
             else:
-                self.broadcast(msg)
+                self.broadcast(msg, _M.MAVLINK_MSG_ID_STATUSTEXT)
 
     def build(self, msg_id: int) -> Any:
         """The current value of a telemetry message, or None if it cannot be sent now."""
@@ -416,7 +422,7 @@ class Autopilot:
         else:
             self._log(msg.get_msgbuf())
             if kind == "STATUSTEXT":
-                self.broadcast(msg)
+                self.broadcast(msg, _M.MAVLINK_MSG_ID_STATUSTEXT)
 
     async def _sim_session(self) -> None:
         host, port = self.config.sim

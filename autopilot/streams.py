@@ -20,6 +20,7 @@ Source: PX4-Autopilot ``src/modules/mavlink/mavlink_main.cpp``, ``Mavlink::task_
     HIL_STATE_QUATERNION     off       off          ours: SITL ground truth, on request
     TIMESYNC                 off       off          PX4 sends 10 Hz on onboard; we answer only
     SYSTEM_TIME              off       1 Hz         PX4
+    STATUSTEXT               20 Hz     20 Hz        PX4; sent as events occur while enabled
 
 Messages go out in table order, ground truth first, so that a ground station can group
 each control period's messages behind its HIL_STATE_QUATERNION.
@@ -94,6 +95,7 @@ _DEFAULTS: tuple[tuple[int, float, float], ...] = (
     (_M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS, 10.0, 20.0),
     (_M.MAVLINK_MSG_ID_TIMESYNC, OFF, OFF),
     (_M.MAVLINK_MSG_ID_SYSTEM_TIME, OFF, 1.0),
+    (_M.MAVLINK_MSG_ID_STATUSTEXT, 20.0, 20.0),
 )
 FIXED_RATE: frozenset[int] = frozenset({_M.MAVLINK_MSG_ID_HEARTBEAT})
 """Messages whose rate SET_MESSAGE_INTERVAL may not change."""

@@ -93,7 +93,8 @@ async def realtime(seconds: float) -> dict[str, float]:
     last: list[Any] = []
     try:
         await client.wait_heartbeat(20)
-        await client.wait_message("HIL_STATE_QUATERNION", 20)
+        await client.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                  (mavlink.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS, 1000))
         while await client.arm() != mavlink.MAV_RESULT_ACCEPTED:
             await asyncio.sleep(0.1)
 

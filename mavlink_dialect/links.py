@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 import socket
 import time
@@ -295,8 +296,13 @@ def run(main: Coroutine[Any, Any, T]) -> T:
     """``asyncio.run(main)``, on uvloop where it is installed (less event-loop overhead).
 
     Measured on the two-process lockstep loop: a TCP round trip between two asyncio
-    processes takes about 90 us on uvloop against 130 us on the default loop.
+    processes takes about 90 us on uvloop against 130 us on the default loop.  What was
+    allocated at start-up (modules, the generated dialect) is moved out of the garbage
+    collector's view (``gc.freeze``), so that its full collections stay short and do not
+    show as loop jitter.
     """
+    gc.collect()
+    gc.freeze()
     try:
         import uvloop
     except ImportError:

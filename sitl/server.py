@@ -33,7 +33,7 @@ Timing.  ``--lockstep``: after sample ``k`` the simulator waits (forever) for th
 ``HIL_ACTUATOR_CONTROLS`` with ``time_usec == t_k`` (others are counted stale and ignored),
 advances one period with it and sends sample ``k + 1``; on a new connection sample ``k`` is
 sent again.  Real time: the clock starts at the first connection; deadline
-``start + n T / speed`` (``loop.time()``, no drift); each tick advances one period with the
+``start + n T / speed`` (``time.monotonic()``, no drift); each tick advances one period with the
 latest command (zero-order hold) and sends the sample.  When late, the due periods are run
 back to back, at most :data:`MAX_BURST` per wake-up; beyond that the clock is re-anchored
 and the periods skipped are counted as slipped (simulated time then lags wall time).  The
@@ -66,6 +66,7 @@ import contextlib
 import math
 import signal
 import sys
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any, TextIO
@@ -414,6 +415,9 @@ class SimCore:
 
 # --- asyncio shell -----------------------------------------------------------------------
 
+SPIN_S = 0.002
+"""Real time: the last part of each period (s) is waited for by spinning on the clock."""
+
 
 class Server:
     """Wires a TCP listener, the real-time timer and SIGINT/SIGTERM to a :class:`SimCore`."""
@@ -522,14 +526,18 @@ class Server:
             self._stop.set()
 
     async def _tick(self) -> None:
-        loop = asyncio.get_running_loop()
         period = self.core.plant.period_s / self.config.speed
-        start, n = loop.time(), 0
+        start, n = time.monotonic(), 0
         while not self.core.done:
-            delay = start + (n + 1) * period - loop.time()
-            if delay > 0.0:
-                await asyncio.sleep(delay)
-            due = max(1, int((loop.time() - start) / period) - n)
+            deadline = start + (n + 1) * period
+            delay = deadline - time.monotonic()
+            if delay > SPIN_S:
+                # Event-loop timers have a resolution of about a millisecond: sleep until
+                # just before the deadline, then spin on the clock for the rest.
+                await asyncio.sleep(delay - SPIN_S)
+            while time.monotonic() < deadline:
+                pass
+            due = max(1, int((time.monotonic() - start) / period) - n)
             if due > 1:
                 self.late_ticks += 1
             if due > MAX_BURST:

@@ -1,0 +1,357 @@
+"""Interoperability with MAVProxy 1.8.75, driven through its standard input.
+
+MAVProxy runs as a child process against a real simulator and autopilot (real time):
+``python -u -m MAVProxy.mavproxy --master=udpin:127.0.0.1:PORT --no-state --nowait``, its
+commands written to its stdin one line at a time and its output read line by line (no
+``--daemon``/``--non-interactive``: those stop it reading stdin); closing stdin ends it.
+It runs with its default dialect (ardupilotmega, which includes common.xml) and without
+``MAVLINK20`` in its environment: it detects MAVLink 2 from the vehicle's frames.
+
+A second ground station on the same GCS link, a plain pymavlink ``mavutil`` client
+(``udpout:`` to the autopilot's GCS port, heartbeating as a GCS), streams
+SET_ATTITUDE_TARGET when OFFBOARD needs it and checks the HEARTBEAT every ground station
+gets.  The autopilot's flight log shows what MAVProxy sent (the MAVLink FTP attempt, its
+NAK, then the parameter protocol).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+import mavlink_dialect
+from gcs.stack import Stack, free_udp_port
+from gcs.tlog import read_tlog
+from mavlink_dialect import mavlink as M
+
+pytestmark = pytest.mark.timeout(80)
+
+PARAM_COUNT = 16
+STABILIZED = 7 << 16
+OFFBOARD = 6 << 16
+HOLD = 4 << 16 | 3 << 24
+ARMED = M.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+class StackThread:
+    """A Stack whose event loop runs in a thread, so that its children's output drains."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        self.loop = asyncio.new_event_loop()
+        self.thread = threading.Thread(target=self.loop.run_forever, daemon=True)
+        self.thread.start()
+        self.stack = Stack(**kwargs)
+        try:
+            asyncio.run_coroutine_threadsafe(self.stack.start(), self.loop).result(60.0)
+        except BaseException:
+            self.close()
+            raise
+
+    def gcs_local_port(self) -> int:
+        """The autopilot's own GCS-link port (from its 'listening' line)."""
+        assert self.stack.autopilot is not None
+        for line in list(self.stack.autopilot.tail):
+            match = re.search(r"gcs udp [\d.]+:(\d+)", line)
+            if match:
+                return int(match.group(1))
+        raise AssertionError("no 'gcs udp' in the autopilot's first line")
+
+    def close(self) -> None:
+        try:
+            asyncio.run_coroutine_threadsafe(self.stack.stop(), self.loop).result(30.0)
+        finally:
+            self.loop.call_soon_threadsafe(self.loop.stop)
+            self.thread.join(10.0)
+            self.loop.close()
+
+
+class MavProxy:
+    """MAVProxy as a child: commands to its stdin, every output line kept with its time."""
+
+    def __init__(self, port: int, cwd: Path) -> None:
+        env = {k: v for k, v in os.environ.items()
+               if k not in ("MAVLINK20", "MAVLINK09", "MAVLINK_DIALECT")}
+        env.update(HOME=str(cwd), PYTHONUNBUFFERED="1")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-u", "-m", "MAVProxy.mavproxy", f"--master=udpin:127.0.0.1:{port}",
+             "--no-state", "--nowait"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            bufsize=1, cwd=cwd, env=env)
+        self.lines: list[tuple[float, str]] = []
+        self._cond = threading.Condition()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            with self._cond:
+                self.lines.append((time.monotonic(), line.rstrip("\n")))
+                self._cond.notify_all()
+
+    def mark(self) -> int:
+        with self._cond:
+            return len(self.lines)
+
+    def cmd(self, text: str) -> int:
+        """Type a command; returns the mark of the output that follows."""
+        mark = self.mark()
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(text + "\n")
+        self.proc.stdin.flush()
+        return mark
+
+    def expect(self, pattern: str, timeout: float = 5.0, since: int = 0) -> re.Match[str]:
+        """The first output line from ``since`` on matching ``pattern`` (regex search)."""
+        regex = re.compile(pattern)
+        deadline = time.monotonic() + timeout
+        i = since
+        with self._cond:
+            while True:
+                while i < len(self.lines):
+                    match = regex.search(self.lines[i][1])
+                    i += 1
+                    if match:
+                        return match
+                left = deadline - time.monotonic()
+                if left <= 0 or self.proc.poll() is not None:
+                    tail = "\n".join(line for _, line in self.lines[-25:])
+                    raise AssertionError(f"MAVProxy did not print /{pattern}/ within "
+                                         f"{timeout} s; its output ends with:\n{tail}")
+                self._cond.wait(min(left, 0.2))
+
+    def output(self, since: int = 0) -> str:
+        with self._cond:
+            return "\n".join(line for _, line in self.lines[since:])
+
+    def close(self) -> None:
+        try:
+            if self.proc.stdin is not None:
+                self.proc.stdin.close()  # EOF: MAVProxy stops
+            self.proc.wait(10.0)
+        except (subprocess.TimeoutExpired, OSError):
+            self.proc.terminate()
+            try:
+                self.proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5.0)
+        self._reader.join(2.0)
+
+
+class SideGcs:
+    """A second ground station (pymavlink mavutil, our dialect) on the same GCS link."""
+
+    def __init__(self, port: int) -> None:
+        mavlink_dialect.install_as_pymavlink_dialect()
+        from pymavlink import mavutil
+
+        self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}",
+                                               dialect=mavlink_dialect.DIALECT_NAME,
+                                               source_system=254, source_component=190)
+        self.beats: list[tuple[float, int, int]] = []  # t, base_mode, custom_mode
+        self.params: list[tuple[float, str, float]] = []
+        self.thrust = 0.5
+        self.streaming = threading.Event()
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        next_heartbeat = next_setpoint = 0.0
+        mav = self.conn.mav
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_heartbeat:
+                mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0,
+                                   M.MAV_STATE_ACTIVE)
+                next_heartbeat = now + 1.0
+            if self.streaming.is_set() and now >= next_setpoint:
+                mav.set_attitude_target_send(int(now * 1000) % 2**32, 1, 1, 7,
+                                             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.thrust)
+                next_setpoint = now + 0.05
+            msg = self.conn.recv_match(blocking=True, timeout=0.01)
+            while msg is not None:
+                kind = msg.get_type()
+                with self._lock:
+                    if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
+                        self.beats.append((time.monotonic(), msg.base_mode, msg.custom_mode))
+                    elif kind == "PARAM_VALUE":
+                        self.params.append((time.monotonic(), msg.param_id, msg.param_value))
+                msg = self.conn.recv_match(blocking=False)
+
+    def heartbeat(self, custom_mode: int, armed: bool, since: float,
+                  timeout: float = 3.0) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self._lock:
+                if any(t >= since and c == custom_mode and bool(b & ARMED) == armed
+                       for t, b, c in self.beats):
+                    return
+            time.sleep(0.05)
+        with self._lock:
+            last = self.beats[-3:]
+        raise AssertionError(f"the second GCS saw no HEARTBEAT with custom_mode "
+                             f"{custom_mode:#x}, armed={armed} within {timeout} s: {last}")
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self.conn.close()
+
+
+@dataclass
+class Rig:
+    stack: StackThread
+    mavproxy: MavProxy
+    side: SideGcs
+    log_dir: Path
+    t_started: float
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
+    log_dir = tmp_path_factory.mktemp("aplog")
+    work = tmp_path_factory.mktemp("mavproxy")
+    port = free_udp_port()
+    stack = mavproxy = side = None
+    try:
+        stack = StackThread(gcs_port=port, lockstep=False, log_dir=str(log_dir),
+                            sim_args=["--altitude-m", "100"])
+        t_started = time.monotonic()
+        mavproxy = MavProxy(port, work)
+        side = SideGcs(stack.gcs_local_port())
+        yield Rig(stack, mavproxy, side, log_dir, t_started)
+    finally:
+        for part in (mavproxy, side, stack):
+            if part is not None:
+                part.close()
+
+
+def test_mavproxy_connects_and_downloads_every_parameter(rig: Rig) -> None:
+    mp = rig.mavproxy
+    mp.expect(r"Detected vehicle 1:1", 10.0)
+    mp.expect(rf"Received {PARAM_COUNT} parameters", 10.0)
+    assert time.monotonic() - rig.t_started < 8.0, "parameter download too slow"
+    # In the autopilot's log: MAVProxy's FTP attempt got a NAK, then PARAM_REQUEST_LIST
+    time.sleep(0.3)  # the log is flushed every 0.1 s
+    (path,) = sorted(rig.log_dir.glob("*.tlog"))
+    ftp_requests, naks, lists = [], [], []
+    for rec in read_tlog(path):
+        kind = rec.msg.get_type()
+        if kind == "FILE_TRANSFER_PROTOCOL" and rec.msg.get_srcSystem() == 255:
+            ftp_requests.append(rec)
+        elif kind == "FILE_TRANSFER_PROTOCOL" and rec.msg.target_system == 255:
+            naks.append(rec)
+        elif kind == "PARAM_REQUEST_LIST" and rec.msg.get_srcSystem() == 255:
+            lists.append(rec)
+    assert ftp_requests, "MAVProxy did not try MAVLink FTP (param_ftp) this time"
+    assert naks and all(bytes(r.msg.payload)[3] == 129 for r in naks), "FTP must be NAKed"
+    assert len(naks) >= len(ftp_requests)
+    assert lists, "MAVProxy never fell back to PARAM_REQUEST_LIST"
+    delay_s = (lists[0].t_us - naks[0].t_us) / 1e6
+    assert 0 <= delay_s < 2.5, f"PARAM_REQUEST_LIST {delay_s:.2f} s after the NAK"
+
+
+def test_param_show_float_and_integers(rig: Rig) -> None:
+    mp = rig.mavproxy
+    mp.expect(rf"Received {PARAM_COUNT} parameters", 10.0)
+    mark = mp.cmd("param show ATT_KAPPA")
+    value = mp.expect(r"ATT_KAPPA\s+(\S+)\s*$", 5.0, mark).group(1)
+    assert "." in value and abs(float(value) - 0.075) < 1e-6, value
+    for name, want in (("SYS_AUTOSTART", "4001"), ("MAV_SYS_ID", "1"), ("ATT_SIGN_SEL", "1")):
+        mark = mp.cmd(f"param show {name}")
+        shown = mp.expect(rf"{name}\s+(\S+)\s*$", 5.0, mark).group(1)
+        assert shown == want, f"{name} shown as {shown!r}: INT32 must be decoded byte-wise"
+
+
+def test_param_set_and_a_refused_set(rig: Rig) -> None:
+    mp, side = rig.mavproxy, rig.side
+    mp.expect(rf"Received {PARAM_COUNT} parameters", 10.0)
+    t0 = time.monotonic()
+    try:
+        mark = mp.cmd("param set ATT_KAPPA 0.07")
+        time.sleep(0.5)
+        mark = mp.cmd("param show ATT_KAPPA")
+        assert abs(float(mp.expect(r"ATT_KAPPA\s+(\S+)\s*$", 5.0, mark).group(1)) - 0.07) < 1e-6
+        with side._lock:
+            seen = [v for t, name, v in side.params if t >= t0 and name == "ATT_KAPPA"]
+        assert seen and abs(seen[-1] - 0.07) < 1e-6, "the other GCS did not get the new value"
+
+        mark = mp.cmd("param set ATT_KAPPA 0.2")  # kappa > min(gamma_max)/2 = 0.075
+        reason = mp.expect(r"AP: (ATT_KAPPA: .*)$", 5.0, mark).group(1)
+        assert "Theorem 1" in reason
+        assert "0.075" in reason, f"reason cut short: {reason!r}"
+        mp.expect(r"Failed to set ATT_KAPPA to 0.2", 8.0, mark)  # after MAVProxy's retries
+        mark = mp.cmd("param show ATT_KAPPA")
+        assert abs(float(mp.expect(r"ATT_KAPPA\s+(\S+)\s*$", 5.0, mark).group(1)) - 0.07) < 1e-6
+    finally:
+        mark = mp.cmd("param set ATT_KAPPA 0.075")
+        time.sleep(0.5)
+    mark = mp.cmd("param show ATT_KAPPA")
+    assert abs(float(mp.expect(r"ATT_KAPPA\s+(\S+)\s*$", 5.0, mark).group(1)) - 0.075) < 1e-6
+
+
+def test_modes_arming_and_offboard_from_mavproxy(rig: Rig) -> None:
+    mp, side = rig.mavproxy, rig.side
+    mp.expect(rf"Received {PARAM_COUNT} parameters", 10.0)
+    mark = mp.cmd("param show MPC_THR_HOVER")
+    side.thrust = float(mp.expect(r"MPC_THR_HOVER\s+(\S+)\s*$", 5.0, mark).group(1))
+    try:
+        # STABILIZED (main 7), and a mode this vehicle cannot fly (POSCTL, main 3)
+        mark = mp.cmd("long DO_SET_MODE 1 7 0")
+        mp.expect(r"Got COMMAND_ACK: DO_SET_MODE: ACCEPTED", 5.0, mark)
+        mark = mp.cmd("long DO_SET_MODE 1 3 0")
+        mp.expect(r"Got COMMAND_ACK: DO_SET_MODE: (DENIED|TEMPORARILY_REJECTED)", 5.0, mark)
+        # OFFBOARD without setpoints: refused, retry later
+        mark = mp.cmd("long DO_SET_MODE 1 6 0")
+        mp.expect(r"Got COMMAND_ACK: DO_SET_MODE: TEMPORARILY_REJECTED", 5.0, mark)
+
+        t = time.monotonic()
+        mark = mp.cmd("arm throttle")
+        mp.expect(r"Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", 5.0, mark)
+        mp.expect(r"ARMED", 5.0, mark)
+        side.heartbeat(STABILIZED, True, t)
+
+        side.streaming.set()  # the second GCS streams SET_ATTITUDE_TARGET
+        time.sleep(0.5)
+        t = time.monotonic()
+        mark = mp.cmd("long DO_SET_MODE 1 6 0")
+        mp.expect(r"Got COMMAND_ACK: DO_SET_MODE: ACCEPTED", 5.0, mark)
+        mp.expect(r"Mode OFFBOARD|OFFBOARD>", 5.0, mark)
+        side.heartbeat(OFFBOARD, True, t)
+
+        t = time.monotonic()
+        mark = mp.cmd("long DO_SET_MODE 1 4 3")  # AUTO.LOITER: PX4's Hold
+        mp.expect(r"Got COMMAND_ACK: DO_SET_MODE: ACCEPTED", 5.0, mark)
+        side.heartbeat(HOLD, True, t)
+
+        mark = mp.cmd("long DO_SET_MODE 1 6 0")
+        mp.expect(r"Got COMMAND_ACK: DO_SET_MODE: ACCEPTED", 5.0, mark)
+        side.heartbeat(OFFBOARD, True, time.monotonic() - 0.1, 3.0)
+        t = time.monotonic()
+        side.streaming.clear()  # setpoints stop: STABILIZED after COM_OF_LOSS_T
+        mark = mp.mark()
+        text = mp.expect(r"AP: (.*offboard.*)$", 3.0, mark).group(1)
+        assert "STABILIZED" in text, text
+        mp.expect(r"Mode STABILIZED|STABILIZED>", 3.0, mark)
+        side.heartbeat(STABILIZED, True, t)
+    finally:
+        side.streaming.clear()
+        t = time.monotonic()
+        mark = mp.cmd("disarm")
+    mp.expect(r"Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", 5.0, mark)
+    side.heartbeat(STABILIZED, False, t)
+    assert "Traceback" not in mp.output()
