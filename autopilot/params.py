@@ -93,7 +93,7 @@ def encode_wire(value: Number, param_type: ParamType | int) -> float:
         except OverflowError as exc:
             raise ValueError(f"{value!r} is beyond the float32 range") from exc
     if param_type == ParamType.INT32:
-        as_int = _integral(value)
+        as_int = as_integer(value)
         if as_int is None or not INT32_MIN <= as_int <= INT32_MAX:
             raise ValueError(f"{value!r} is not an int32")
         if is_signalling_nan_pattern(as_int):
@@ -116,7 +116,7 @@ def decode_wire(wire: float, param_type: ParamType | int) -> Number:
     raise ValueError(f"unsupported parameter type {param_type!r}")
 
 
-def _integral(value: object) -> int | None:
+def as_integer(value: object) -> int | None:
     """``value`` as an int if it is an integral int or float (not a bool), else None."""
     if isinstance(value, bool):
         return None
@@ -429,7 +429,7 @@ class ParamStore:
         if isinstance(raw, float) and not math.isfinite(raw):
             return 0, f"{d.name}: {raw!r} is not a finite number"
         if d.type == ParamType.INT32:
-            as_int = _integral(raw)
+            as_int = as_integer(raw)
             if as_int is None:
                 return 0, f"{d.name} is an integer parameter, got {raw!r}"
             if not INT32_MIN <= as_int <= INT32_MAX:

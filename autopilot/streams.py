@@ -57,6 +57,7 @@ import math
 from collections.abc import Mapping
 from enum import StrEnum
 
+from autopilot.params import as_integer
 from mavlink_dialect import mavlink
 
 EVERY_LOOP = math.inf
@@ -116,16 +117,6 @@ def _interval_from_hz(hz: float, loop_period_us: int) -> int:
     return max(1, round(1e6 / hz))
 
 
-def _as_int(value: float) -> int | None:
-    if isinstance(value, bool):
-        return None
-    if isinstance(value, int):
-        return value
-    if isinstance(value, float) and math.isfinite(value) and value.is_integer():
-        return int(value)
-    return None
-
-
 class StreamTable:
     """Which messages one link streams, at what interval, and when each is due.
 
@@ -170,7 +161,7 @@ class StreamTable:
 
         See the module docstring for the semantics and the result codes.
         """
-        mid = _as_int(msg_id)
+        mid = as_integer(msg_id)
         if mid is None or not 0 <= mid <= _MSG_ID_MAX or mid not in self._default_us \
                 or mid in FIXED_RATE:
             return mavlink.MAV_RESULT_DENIED

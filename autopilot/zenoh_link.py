@@ -606,9 +606,9 @@ def link_factory(options: ZenohOptions, *, prefix: str = DEFAULT_PREFIX,
                  ) -> Callable[[Autopilot], Awaitable[tuple[ZenohLink, StreamTable]]]:
     """A factory for ``AutopilotConfig.extra_links``: the autopilot's Zenoh link.
 
-    Stream rates: PX4's ``kind`` defaults (``normal``: as the UDP GCS link), TIMESYNC and
-    the simulator's ground truth on request only, as on the UDP links; ``onboard`` also
-    sends BA_CONTROLLER_STATUS at 20 Hz, as the UDP API link.
+    Stream rates: the defaults of ``kind`` in :mod:`autopilot.streams`, PX4's "normal"
+    (as the UDP GCS link) or "onboard" (as the UDP API link), changed per link by
+    SET_MESSAGE_INTERVAL arriving on this link.
     """
     node = ZenohNode(options, name="zenoh")  # the configuration is checked now
     link_kind = LinkKind(kind)
@@ -617,13 +617,8 @@ def link_factory(options: ZenohOptions, *, prefix: str = DEFAULT_PREFIX,
         cfg = autopilot.config
         link = ZenohLink("zenoh", cfg.system_id, cfg.component_id, autopilot.on_gcs_message,
                          node=node, prefix=prefix)
-        await link.open(wait_s=1.0)
-        rates = {_M.MAVLINK_MSG_ID_TIMESYNC: 0.0, _M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: 0.0}
-        if link_kind is LinkKind.ONBOARD:
-            rates[_M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS] = 20.0
-        streams = StreamTable(link_kind, loop_period_us=round(autopilot.period_s * 1e6),
-                              rates_hz=rates)
-        return link, streams
+        await link.open(wait_s=0.5)
+        return link, StreamTable(link_kind, loop_period_us=round(autopilot.period_s * 1e6))
 
     return factory
 

@@ -13,10 +13,13 @@ import re
 import signal
 import socket
 import sys
+import threading
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Coroutine, Sequence
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
+T = TypeVar("T")
 STOP_TIMEOUT_S = 5.0
 START_TIMEOUT_S = 30.0
 
@@ -169,3 +172,41 @@ class Stack:
 
     async def __aexit__(self, *exc: object) -> None:
         await self.stop()
+
+
+class StackThread:
+    """A :class:`Stack` for synchronous code: its event loop runs in a background thread.
+
+    The children's pipes keep draining while the caller blocks (a pymavlink script, a
+    MAVProxy session, a test).  ``call`` runs a coroutine on that loop.
+    """
+
+    def __init__(self, **stack_kwargs: object) -> None:
+        self.loop = asyncio.new_event_loop()
+        self.thread = threading.Thread(target=self.loop.run_forever, daemon=True)
+        self.thread.start()
+        self.stack = Stack(**stack_kwargs)  # type: ignore[arg-type]
+        try:
+            self.call(self.stack.start(), START_TIMEOUT_S * 2)
+        except BaseException:
+            self.close()
+            raise
+
+    def call(self, coro: Coroutine[Any, Any, T], timeout_s: float) -> T:
+        """Run ``coro`` on the stack's loop and wait for its result."""
+        return asyncio.run_coroutine_threadsafe(coro, self.loop).result(timeout_s)
+
+    def close(self) -> None:
+        """Stop the children, then the loop."""
+        try:
+            self.call(self.stack.stop(), 30.0)
+        finally:
+            self.loop.call_soon_threadsafe(self.loop.stop)
+            self.thread.join(10.0)
+            self.loop.close()
+
+    def __enter__(self) -> StackThread:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

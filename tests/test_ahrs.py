@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
+from strategies import unit_quaternions
 
 from autopilot import quaternion as quat
 from sitl.ahrs import Ahrs
@@ -18,17 +19,9 @@ from sitl.vehicle import AhrsParams, load_vehicle
 PARAMS = load_vehicle().ahrs
 CLEAN = PARAMS.without_noise()
 
-unit = st.floats(-1.0, 1.0)
 in_range_rates = st.tuples(*[st.floats(-5.0, 5.0)] * 3)  # within +-300 deg/s = 5.24 rad/s
 
 
-@st.composite
-def unit_quaternions(draw: st.DrawFn) -> tuple[float, float, float, float]:
-    v = np.array([draw(unit) for _ in range(4)])
-    n = float(np.linalg.norm(v))
-    if n < 0.1:
-        return (1.0, 0.0, 0.0, 0.0)
-    return tuple(float(c) for c in v / n)  # type: ignore[return-value]
 
 
 def f32(x: float) -> float:

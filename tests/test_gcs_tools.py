@@ -9,7 +9,6 @@ what the vehicle received and did.
 
 from __future__ import annotations
 
-import asyncio
 import math
 import signal
 import socket
@@ -26,8 +25,9 @@ import pytest
 from rich.console import Console
 
 from autopilot import quaternion as quat
+from gcs import stack as gcs_stack
 from gcs.cli import main
-from gcs.stack import Stack, free_udp_port
+from gcs.stack import free_udp_port
 from gcs.tlog import read_tlog
 from gcs.tools import StatusTextAssembler, TrackProfile, euler_deg_quaternion, text_of
 from gcs.watch import WatchState, render
@@ -39,24 +39,13 @@ CLI_TIMEOUT_S = 40.0
 
 
 # ----------------------------------------------------------------------------- the stack
-class StackThread:
-    """A Stack whose event loop runs in a thread (the children's pipes keep draining)."""
+class StackThread(gcs_stack.StackThread):
+    """The stack, its GCS port and its flight log."""
 
     def __init__(self, log_dir: Path, *, lockstep: bool = False) -> None:
-        self.loop = asyncio.new_event_loop()
-        self.thread = threading.Thread(target=self.loop.run_forever, daemon=True)
-        self.thread.start()
         self.log_dir = log_dir
         self.gcs_port = free_udp_port()
-        self.stack = Stack(gcs_port=self.gcs_port, lockstep=lockstep, log_dir=str(log_dir))
-        try:
-            self.call(self.stack.start(), 60.0)
-        except BaseException:
-            self.close()
-            raise
-
-    def call(self, coro: Any, timeout_s: float) -> Any:
-        return asyncio.run_coroutine_threadsafe(coro, self.loop).result(timeout_s)
+        super().__init__(gcs_port=self.gcs_port, lockstep=lockstep, log_dir=str(log_dir))
 
     @property
     def connect(self) -> list[str]:
@@ -72,12 +61,6 @@ class StackThread:
         time.sleep(0.25)
         return list(read_tlog(self.log_path()))
 
-    def close(self) -> None:
-        try:
-            self.call(self.stack.stop(), 30.0)
-        finally:
-            self.loop.call_soon_threadsafe(self.loop.stop)
-            self.thread.join(10.0)
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,6 @@ NAK, then the parameter protocol).
 
 from __future__ import annotations
 
-import asyncio
 import os
 import re
 import subprocess
@@ -26,12 +25,12 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import pytest
 
 import mavlink_dialect
-from gcs.stack import Stack, free_udp_port
+from gcs import stack as gcs_stack
+from gcs.stack import free_udp_port
 from gcs.tlog import read_tlog
 from mavlink_dialect import mavlink as M
 
@@ -44,19 +43,8 @@ HOLD = 4 << 16 | 3 << 24
 ARMED = M.MAV_MODE_FLAG_SAFETY_ARMED
 
 
-class StackThread:
-    """A Stack whose event loop runs in a thread, so that its children's output drains."""
-
-    def __init__(self, **kwargs: Any) -> None:
-        self.loop = asyncio.new_event_loop()
-        self.thread = threading.Thread(target=self.loop.run_forever, daemon=True)
-        self.thread.start()
-        self.stack = Stack(**kwargs)
-        try:
-            asyncio.run_coroutine_threadsafe(self.stack.start(), self.loop).result(60.0)
-        except BaseException:
-            self.close()
-            raise
+class StackThread(gcs_stack.StackThread):
+    """The stack, and where its autopilot's GCS link listens."""
 
     def gcs_local_port(self) -> int:
         """The autopilot's own GCS-link port (from its 'listening' line)."""
@@ -67,13 +55,6 @@ class StackThread:
                 return int(match.group(1))
         raise AssertionError("no 'gcs udp' in the autopilot's first line")
 
-    def close(self) -> None:
-        try:
-            asyncio.run_coroutine_threadsafe(self.stack.stop(), self.loop).result(30.0)
-        finally:
-            self.loop.call_soon_threadsafe(self.loop.stop)
-            self.thread.join(10.0)
-            self.loop.close()
 
 
 class MavProxy:

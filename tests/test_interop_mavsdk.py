@@ -30,7 +30,7 @@ from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
 import mavlink_dialect
-from gcs.stack import Stack, free_udp_port
+from gcs.stack import StackThread, free_udp_port
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -45,27 +45,6 @@ def f32(x: float) -> float:
     return struct.unpack("<f", struct.pack("<f", x))[0]
 
 
-class StackThread:
-    """A Stack whose event loop runs in a thread, so that its children's output drains."""
-
-    def __init__(self, **kwargs: Any) -> None:
-        self.loop = asyncio.new_event_loop()
-        self.thread = threading.Thread(target=self.loop.run_forever, daemon=True)
-        self.thread.start()
-        self.stack = Stack(**kwargs)
-        try:
-            asyncio.run_coroutine_threadsafe(self.stack.start(), self.loop).result(60.0)
-        except BaseException:
-            self.close()
-            raise
-
-    def close(self) -> None:
-        try:
-            asyncio.run_coroutine_threadsafe(self.stack.stop(), self.loop).result(30.0)
-        finally:
-            self.loop.call_soon_threadsafe(self.loop.stop)
-            self.thread.join(10.0)
-            self.loop.close()
 
 
 @dataclass

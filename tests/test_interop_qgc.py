@@ -17,7 +17,6 @@ starts, so the very first frame it sends is seen.  Every process is stopped in a
 
 from __future__ import annotations
 
-import asyncio
 import json
 import math
 import re
@@ -34,7 +33,7 @@ from typing import Any
 
 import pytest
 
-from gcs.stack import Stack, free_udp_port
+from gcs.stack import StackThread, free_udp_port
 from mavlink_dialect import mavlink as M
 from sitl.vehicle import load_vehicle
 
@@ -247,27 +246,6 @@ def wait_text(client: Client, pattern: str, timeout: float = ANSWER_S,
 
 
 # ----------------------------------------------------------------------------- the stack
-class StackThread:
-    """A Stack whose event loop runs in a thread, so that its children's output drains."""
-
-    def __init__(self, **kwargs: Any) -> None:
-        self.loop = asyncio.new_event_loop()
-        self.thread = threading.Thread(target=self.loop.run_forever, daemon=True)
-        self.thread.start()
-        self.stack = Stack(**kwargs)
-        try:
-            asyncio.run_coroutine_threadsafe(self.stack.start(), self.loop).result(60.0)
-        except BaseException:
-            self.close()
-            raise
-
-    def close(self) -> None:
-        try:
-            asyncio.run_coroutine_threadsafe(self.stack.stop(), self.loop).result(30.0)
-        finally:
-            self.loop.call_soon_threadsafe(self.loop.stop)
-            self.thread.join(10.0)
-            self.loop.close()
 
 
 @dataclass

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from strategies import unit_quaternions
 
 from autopilot import quaternion as quat
 from autopilot.law import (
@@ -34,16 +35,8 @@ J_PAPER = np.diag([8.28e-3, 8.28e-3, 15.7e-3])
 J_FULL = np.array([[8.28e-3, 1.5e-3, -1.0e-3], [1.5e-3, 9.0e-3, 2.0e-3],
                    [-1.0e-3, 2.0e-3, 15.7e-3]])
 
-unit = st.floats(-1.0, 1.0, allow_nan=False)
 
 
-@st.composite
-def unit_quaternions(draw: st.DrawFn) -> tuple[float, float, float, float]:
-    v = np.array([draw(unit) for _ in range(4)])
-    n = float(np.linalg.norm(v))
-    if n < 0.1:
-        return (1.0, 0.0, 0.0, 0.0)
-    return tuple(float(c) for c in v / n)  # type: ignore[return-value]
 
 
 # Any quaternion, not necessarily unit, of bounded magnitude.

@@ -11,6 +11,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
+from strategies import unit_quaternions
 
 from autopilot import quaternion as quat
 from sitl.disturbance import Disturbance, Frame, resultant
@@ -27,19 +28,11 @@ J_FULL = np.array([[8.28e-3, 1.5e-3, -1.0e-3], [1.5e-3, 9.0e-3, 2.0e-3],
 S_HOVER = VEHICLE.geometry.hover_speed_rad_s(VEHICLE.hover_thrust_n)
 H_DEFAULT = VEHICLE.control_period_s / VEHICLE.physics_substeps  # 1/76/2 s
 
-unit = st.floats(-1.0, 1.0)
 vec = st.tuples(*[st.floats(-20.0, 20.0)] * 3)
 small_vec = st.tuples(*[st.floats(-0.5, 0.5)] * 3)
 rotor_speeds = st.tuples(*[st.floats(0.0, 260.0)] * 4)
 
 
-@st.composite
-def unit_quaternions(draw: st.DrawFn) -> tuple[float, float, float, float]:
-    v = np.array([draw(unit) for _ in range(4)])
-    n = float(np.linalg.norm(v))
-    if n < 0.1:
-        return (1.0, 0.0, 0.0, 0.0)
-    return tuple(float(c) for c in v / n)  # type: ignore[return-value]
 
 
 @st.composite
