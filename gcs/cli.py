@@ -88,10 +88,10 @@ async def _fly(args: argparse.Namespace) -> int:
         if log_dir is not None:
             logs = sorted(Path(log_dir).glob("*.tlog"))
             if logs and stack is not None:
+                Path(args.tlog).parent.mkdir(parents=True, exist_ok=True)
                 shutil.move(str(logs[-1]), args.tlog)
             shutil.rmtree(log_dir, ignore_errors=True)
     summary = summarize(traj)
-    summary["max_abs_applied_torque_nm"] = None  # the rotors' torque is not in the telemetry
     summary["transport"] = "mavlink"
     summary["lockstep"] = lockstep
     write_outputs(summary, traj, args)

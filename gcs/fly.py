@@ -52,6 +52,7 @@ class _Row:
     demand: tuple[float, ...] | None = None
     gamma: tuple[float, ...] | None = None
     fault: bool = False
+    motors: tuple[float, ...] | None = None
 
 
 @dataclass
@@ -86,6 +87,8 @@ class Recorder:
             row.demand = tuple(msg.gamma_unsat_nm)
             row.gamma = tuple(msg.gamma_nm)
             row.fault = bool(msg.fault)
+        elif kind == "ACTUATOR_OUTPUT_STATUS":
+            self.rows[-1].motors = tuple(msg.actuator[0:4])
 
     def on_statustext(self, msg: Any) -> None:
         """Note STATUSTEXTs; the simulator's release message sets the scenario origin."""
@@ -129,8 +132,8 @@ async def fly(
     0.5 s of simulated time can be a few milliseconds of wall time).
     """
     rec = Recorder()
-    client.subscribe(("HIL_STATE_QUATERNION", "ATTITUDE_QUATERNION", "BA_CONTROLLER_STATUS"),
-                     rec)
+    client.subscribe(("HIL_STATE_QUATERNION", "ATTITUDE_QUATERNION", "BA_CONTROLLER_STATUS",
+                      "ACTUATOR_OUTPUT_STATUS"), rec)
     client.subscribe("STATUSTEXT", rec.on_statustext)
     await client.wait_heartbeat(START_TIMEOUT_S)
     reference = scenario.reference
@@ -139,7 +142,8 @@ async def fly(
     every_loop_us = 1000  # shorter than the control period: every loop
     for msg_id in (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
                    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
-                   mavlink.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS):
+                   mavlink.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS,
+                   mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS):
         result = await client.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
                                            (msg_id, every_loop_us))
         if result != mavlink.MAV_RESULT_ACCEPTED:
@@ -262,8 +266,10 @@ def _trajectory(rec: Recorder, scenario: Scenario, vehicle: Vehicle, gains: Gain
         q_ref=q_ref, q_meas=np.array([r.q_meas or (math.nan,) * 4 for r in rows]),
         omega_meas_rad_s=np.array([r.omega_meas or nan3 for r in rows]),
         demand_nm=np.array([r.demand or nan3 for r in rows]), gamma_nm=gamma,
-        applied_nm=gamma, disturbance_nm=dist, fault=np.array([r.fault for r in rows]),
-        motor_commands=np.zeros((n, 4)), rotor_speeds_rad_s=np.zeros((n, 4)),
+        applied_nm=np.full((n, 3), np.nan),  # the rotors' torque is not in the telemetry
+        disturbance_nm=dist, fault=np.array([r.fault for r in rows]),
+        motor_commands=np.array([r.motors or (math.nan,) * 4 for r in rows]),
+        rotor_speeds_rad_s=np.full((n, 4), np.nan),
         position_m=np.column_stack([np.zeros(n), np.zeros(n),
                                     -np.array([r.alt_m for r in rows])]),
         wall_time_s=wall_s,

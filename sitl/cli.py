@@ -18,6 +18,7 @@ from autopilot.cliargs import (
     seed_arg,
 )
 from autopilot.law import GainError, Gains, make_law
+from sitl import fleet
 from sitl.metrics import summarize
 from sitl.scenarios import SCENARIOS, Scenario
 from sitl.simulation import Model, Trajectory, simulate
@@ -167,6 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
     srv = sub.add_parser("serve", help="run the simulator process: MAVLink HIL over TCP")
     add_serve_options(srv)
     srv.set_defaults(func=run_serve)
+    fleet.add_parser(sub)  # N simulator and autopilot pairs on one Zenoh network
     return parser
 
 

@@ -92,7 +92,7 @@ def plot_trajectory(traj: Trajectory, path: str | Path) -> Figure:
         traj.gamma_nm,
         gains.gamma_max_nm,
         gains.rho_rad_s,
-        applied_nm=traj.applied_nm if quad else None,
+        applied_nm=traj.applied_nm if quad and np.isfinite(traj.applied_nm).any() else None,
         motor_commands=traj.motor_commands if quad else None,
         disturbance_intervals=[(d.start_s, d.start_s + d.duration_s)
                                for d in traj.scenario.disturbances],

@@ -69,7 +69,9 @@ def summarize(traj: Trajectory) -> dict[str, Any]:
         "max_error_deg": float(geo.max()),
         "max_abs_torque_nm": _vec(np.abs(traj.gamma_nm).max(axis=0)),
         "max_abs_demand_nm": _vec(np.nan_to_num(np.abs(traj.demand_nm), nan=0.0).max(axis=0)),
-        "max_abs_applied_torque_nm": _vec(np.abs(traj.applied_nm).max(axis=0)),
+        # None when the delivered torque is not known (a flight seen from its telemetry).
+        "max_abs_applied_torque_nm": _vec(np.abs(traj.applied_nm).max(axis=0))
+        if np.isfinite(traj.applied_nm).all() else None,
         "saturated_fraction": _vec((np.abs(traj.gamma_nm) >= gmax - _BOUND_TOL).mean(axis=0)),
         "torque_bound_violations": violations,
         "max_abs_rate_rad_s": _vec(max_rate),

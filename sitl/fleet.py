@@ -1,0 +1,328 @@
+"""``sitl fleet --count N``: N simulator and autopilot pairs on one Zenoh network.
+
+Vehicle ``i`` (system id ``first + i``, ids 1..N by default) is a ``sitl serve`` on a
+free TCP port and an ``autopilot --zenoh`` connected to it, every autopilot on the same
+Zenoh network (``--zenoh-connect``, default ``tcp/127.0.0.1:7447``) under the same key
+prefix (``--prefix``, default ``fleet``).  UDP: each autopilot binds free local ports; it
+sends to no UDP ground station unless ``--gcs-base-port B`` (vehicle ``i`` to ``B + i``, as
+PX4's multi-vehicle SITL does for its API ports) or ``--api-base-port A``; its UDP links
+still answer whoever talks to them.  ``--router`` also starts ``gcs router`` listening on
+the connect endpoints (or the default one), first.
+
+Processes: every child is started with ``PR_SET_PDEATHSIG`` = SIGTERM (Linux), so that it
+is stopped even if this process is killed with SIGKILL: children are never orphaned.
+SIGINT or SIGTERM stops the autopilots, then the simulators, then the router (SIGTERM,
+then SIGKILL after 5 s each), and exits 0; a child that exits on its own stops the whole
+fleet with exit code 1 (its last output lines are printed).
+
+Output: one line per vehicle, then ``fleet: N vehicles running ...`` once all are up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import ctypes
+import os
+import signal
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from autopilot.cliargs import port_arg, seed_arg
+from autopilot.zenoh_link import (
+    DEFAULT_ROUTER_ENDPOINT,
+    ZenohOptions,
+    add_zenoh_options,
+    options_from_args,
+    zenoh_child_args,
+)
+from gcs.stack import Child, StackError
+
+PR_SET_PDEATHSIG = 1
+START_TIMEOUT_S = 60.0
+
+
+class FleetError(RuntimeError):
+    """A child did not start, or exited on its own (exit code 1)."""
+
+
+def _die_with_parent(parent: int) -> Callable[[], None] | None:
+    """A ``preexec_fn`` asking Linux to SIGTERM the child when its parent dies."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+    except OSError:
+        return None
+
+    def preexec() -> None:
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        if os.getppid() != parent:  # the parent died before prctl took effect
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    return preexec
+
+
+async def spawn(name: str, args: Sequence[str]) -> Child:
+    """``python -m ...`` with this interpreter, output piped, killed with its parent."""
+    process = await asyncio.create_subprocess_exec(
+        sys.executable, *args, stdin=asyncio.subprocess.DEVNULL,
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
+        preexec_fn=_die_with_parent(os.getpid()))
+    child = Child(name, process)
+    if process.stderr is not None:  # drained from the start, so an early error is kept
+        child._drain.append(asyncio.create_task(child._read_all(process.stderr)))
+    return child
+
+
+@dataclass
+class FleetConfig:
+    """What ``sitl fleet`` starts."""
+
+    count: int
+    zenoh: ZenohOptions = field(default_factory=ZenohOptions)
+    prefix: str = "fleet"
+    first_system_id: int = 1
+    lockstep: bool = False
+    router: bool = False
+    gcs_base_port: int | None = None
+    api_base_port: int | None = None
+    log_dir: str | None = None
+    seed: int = 0
+    host: str = "127.0.0.1"
+    sim_args: Sequence[str] = ()
+    autopilot_args: Sequence[str] = ()
+
+    def system_ids(self) -> range:
+        """The vehicles' system ids."""
+        return range(self.first_system_id, self.first_system_id + self.count)
+
+
+@dataclass
+class Vehicle:
+    """One simulator and autopilot pair."""
+
+    system_id: int
+    sim: Child | None = None
+    autopilot: Child | None = None
+    sim_port: int = 0
+
+
+class Fleet:
+    """The children of a fleet: start them, watch them, stop them."""
+
+    def __init__(self, config: FleetConfig, out: Any = None) -> None:
+        self.config = config
+        self.out = out if out is not None else sys.stdout
+        self.router: Child | None = None
+        self.vehicles: list[Vehicle] = [Vehicle(i) for i in config.system_ids()]
+
+    def say(self, text: str) -> None:
+        """One line of output."""
+        print(f"fleet: {text}", file=self.out, flush=True)
+
+    def children(self) -> list[Child]:
+        """Every child started so far."""
+        out = [c for v in self.vehicles for c in (v.autopilot, v.sim) if c is not None]
+        return out + ([self.router] if self.router is not None else [])
+
+    def router_endpoints(self) -> tuple[str, ...]:
+        """Where the router of ``--router`` listens: the connect endpoints, or the default."""
+        return self.config.zenoh.connect or (DEFAULT_ROUTER_ENDPOINT,)
+
+    async def start(self) -> None:
+        """Router, then every simulator, then every autopilot; raises :class:`FleetError`."""
+        cfg = self.config
+        if cfg.router:
+            listen = [a for ep in self.router_endpoints() for a in ("--listen", ep)]
+            self.router = await spawn("router", ["-m", "gcs", "router", *listen])
+            await self._started(self.router, r"^router: listening")
+            self.say(f"router listening on {','.join(self.router_endpoints())} "
+                     f"(pid {self.router.process.pid})")
+        lock = ["--lockstep"] if cfg.lockstep else []
+
+        async def start_sim(v: Vehicle) -> None:
+            v.sim = await spawn(f"simulator {v.system_id}", [
+                "-m", "sitl", "serve", "--host", cfg.host, "--port", "0", "--system-id",
+                str(v.system_id), "--seed", str(cfg.seed + v.system_id - cfg.first_system_id),
+                *lock, *cfg.sim_args])
+            match = await self._started(v.sim, r"listening on tcp:([\d.]+):(\d+)")
+            v.sim_port = int(match.group(2))
+
+        await _all(start_sim, self.vehicles)
+        zenoh = ["--zenoh", "--zenoh-prefix", cfg.prefix, *zenoh_child_args(cfg.zenoh)]
+        logging = ["--log-dir", cfg.log_dir] if cfg.log_dir is not None else ["--no-log"]
+
+        async def start_autopilot(v: Vehicle) -> None:
+            k = v.system_id - cfg.first_system_id
+            udp = ["--gcs-local-port", "0", "--api-local-port", "0"]
+            udp += ["--no-gcs-remote"] if cfg.gcs_base_port is None \
+                else ["--gcs-port", str(cfg.gcs_base_port + k)]
+            udp += ["--no-api-remote"] if cfg.api_base_port is None \
+                else ["--api-port", str(cfg.api_base_port + k)]
+            v.autopilot = await spawn(f"autopilot {v.system_id}", [
+                "-m", "autopilot", "--sim", f"tcp:{cfg.host}:{v.sim_port}", "--host", cfg.host,
+                "--system-id", str(v.system_id), *udp, *zenoh, *lock, *logging,
+                *cfg.autopilot_args])
+            line = await self._started(v.autopilot, r"^autopilot: system.*")
+            self.say(f"vehicle {v.system_id}: sim tcp:{cfg.host}:{v.sim_port} (pid "
+                     f"{v.sim.process.pid if v.sim else '?'}), autopilot pid "
+                     f"{v.autopilot.process.pid}: {line.group(0).removeprefix('autopilot: ')}")
+
+        await _all(start_autopilot, self.vehicles)
+        ids = self.config.system_ids()
+        self.say(f"{cfg.count} vehicles running (system ids {ids[0]}..{ids[-1]}, zenoh "
+                 f"{cfg.prefix}/* {cfg.zenoh.describe()}{', lockstep' if cfg.lockstep else ''})")
+
+    async def _started(self, child: Child, pattern: str) -> Any:
+        try:
+            match = await child.first_line(pattern, START_TIMEOUT_S)
+        except StackError as exc:
+            raise FleetError(str(exc)) from None
+        child.start_draining()
+        return match
+
+    async def watch(self) -> Child:
+        """Until a child exits; returns it."""
+        waits = {asyncio.ensure_future(c.process.wait()): c for c in self.children()}
+        try:
+            done, _ = await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for fut in waits:
+                fut.cancel()
+        return waits[next(iter(done))]
+
+    async def stop(self) -> None:
+        """Stop the autopilots, then the simulators, then the router (each group at once)."""
+        for group in ([v.autopilot for v in self.vehicles], [v.sim for v in self.vehicles],
+                      [self.router]):
+            await asyncio.gather(*(c.stop() for c in group if c is not None))
+
+
+async def _all(start: Callable[[Vehicle], Any], vehicles: Sequence[Vehicle]) -> None:
+    """``start(v)`` for every vehicle at once; the first failure cancels the others."""
+    try:
+        async with asyncio.TaskGroup() as group:
+            for v in vehicles:
+                group.create_task(start(v))
+    except ExceptionGroup as eg:
+        raise eg.exceptions[0] from None
+
+
+async def run_fleet(config: FleetConfig) -> int:
+    """Start the fleet, run until SIGINT/SIGTERM or a child's exit, stop it; exit code."""
+    fleet = Fleet(config)
+    loop = asyncio.get_running_loop()
+    stop = asyncio.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    stopper = asyncio.ensure_future(stop.wait())
+    code = 0
+    try:
+        starting = asyncio.ensure_future(fleet.start())
+        await asyncio.wait([starting, stopper], return_when=asyncio.FIRST_COMPLETED)
+        if not starting.done():  # a signal during the start
+            starting.cancel()
+            with contextlib.suppress(asyncio.CancelledError, FleetError, OSError):
+                await starting
+            fleet.say("interrupted while starting")
+            return 0
+        starting.result()  # FleetError
+        watcher = asyncio.ensure_future(fleet.watch())
+        await asyncio.wait([watcher, stopper], return_when=asyncio.FIRST_COMPLETED)
+        if watcher.done():
+            child = watcher.result()
+            fleet.say(f"{child.name} exited with code {child.process.returncode}: "
+                      f"{child.error_text()}; stopping the fleet")
+            code = 1
+        else:
+            watcher.cancel()
+    except (FleetError, OSError) as exc:
+        fleet.say(f"error: {exc}")
+        code = 1
+    finally:
+        stopper.cancel()
+        await fleet.stop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(sig)
+    fleet.say("stopped")
+    return code
+
+
+def count_arg(text: str) -> int:
+    """Argparse type: a number of vehicles 1..255."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number of vehicles: {text!r}") from None
+    if not 1 <= value <= 255:
+        raise argparse.ArgumentTypeError(f"must be 1..255, got {value}")
+    return value
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    """Register ``fleet`` on the ``sitl`` subcommands."""
+    p = sub.add_parser("fleet", help="run N simulator and autopilot pairs on one Zenoh network")
+    p.add_argument("--count", type=count_arg, default=1, metavar="N",
+                   help="number of vehicles (default 1); system ids 1..N")
+    p.add_argument("--first-system-id", type=count_arg, default=1, metavar="ID",
+                   help="system id of the first vehicle (default 1)")
+    add_zenoh_options(p)
+    p.add_argument("--router", action="store_true",
+                   help="also start a Zenoh router (gcs router) on the connect endpoints")
+    p.add_argument("--lockstep", action="store_true",
+                   help="each pair in lockstep (as fast as possible) instead of real time")
+    p.add_argument("--gcs-base-port", type=port_arg, metavar="PORT",
+                   help="vehicle i's GCS UDP link sends to PORT + i - 1 (default: no UDP "
+                   "ground station; use gcs bridge)")
+    p.add_argument("--api-base-port", type=port_arg, metavar="PORT",
+                   help="vehicle i's API UDP link sends to PORT + i - 1 (default: none)")
+    p.add_argument("--host", default="127.0.0.1", help="address of the TCP and UDP sockets")
+    p.add_argument("--seed", type=seed_arg, default=0,
+                   help="AHRS noise seed of the first vehicle (vehicle i: seed + i - 1)")
+    p.add_argument("--log-dir", metavar="DIR", default="logs",
+                   help="where each autopilot writes its .tlog (default ./logs)")
+    p.add_argument("--no-log", action="store_true", help="no flight logs")
+    p.add_argument("--sim-arg", action="append", default=[], metavar="ARG",
+                   help="extra option for every simulator (repeatable), e.g. "
+                   "--sim-arg=--no-noise")
+    p.add_argument("--autopilot-arg", action="append", default=[], metavar="ARG",
+                   help="extra option for every autopilot (repeatable), e.g. "
+                   "--autopilot-arg=--zenoh-streams=onboard")
+    p.set_defaults(func=cmd_fleet)
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> FleetConfig:
+    """:class:`FleetConfig` of the options; raises ValueError on inconsistent ones."""
+    if args.first_system_id + args.count - 1 > 255:
+        last = args.first_system_id + args.count - 1
+        raise ValueError(f"system ids {args.first_system_id}..{last} go past 255")
+    for name in ("gcs_base_port", "api_base_port"):
+        base = getattr(args, name)
+        if base is not None and (base == 0 or base + args.count - 1 > 65535):
+            raise ValueError(f"--{name.replace('_', '-')} {base}: ports {base}.."
+                             f"{base + args.count - 1} are not all valid")
+    options = options_from_args(args)
+    options.config()  # ValueError now rather than in every child
+    return FleetConfig(
+        count=args.count, zenoh=options, prefix=args.zenoh_prefix,
+        first_system_id=args.first_system_id, lockstep=args.lockstep, router=args.router,
+        gcs_base_port=args.gcs_base_port, api_base_port=args.api_base_port,
+        log_dir=None if args.no_log else args.log_dir, seed=args.seed, host=args.host,
+        sim_args=list(args.sim_arg), autopilot_args=list(args.autopilot_arg))
+
+
+def cmd_fleet(args: argparse.Namespace) -> int:
+    """``sitl fleet``: returns the exit code (2 on bad options)."""
+    from mavlink_dialect.links import run
+
+    try:
+        config = config_from_args(args)
+    except ValueError as exc:
+        print(f"sitl fleet: error: {exc}", file=sys.stderr)
+        return 2
+    return run(run_fleet(config))
