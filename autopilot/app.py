@@ -54,12 +54,12 @@ from autopilot.clock import Clock, SampleClock, WallClock
 from autopilot.controller import AttitudeController, ControlOutput
 from autopilot.law import BoundedLaw, Gains, lyapunov_w_scalar
 from autopilot.modes import FlightMode, ModeManager, from_do_set_mode, from_set_mode
-from autopilot.params import ATT_GAIN_NAMES, ParamStore
+from autopilot.params import ATT_GAIN_NAMES, ParamStore, as_integer
 from autopilot.perf import LoopTiming
 from autopilot.streams import DISABLED, LinkKind, StreamTable
 from autopilot.target import AttitudeTarget, TargetRejected, apply_set_attitude_target
 from mavlink_dialect import mavlink
-from mavlink_dialect.links import Address, Link, TcpLink, UdpLink
+from mavlink_dialect.links import Address, Link, TcpLink, UdpLink, encode, make_codec
 from sitl.vehicle import Vehicle
 
 log = logging.getLogger("autopilot")
@@ -72,6 +72,9 @@ _ZERO4 = (0.0, 0.0, 0.0, 0.0)
 _M = mavlink
 # Requested by QGroundControl; we cannot send them, so UNSUPPORTED (never ACCEPTED).
 _UNSENDABLE = frozenset({395, 397, 435})  # COMPONENT_INFORMATION, _METADATA, AVAILABLE_MODES
+# Messages that report the AHRS sample: not sent (nor ACCEPTED on request) before one.
+_NEEDS_SAMPLE = frozenset({_M.MAVLINK_MSG_ID_ATTITUDE, _M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                           _M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS})
 FTP_NAK = 129
 FTP_ERR_FILE_NOT_FOUND = 10
 
@@ -86,7 +89,8 @@ class AutopilotConfig:
 
     vehicle: Vehicle
     gains: Gains = field(default_factory=Gains.paper)
-    system_id: int = 1
+    system_id: int | None = 1
+    """MAVLink system id; None: the ``MAV_SYS_ID`` parameter (of the params file), else 1."""
     component_id: int = 1
     sim: Address = ("127.0.0.1", 4560)
     lockstep: bool = False
@@ -133,10 +137,12 @@ class Autopilot:
         self.max_thrust_n = 4.0 * geo.thrust_coeff_n_s2 * geo.max_speed_rad_s**2
         self.params = ParamStore.for_vehicle(
             hover_thrust=min(1.0, config.vehicle.hover_thrust_n / self.max_thrust_n),
-            gains=config.gains, system_id=config.system_id)
+            gains=config.gains, system_id=config.system_id or 1)
         self.param_warnings: list[str] = []
         if config.params_file is not None:
             self.param_warnings = self.params.load(config.params_file)
+        if config.system_id is None:  # MAV_SYS_ID "takes effect at restart": here
+            config.system_id = int(self.params.value("MAV_SYS_ID"))
         self.law = BoundedLaw(self.params.gains(), sign_selection=self.params.sign_selection)
         self.controller = AttitudeController(self.law, geo)
         self.modes = ModeManager()
@@ -157,6 +163,7 @@ class Autopilot:
         self.sim_link: TcpLink | None = None
         self.gcs: list[GcsLink] = []
         self.tlog: Any = None
+        self._log_codec = make_codec(config.system_id, config.component_id)
         self._sim_time_us = 0
         self._statustext_id = 0
         self._last_step_wall = time.monotonic()
@@ -182,8 +189,8 @@ class Autopilot:
 
     @property
     def time_boot_ms(self) -> int:
-        """Autopilot time in ms, as MAVLink's ``time_boot_ms``."""
-        return self.now_us // 1000
+        """Autopilot time in ms, as MAVLink's ``time_boot_ms`` (uint32: wraps at 49.7 days)."""
+        return (self.now_us // 1000) % 2**32
 
     @property
     def mode(self) -> FlightMode:
@@ -212,10 +219,8 @@ class Autopilot:
             path = path.with_name(f"{stamp}-sys{self.config.system_id}-{n}.tlog")
         self.tlog = TlogWriter(path)
         log.info("logging to %s", path)
-        codec = self.gcs[0].link if self.gcs else None
-        if codec is not None:
-            for i in range(self.params.count):
-                self._log(codec.encode(self._param_value(i)))
+        for i in range(self.params.count):
+            self._log(encode(self._log_codec, self._param_value(i)))
 
     def _log(self, frame: bytes) -> None:
         if self.tlog is not None:
@@ -228,15 +233,15 @@ class Autopilot:
         With ``stream``, only on the links where that stream is enabled (STATUSTEXT: the
         texts go out as they occur; SET_MESSAGE_INTERVAL -1 stops them on a link).
         """
-        frame: bytes | None = None
+        logged = False
         for g in self.gcs:
             if stream is not None and g.streams.interval_us(stream) == DISABLED:
                 continue
-            if frame is None:
-                frame = g.link.encode(msg)
+            frame = g.link.encode(msg)  # each link its own sequence numbers
             g.link.send_bytes(frame)
-        if frame is not None:
-            self._log(frame)
+            if not logged:
+                self._log(frame)
+                logged = True
 
     def reply(self, msg: Any, link: Link, address: Address | None) -> None:
         """Send ``msg`` to one peer of one link, and log it."""
@@ -263,6 +268,9 @@ class Autopilot:
         """The current value of a telemetry message, or None if it cannot be sent now."""
         now_ms = self.time_boot_ms
         s = self.sample
+        no_sample = s.received_us is None
+        if no_sample and msg_id in _NEEDS_SAMPLE:
+            return None
         if msg_id == _M.MAVLINK_MSG_ID_HEARTBEAT:
             return tm.heartbeat(self.mode, armed=self.armed, critical=self.fault_watchdog)
         if msg_id == _M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
@@ -298,21 +306,20 @@ class Autopilot:
 
     def send_streams(self, now_us: int, step: dict[int, Any] | None = None) -> None:
         """Send every message that is due on each link (each built and encoded once)."""
-        built: dict[int, Any] = step if step is not None else {}
-        frames: dict[int, bytes | None] = {}
+        built: dict[int, Any] = dict(step) if step is not None else {}
+        logged = set(built)  # the step's messages are in the log already
         for g in self.gcs:
             for msg_id in g.streams.due_all(now_us):
-                frame = frames.get(msg_id, b"")
-                if frame == b"":
-                    msg = built.get(msg_id)
-                    logged = msg is not None  # the step's messages are logged already
-                    if msg is None:
-                        msg = self.build(msg_id)
-                    frame = frames[msg_id] = None if msg is None else g.link.encode(msg)
-                    if frame is not None and not logged:
-                        self._log(frame)
-                if frame is not None:
-                    g.link.send_bytes(frame)
+                if msg_id not in built:
+                    built[msg_id] = self.build(msg_id)
+                msg = built[msg_id]
+                if msg is None:
+                    continue
+                frame = g.link.encode(msg)  # each link its own sequence numbers
+                g.link.send_bytes(frame)
+                if msg_id not in logged:
+                    self._log(frame)
+                    logged.add(msg_id)
 
     def controller_status_message(self) -> Any:
         """BA_CONTROLLER_STATUS of the last step."""
@@ -355,15 +362,14 @@ class Autopilot:
         self.send_actuators(self.commands, s.sim_time_us)
         self.last_output = out
         step: dict[int, Any] = {}
-        if self.tlog is not None and self.gcs:
+        if self.tlog is not None:
             # Logged every step (whatever the stream rates) for gcs check-replay.
             target = tm.attitude_target(self.time_boot_ms, self.q_ref, self.thrust)
             status = self.controller_status_message()
             step = {_M.MAVLINK_MSG_ID_ATTITUDE_TARGET: target,
                     _M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS: status}
-            codec = self.gcs[0].link.codec
-            self.tlog.write(now, target.pack(codec))
-            self.tlog.write(now, status.pack(codec))
+            self.tlog.write(now, encode(self._log_codec, target))
+            self.tlog.write(now, encode(self._log_codec, status))
         self.send_streams(now, step)
         for hook in self._on_step:
             hook(self)
@@ -407,7 +413,7 @@ class Autopilot:
                 self.home = (msg.lat, msg.lon, msg.alt)
         elif kind == "ATTITUDE_QUATERNION":
             sim_us = self._sim_time_us
-            if sim_us // 1000 != msg.time_boot_ms:
+            if (sim_us // 1000) % 2**32 != msg.time_boot_ms:  # no HIL_STATE for this sample
                 sim_us = msg.time_boot_ms * 1000
             if isinstance(self.clock, SampleClock):
                 self.clock.set_us(sim_us)
@@ -446,6 +452,13 @@ class Autopilot:
     def _sim_connected(self, link: TcpLink) -> None:
         self.sim_link = link
         self.timing.restart()
+        if isinstance(self.clock, SampleClock):
+            # A new simulator may start its time again from 0: so does the lockstep clock.
+            self.clock.reset()
+            self.last_setpoint_us = None
+            self._sim_time_us = 0
+            for g in self.gcs:
+                g.streams.restart()
 
     def _on_sim_link_message(self, msg: Any, link: Link, peer: Address | None) -> None:
         self.on_sim_message(msg)
@@ -537,7 +550,7 @@ class Autopilot:
     def _cmd_arm(self, p: tuple[float, ...], link: Link, after: list[Any]) -> int:
         arm = p[0]
         if arm == 1.0:
-            if self.sample.received_us is None or self.fault_watchdog:
+            if self.sample.received_us is None or self.fault_watchdog or self.sim_link is None:
                 self.statustext(_M.MAV_SEVERITY_CRITICAL, "arming denied: no AHRS data")
                 return _M.MAV_RESULT_TEMPORARILY_REJECTED
             if not self.armed:
@@ -585,9 +598,10 @@ class Autopilot:
     def _cmd_get_message_interval(self, p: tuple[float, ...], link: Link,
                                   after: list[Any]) -> int:
         table = self._table(link)
-        if table is None or not math.isfinite(p[0]):
+        msg_id = as_integer(p[0])
+        if table is None or msg_id is None or not 0 <= msg_id <= 65535:
             return _M.MAV_RESULT_DENIED
-        after.append(_M.MAVLink_message_interval_message(int(p[0]), table.interval_us(int(p[0]))))
+        after.append(_M.MAVLink_message_interval_message(msg_id, table.interval_us(msg_id)))
         return _M.MAV_RESULT_ACCEPTED
 
     def _cmd_capabilities(self, p: tuple[float, ...], link: Link, after: list[Any]) -> int:

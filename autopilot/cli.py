@@ -33,8 +33,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="offboard API remote UDP port (14540)")
     p.add_argument("--api-local-port", type=port_arg, default=14580,
                    help="local UDP port of the API link (14580; 0 = any)")
-    p.add_argument("--system-id", type=int, default=1, choices=range(1, 256), metavar="1..255",
-                   help="MAVLink system id (1)")
+    p.add_argument("--system-id", type=int, default=None, choices=range(1, 256),
+                   metavar="1..255",
+                   help="MAVLink system id (default: MAV_SYS_ID of --params, else 1)")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the paper's)")
     p.add_argument("--kappa", type=finite_float_arg, help="kappa (N m), Theorem 1")
     p.add_argument("--rho", type=floats_arg(3, "rad/s"), metavar="X,Y,Z", help="rho_i (rad/s)")

@@ -43,3 +43,7 @@ class SampleClock:
     def now_us(self) -> int:
         """Time of the latest sample (us)."""
         return self._t_us
+
+    def reset(self) -> None:
+        """Start again from 0 (a new simulation)."""
+        self._t_us = 0

@@ -213,7 +213,9 @@ class _QuaternionPD:
         fault = ~(np.isfinite(q).all(axis=1) & np.isfinite(w).all(axis=1))
         if q_d is not quat.IDENTITY:
             fault |= ~np.isfinite(np.broadcast_to(q_d_arr, q.shape)).all(axis=1)
-            q = quat.error_batch(q, q_d_arr)
+            with np.errstate(over="ignore", invalid="ignore"):
+                q = quat.error_batch(q, q_d_arr)
+            fault |= ~np.isfinite(q).all(axis=1)  # the product of finite inputs may overflow
         k = np.full(q.shape[0], self._k)
         if self.sign_selection:
             k = np.where(q[:, 0] < 0.0, -k, k)

@@ -132,7 +132,15 @@ def statustext(severity: int, text: str, chunk_id: int = 0) -> list[Any]:
     data = text.encode("utf-8", errors="replace")
     if len(data) <= STATUSTEXT_CHUNK:
         return [_M.MAVLink_statustext_message(severity, data)]
-    parts = [data[i:i + STATUSTEXT_CHUNK] for i in range(0, len(data), STATUSTEXT_CHUNK)]
+    parts: list[bytes] = []
+    part = b""
+    for char in text:  # chunks end on whole characters
+        enc = char.encode("utf-8", errors="replace")
+        if len(part) + len(enc) > STATUSTEXT_CHUNK:
+            parts.append(part)
+            part = b""
+        part += enc
+    parts.append(part)
     if len(parts[-1]) == STATUSTEXT_CHUNK:
         parts.append(b"")
     ident = chunk_id or 1

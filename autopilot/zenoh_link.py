@@ -38,6 +38,7 @@ import contextlib
 import json
 import logging
 import re
+import threading
 from collections import deque
 from collections.abc import Awaitable, Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -155,7 +156,7 @@ class ZenohOptions:
     """How to join the Zenoh network: mode, endpoints, or a Zenoh configuration file.
 
     Without a file: ``mode`` defaults to ``default_mode`` of :meth:`config`, a client or
-    peer connects to :data:`DEFAULT_ROUTER_ENDPOINT` unless ``connect`` is given, a router
+    peer given no endpoint at all connects to :data:`DEFAULT_ROUTER_ENDPOINT`, a router
     listens there unless ``listen`` is given, multicast scouting is off and
     :data:`RECONNECT_RETRY` applies.  With a file, the file decides everything except what
     is given here explicitly (mode, connect, listen).
@@ -191,9 +192,7 @@ class ZenohOptions:
                     cfg.insert_json5("connect/retry", json.dumps(RECONNECT_RETRY))
             if self.mode is not None or self.config_file is None:
                 cfg.insert_json5("mode", json.dumps(mode))
-            connect = self.connect
-            if not connect and self.config_file is None and mode != "router":
-                connect = (DEFAULT_ROUTER_ENDPOINT,)
+            connect = self._connect(mode)
             if connect:
                 cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
             listen = self.listen
@@ -205,12 +204,17 @@ class ZenohOptions:
             raise ValueError(f"zenoh configuration: {zerror_text(exc)}") from None
         return cfg
 
+    def _connect(self, mode: str) -> tuple[str, ...]:
+        """The connect endpoints: the default router's for a client or peer given none."""
+        if self.connect or self.config_file is not None or mode == "router" or self.listen:
+            return self.connect
+        return (DEFAULT_ROUTER_ENDPOINT,)
+
     def describe(self, default_mode: str = "client") -> str:
         """One line for the start-up message, e.g. ``client, connect tcp/127.0.0.1:7447``."""
         mode = self.effective_mode(default_mode)
         parts = [mode]
-        connect = self.connect or ((DEFAULT_ROUTER_ENDPOINT,) if self.config_file is None
-                                   and mode != "router" else ())
+        connect = self._connect(mode)
         listen = self.listen or ((DEFAULT_ROUTER_ENDPOINT,) if self.config_file is None
                                  and mode == "router" else ())
         if connect:
@@ -322,10 +326,12 @@ def open_session(options: ZenohOptions, default_mode: str = "client") -> zenoh.S
     """Open a session now (blocking); raises :class:`ZenohError` when it cannot."""
     config = options.config(default_mode)
     try:
-        return zenoh.open(config)
+        session = zenoh.open(config)
     except zenoh.ZError as exc:
         raise ZenohError(f"zenoh ({options.describe(default_mode)}): {zerror_text(exc)}") \
             from None
+    _track(session)
+    return session
 
 
 # ----------------------------------------------------------------------------- the node
@@ -440,6 +446,7 @@ class ZenohNode:
                 continue
             break
         self.session = session
+        _track(session)
         for key_expr, handler in self._subs:
             self._declare(key_expr, handler)
         self.opened.set()
@@ -489,11 +496,42 @@ class ZenohNode:
         self._declared.clear()
         if session is not None:
             await asyncio.to_thread(session.close)
+            _untrack(session)
 
 
 def _close_if_opened(fut: asyncio.Future[Any]) -> None:
     if not fut.cancelled() and fut.exception() is None:
         fut.result().close()
+
+
+_OPEN: dict[int, zenoh.Session] = {}
+_exit_hook: list[bool] = []
+
+
+def _track(session: zenoh.Session) -> None:
+    """Close ``session`` at interpreter exit if nobody did.
+
+    A process that exits with a session still holding Python subscriber callbacks hangs
+    in the interpreter's shutdown (zenoh-python 1.10) before ``atexit`` handlers run, so
+    the hook is registered where ``concurrent.futures`` registers its own: it runs first,
+    when the main thread ends (e.g. after a start-up error that skipped the close).
+    """
+    _OPEN[id(session)] = session
+    if not _exit_hook:
+        with contextlib.suppress(RuntimeError, AttributeError):  # private API; best effort
+            threading._register_atexit(_close_all)  # type: ignore[attr-defined]
+            _exit_hook.append(True)
+
+
+def _untrack(session: zenoh.Session) -> None:
+    _OPEN.pop(id(session), None)
+
+
+def _close_all() -> None:
+    for session in list(_OPEN.values()):
+        with contextlib.suppress(Exception):
+            session.close()
+    _OPEN.clear()
 
 
 # ----------------------------------------------------------------------------- the link

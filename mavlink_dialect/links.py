@@ -33,6 +33,13 @@ RECEIVE_BUFFER_BYTES = 1 << 20
 DATAGRAM_MAX_BYTES = 1400
 
 
+def encode(codec: Any, msg: Any) -> bytes:
+    """Pack ``msg`` with ``codec`` and advance its sequence number (``pack`` alone does not)."""
+    frame = msg.pack(codec)
+    codec.seq = (codec.seq + 1) % 256
+    return frame
+
+
 def make_codec(system_id: int, component_id: int) -> Any:
     """A pymavlink ``MAVLink`` object of our dialect, MAVLink 2, robust parsing on."""
     mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
@@ -53,7 +60,7 @@ class Link:
 
     def encode(self, msg: Any) -> bytes:
         """The MAVLink 2 frame of ``msg`` with this link's next sequence number."""
-        return msg.pack(self.codec)
+        return encode(self.codec, msg)
 
     def send(self, msg: Any) -> None:
         """Encode and send ``msg`` to every peer of the link."""
@@ -215,10 +222,10 @@ class UdpLink(Link):
         parser = self._parsers.get(addr)
         if parser is None:
             parser = self._parsers[addr] = make_codec(self._system_id, self._component_id)
-        self._seen[addr] = time.monotonic()
         for msg in parser.parse_buffer(data) or ():
             if msg.get_type() == "BAD_DATA":
                 continue
+            self._seen[addr] = time.monotonic()  # a peer once it sent a valid frame
             self.received += 1
             try:
                 self._on_message(msg, self, addr)
@@ -232,6 +239,8 @@ class UdpLink(Link):
         for addr in stale:
             del self._seen[addr]
             self._parsers.pop(addr, None)
+        if len(self._parsers) > 4 * len(self._seen) + 64:  # senders of nothing valid
+            self._parsers = {a: p for a, p in self._parsers.items() if a in self._seen}
         out = list(self._seen)
         if self.remote is not None and self.remote not in self._seen:
             out.append(self.remote)
