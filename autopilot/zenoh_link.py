@@ -79,7 +79,7 @@ class ZenohError(RuntimeError):
 def zerror_text(exc: BaseException) -> str:
     """The first line of a Zenoh error without its Rust source location."""
     text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-    return re.sub(r"\s+at /\S+\.rs:\d+\.?$", "", text).strip()
+    return re.sub(r"\s+at /\S+?\.rs:\d+", "", text).strip()
 
 
 # ----------------------------------------------------------------------------- key scheme
@@ -410,6 +410,7 @@ class ZenohNode:
 
         def on_sample(sample: zenoh.Sample) -> None:  # on a Zenoh thread: no user code here
             try:
+                self.received += 1
                 inbox.push(handler, str(sample.key_expr), sample.payload.to_bytes())
             except Exception:  # never raise into Zenoh
                 return

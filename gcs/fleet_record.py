@@ -103,6 +103,9 @@ def add_options(p: argparse.ArgumentParser) -> None:
 async def cmd_record(args: argparse.Namespace) -> int:
     """``record OUT.tlog`` (UDP), or ``record --zenoh --out-dir DIR`` (a Zenoh fleet)."""
     if not args.zenoh:
+        if any(getattr(args, name) is not None for name in (
+                "zenoh_connect", "zenoh_listen", "zenoh_mode", "zenoh_config")):
+            raise UsageError("the --zenoh-* options need --zenoh")
         if args.out is None:
             raise UsageError("give OUT.tlog (or --zenoh --out-dir DIR for a Zenoh fleet)")
         if args.out_dir is not None:

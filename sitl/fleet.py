@@ -120,9 +120,9 @@ class Fleet:
         self.router: Child | None = None
         self.vehicles: list[Vehicle] = [Vehicle(i) for i in config.system_ids()]
 
-    def say(self, text: str) -> None:
-        """One line of output."""
-        print(f"fleet: {text}", file=self.out, flush=True)
+    def say(self, text: str, *, error: bool = False) -> None:
+        """One line of output (an error on stderr)."""
+        print(f"fleet: {text}", file=sys.stderr if error else self.out, flush=True)
 
     def children(self) -> list[Child]:
         """Every child started so far."""
@@ -236,12 +236,12 @@ async def run_fleet(config: FleetConfig) -> int:
         if watcher.done():
             child = watcher.result()
             fleet.say(f"{child.name} exited with code {child.process.returncode}: "
-                      f"{child.error_text()}; stopping the fleet")
+                      f"{child.error_text()}; stopping the fleet", error=True)
             code = 1
         else:
             watcher.cancel()
     except (FleetError, OSError) as exc:
-        fleet.say(f"error: {exc}")
+        fleet.say(f"error: {exc}", error=True)
         code = 1
     finally:
         stopper.cancel()
