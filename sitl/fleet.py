@@ -148,6 +148,7 @@ class Fleet:
             v.sim = await spawn(f"simulator {v.system_id}", [
                 "-m", "sitl", "serve", "--host", cfg.host, "--port", "0", "--system-id",
                 str(v.system_id), "--seed", str(cfg.seed + v.system_id - cfg.first_system_id),
+                "--spin-ms", "0",  # N spinning simulators would take a CPU each
                 *lock, *cfg.sim_args])
             match = await self._started(v.sim, r"listening on tcp:([\d.]+):(\d+)")
             v.sim_port = int(match.group(2))

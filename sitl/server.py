@@ -129,6 +129,8 @@ class ServeConfig:
     rate_range_deg_s: Vec3 | None = None
     hold: bool = True
     duration_s: float | None = None
+    spin_s: float = 0.002
+    """Real time: the last part of each period (s) waited for by spinning on the clock."""
 
     def __post_init__(self) -> None:
         """Reject values out of range with a one-line reason."""
@@ -415,8 +417,6 @@ class SimCore:
 
 # --- asyncio shell -----------------------------------------------------------------------
 
-SPIN_S = 0.002
-"""Real time: the last part of each period (s) is waited for by spinning on the clock."""
 
 
 class Server:
@@ -527,14 +527,15 @@ class Server:
 
     async def _tick(self) -> None:
         period = self.core.plant.period_s / self.config.speed
+        spin = self.config.spin_s
         start, n = time.monotonic(), 0
         while not self.core.done:
             deadline = start + (n + 1) * period
             delay = deadline - time.monotonic()
-            if delay > SPIN_S:
+            if delay > spin:
                 # Event-loop timers have a resolution of about a millisecond: sleep until
                 # just before the deadline, then spin on the clock for the rest.
-                await asyncio.sleep(delay - SPIN_S)
+                await asyncio.sleep(delay - spin)
             while time.monotonic() < deadline:
                 pass
             due = max(1, int((time.monotonic() - start) / period) - n)
