@@ -40,7 +40,7 @@ import logging
 import re
 import threading
 from collections import deque
-from collections.abc import Awaitable, Callable, Iterator, Sequence
+from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -49,6 +49,7 @@ import zenoh
 
 from autopilot.streams import LinkKind, StreamTable
 from mavlink_dialect import mavlink
+from mavlink_dialect.frames import split_frames
 from mavlink_dialect.links import Address, Link, MessageHandler, make_codec
 
 if TYPE_CHECKING:
@@ -130,24 +131,6 @@ def frame_header(frame: bytes | bytearray | memoryview) -> tuple[int, int, int] 
     if len(frame) >= 6 and frame[0] == _MAGIC_V1:
         return frame[3], frame[4], frame[5]
     return None
-
-
-def split_frames(data: bytes | bytearray) -> Iterator[bytes]:
-    """The whole frames of concatenated MAVLink frames (by header length; garbage skipped)."""
-    pos, end = 0, len(data)
-    while pos + 3 <= end:
-        magic = data[pos]
-        if magic == _MAGIC_V2:
-            n = 12 + data[pos + 1] + (13 if data[pos + 2] & 1 else 0)
-        elif magic == _MAGIC_V1:
-            n = 8 + data[pos + 1]
-        else:
-            pos += 1
-            continue
-        if pos + n > end:
-            return
-        yield bytes(data[pos:pos + n])
-        pos += n
 
 
 # ----------------------------------------------------------------------------- options

@@ -16,6 +16,7 @@ from autopilot.cliargs import (
     CliParser,
     finite_float_arg,
     floats_arg,
+    nonnegative_float_arg,
     positive_float_arg,
 )
 from autopilot.law import GainError
@@ -116,14 +117,6 @@ def unit_interval_arg(text: str) -> float:
     return value
 
 
-def non_negative_arg(text: str) -> float:
-    """Argparse type: a finite number >= 0."""
-    value = finite_float_arg(text)
-    if value < 0.0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
-    return value
-
-
 def _add_setpoint_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--thrust", type=unit_interval_arg, metavar="0..1",
                    help="normalised collective thrust (default: not sent, the vehicle keeps "
@@ -202,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="duration (s)")
     p.add_argument("--frame", choices=("body", "world"), default="body",
                    help="body (FRD, default) or world (NED)")
-    p.add_argument("--at", type=non_negative_arg, metavar="T",
+    p.add_argument("--at", type=nonnegative_float_arg, metavar="T",
                    help="start at simulated time T (s; default now)")
     p.add_argument("--via", choices=("message", "command"), default="message",
                    help="BA_DISTURBANCE (default) or COMMAND_LONG MAV_CMD_BA_DISTURBANCE "
@@ -257,7 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("check-replay", help="re-run the law on a flight log and compare")
     p.add_argument("log", metavar="LOG.tlog")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the paper's)")
-    p.add_argument("--tolerance", type=non_negative_arg, default=1e-6,
+    p.add_argument("--tolerance", type=nonnegative_float_arg, default=1e-6,
                    metavar="X", help="largest deviation accepted (default 1e-6)")
     p.set_defaults(func=_lazy("gcs.replay:cmd_check_replay"))
 
