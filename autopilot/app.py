@@ -178,8 +178,8 @@ class Autopilot:
         return float(self.params.value("MPC_THR_HOVER"))
 
     @property
-    def gcs_links(self) -> list[UdpLink]:
-        """The ground-station links."""
+    def gcs_links(self) -> list[Any]:
+        """The ground-station links (UDP first, then any extra transport such as Zenoh)."""
         return [g.link for g in self.gcs]
 
     @property

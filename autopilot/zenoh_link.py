@@ -80,7 +80,8 @@ class ZenohError(RuntimeError):
 def zerror_text(exc: BaseException) -> str:
     """The first line of a Zenoh error without its Rust source location."""
     text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-    return re.sub(r"\s+at /\S+?\.rs:\d+", "", text).strip()
+    text = re.sub(r"\s+at /\S+?\.rs:\d+", "", text).strip()
+    return text[:-1] if text.endswith("!.") else text
 
 
 # ----------------------------------------------------------------------------- key scheme
