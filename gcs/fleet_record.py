@@ -32,7 +32,7 @@ from gcs.client import GCS_COMPONENT_ID, GCS_SYSTEM_ID
 from gcs.tlog import TlogWriter
 from gcs.tools import ToolError, UsageError, stop_signals, wait_stop
 from mavlink_dialect import mavlink
-from mavlink_dialect.links import make_codec
+from mavlink_dialect.links import encode, make_codec
 
 log = logging.getLogger("gcs.record")
 
@@ -133,7 +133,7 @@ async def record_fleet(args: argparse.Namespace) -> int:
 
     def request_params(sysid: int) -> None:
         msg = mavlink.MAVLink_param_request_list_message(sysid, 0)
-        node.put(command_key(prefix, sysid), msg.pack(codec))
+        node.put(command_key(prefix, sysid), encode(codec, msg))
 
     recorder = FleetRecorder(out_dir, prefix, system_id=args.system_id,
                              request_params=request_params)
