@@ -48,6 +48,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from airframe.vehicle import Vehicle
 from autopilot import quaternion as quat
 from autopilot import telemetry as tm
 from autopilot.clock import Clock, SampleClock, WallClock
@@ -60,7 +61,6 @@ from autopilot.streams import DISABLED, LinkKind, StreamTable
 from autopilot.target import AttitudeTarget, TargetRejected, apply_set_attitude_target
 from mavlink_dialect import mavlink
 from mavlink_dialect.links import Address, Link, TcpLink, UdpLink, encode, make_codec
-from sitl.vehicle import Vehicle
 
 log = logging.getLogger("autopilot")
 
@@ -209,7 +209,7 @@ class Autopilot:
         """Start the flight log in ``log_dir`` (one file per run)."""
         if self.config.log_dir is None:
             return
-        from gcs.tlog import TlogWriter
+        from mavlink_dialect.tlog import TlogWriter
 
         stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
         path = Path(self.config.log_dir) / f"{stamp}-sys{self.config.system_id}.tlog"

@@ -10,12 +10,12 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from airframe.vehicle import VehicleError, load_vehicle
 from autopilot.app import Autopilot, AutopilotConfig
-from autopilot.cliargs import CliParser, finite_float_arg, floats_arg, port_arg
 from autopilot.law import GainError, Gains
 from autopilot.zenoh_link import add_autopilot_options, describe_links, links_from_args
+from mavlink_dialect.cliargs import CliParser, finite_float_arg, floats_arg, port_arg
 from mavlink_dialect.links import parse_endpoint, run
-from sitl.vehicle import VehicleError, load_vehicle
 
 
 def build_parser() -> argparse.ArgumentParser:

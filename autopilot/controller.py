@@ -9,9 +9,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import NamedTuple
 
+from airframe.mixer import Allocation, QuadrotorGeometry
 from autopilot import quaternion as quat
 from autopilot.law import AttitudeLaw, LawOutput
-from autopilot.mixer import Allocation, QuadrotorGeometry
 
 
 class ControlOutput(NamedTuple):

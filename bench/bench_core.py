@@ -15,12 +15,12 @@ import timeit
 
 import numpy as np
 
+from airframe.vehicle import load_vehicle
 from autopilot import quaternion as quat
 from autopilot.law import BoundedLaw, Gains
 from sitl.batch import random_attitudes, simulate_rigid_body_batch
 from sitl.scenarios import SCENARIOS
 from sitl.simulation import Model, simulate
-from sitl.vehicle import load_vehicle
 
 
 def best_of(fn: object, number: int, repeat: int = 5) -> float:

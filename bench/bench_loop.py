@@ -22,14 +22,14 @@ from typing import Any
 
 import numpy as np
 
+from airframe.vehicle import load_vehicle
 from autopilot.controller import AttitudeController
 from autopilot.law import BoundedLaw, Gains
 from gcs.client import GcsClient
-from gcs.stack import Stack
 from mavlink_dialect import mavlink
 from mavlink_dialect.links import make_codec
 from sitl.plant import Plant
-from sitl.vehicle import load_vehicle
+from sitl.stack import Stack
 
 
 def cpu_seconds(pid: int) -> float:

@@ -46,10 +46,10 @@ import numpy as np
 import zenoh
 
 from autopilot import zenoh_link as zl
-from gcs.stack import Child, Stack, spawn
-from gcs.tlog import read_tlog
 from mavlink_dialect import mavlink
 from mavlink_dialect.links import make_codec
+from mavlink_dialect.tlog import read_tlog
+from sitl.stack import Child, Stack, spawn
 
 M = mavlink
 NOMINAL_S = 1.0 / 76.0

@@ -21,7 +21,6 @@ import argparse
 import time
 from typing import Any
 
-from autopilot.cliargs import positive_float_arg
 from autopilot.zenoh_link import (
     ZenohNode,
     ZenohOptions,
@@ -31,6 +30,7 @@ from autopilot.zenoh_link import (
     options_from_args,
 )
 from gcs.tools import ToolError, UsageError, stop_signals, wait_stop
+from mavlink_dialect.cliargs import positive_float_arg
 from mavlink_dialect.links import Address, Link, UdpLink, parse_endpoint
 
 DEFAULT_REMOTE = "udp:127.0.0.1:14550"

@@ -12,24 +12,24 @@ from collections.abc import Callable, Coroutine, Sequence
 from pathlib import Path
 from typing import Any
 
-from autopilot.cliargs import (
+from airframe.vehicle import VehicleError, load_vehicle
+from autopilot.law import GainError
+from gcs import bridge, fleet_record, router, tools
+from gcs.client import GcsClient, LinkTimeout
+from gcs.fly import FlightError, fly, simulator_args
+from gcs.tools import ToolError, UsageError
+from mavlink_dialect.cliargs import (
     CliParser,
     finite_float_arg,
     floats_arg,
     nonnegative_float_arg,
     positive_float_arg,
 )
-from autopilot.law import GainError
-from gcs import bridge, fleet_record, router, tools
-from gcs.client import GcsClient, LinkTimeout
-from gcs.fly import FlightError, fly, simulator_args
-from gcs.stack import Stack, StackError
-from gcs.tlog import TlogError
-from gcs.tools import ToolError, UsageError
 from mavlink_dialect.links import parse_endpoint, run
+from mavlink_dialect.tlog import TlogError
 from sitl.cli import add_run_options, gains_from_args, scenario_from_args, write_outputs
 from sitl.metrics import summarize
-from sitl.vehicle import VehicleError, load_vehicle
+from sitl.stack import Stack, StackError
 
 
 def _stack_args(args: argparse.Namespace) -> tuple[list[str], list[str]]:
@@ -64,7 +64,7 @@ async def _fly(args: argparse.Namespace) -> int:
         client = await GcsClient(local).open()
         stack = None
         if args.tlog:  # no access to the autopilot's log: keep what this station receives
-            from gcs.tlog import TlogWriter
+            from mavlink_dialect.tlog import TlogWriter
 
             recorder = TlogWriter(args.tlog)
             client.subscribe("*", lambda m: recorder.write(time.time_ns() // 1000,

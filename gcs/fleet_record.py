@@ -3,11 +3,12 @@
 Every sample under ``<prefix>/<sysid>/<compid>/<MESSAGE>`` (what the vehicle sends) and
 ``<prefix>/<sysid>/in`` (what ground stations sent it) becomes records of that vehicle's
 log, ``DIR/<UTC stamp>-sys<sysid>.tlog``, opened when the vehicle is first heard; each
-record is one frame stamped with the wall-clock Unix time (us) of its reception, as
-``gcs record`` does on UDP.  Files are written by :class:`gcs.tlog.TlogWriter` (flushed to
-the OS every 0.1 s) on the event loop thread.  As QGroundControl on connection, each
-vehicle is asked once for its parameters (PARAM_REQUEST_LIST on its ``in`` key), so that
-the log holds the gains and bounds ``gcs plot`` draws.  ``--system-id`` keeps one vehicle.
+record is one frame stamped with the wall-clock Unix time (us) of its reception, as ``gcs
+record`` does on UDP. Files are written by :class:`mavlink_dialect.tlog.TlogWriter`
+(flushed to the OS every 0.1 s) on the event loop thread. As QGroundControl on connection,
+each vehicle is asked once for its parameters (PARAM_REQUEST_LIST on its ``in`` key), so
+that the log holds the gains and bounds ``gcs plot`` draws. ``--system-id`` keeps one
+vehicle.
 
 Without ``--zenoh`` the command is the UDP ``record OUT.tlog`` of :mod:`gcs.record`.
 """
@@ -29,10 +30,10 @@ from autopilot.zenoh_link import (
     options_from_args,
 )
 from gcs.client import GCS_COMPONENT_ID, GCS_SYSTEM_ID
-from gcs.tlog import TlogWriter
 from gcs.tools import ToolError, UsageError, stop_signals, wait_stop
 from mavlink_dialect import mavlink
 from mavlink_dialect.links import encode, make_codec
+from mavlink_dialect.tlog import TlogWriter
 
 log = logging.getLogger("gcs.record")
 

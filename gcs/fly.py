@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from airframe.vehicle import Vehicle
 from autopilot import modes
 from autopilot.law import BoundedLaw, Gains
 from gcs.client import GcsClient, LinkTimeout
@@ -30,7 +31,6 @@ from sitl.disturbance import Frame
 from sitl.plant import Model
 from sitl.scenarios import Scenario
 from sitl.simulation import Trajectory
-from sitl.vehicle import Vehicle
 
 RELEASED = re.compile(r"released at t=([-\d.eE+]+)")
 START_TIMEOUT_S = 30.0

@@ -39,9 +39,9 @@ from numpy.typing import NDArray
 from autopilot import quaternion as quat
 from autopilot.law import Gains
 from gcs.replay import load_records, param_value
-from gcs.tlog import TlogRecord
 from gcs.tools import ToolError
 from mavlink_dialect import mavlink
+from mavlink_dialect.tlog import TlogRecord
 from sitl.figures import plot_run
 
 Array = NDArray[np.float64]

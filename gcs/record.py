@@ -2,7 +2,7 @@
 
 Each frame received (exactly the bytes that arrived, as pymavlink keeps them) becomes one
 record stamped with the wall-clock Unix time of its reception (us), as QGroundControl's
-logs are.  The file is written by :class:`gcs.tlog.TlogWriter`, so it is flushed to the
+logs are.  The file is written by :class:`mavlink_dialect.tlog.TlogWriter`, so it is flushed to the
 OS every 0.1 s; SIGINT or SIGTERM (or ``--duration``) closes it cleanly.  With
 ``--system-id`` only that system's frames are kept; otherwise every sender's.  At the
 start the parameters are requested once (PARAM_REQUEST_LIST, as QGroundControl does on
@@ -15,9 +15,9 @@ import argparse
 import time
 from typing import Any
 
-from gcs.tlog import TlogWriter
 from gcs.tools import ToolError, listen_address, stop_signals, vehicle_link, wait_stop
 from mavlink_dialect import mavlink
+from mavlink_dialect.tlog import TlogWriter
 
 
 class Recorder:

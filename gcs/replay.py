@@ -35,15 +35,15 @@ from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from airframe.vehicle import Vehicle, load_vehicle
 from autopilot.controller import AttitudeController
 from autopilot.law import BoundedLaw, GainError, Gains
 from autopilot.params import ParamType, decode_wire
-from gcs.tlog import TlogRecord, read_tlog
 from gcs.tools import ToolError, UsageError, stop_signals, text_of
 from mavlink_dialect import mavlink
 from mavlink_dialect.links import DATAGRAM_MAX_BYTES, parse_endpoint
+from mavlink_dialect.tlog import TlogRecord, read_tlog
 from sitl.server import SIM_COMPONENT_ID
-from sitl.vehicle import Vehicle, load_vehicle
 
 VEHICLE_COMPONENT = 1
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED

@@ -16,7 +16,6 @@ import asyncio
 import time
 from typing import Any
 
-from autopilot.cliargs import positive_float_arg
 from autopilot.zenoh_link import (
     DEFAULT_ROUTER_ENDPOINT,
     ZenohError,
@@ -26,6 +25,7 @@ from autopilot.zenoh_link import (
     open_session,
 )
 from gcs.tools import ToolError, stop_signals, wait_stop
+from mavlink_dialect.cliargs import positive_float_arg
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:

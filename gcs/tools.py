@@ -27,10 +27,10 @@ import numpy as np
 
 from autopilot import modes
 from autopilot import quaternion as quat
-from autopilot.cliargs import positive_float_arg
 from autopilot.params import ParamType, decode_wire, encode_wire
 from gcs.client import GcsClient, LinkTimeout
 from mavlink_dialect import mavlink
+from mavlink_dialect.cliargs import positive_float_arg
 from mavlink_dialect.links import Address, Link, parse_endpoint
 from sitl.scenarios import Reference
 

@@ -23,7 +23,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sitl.vehicle import AhrsParams
+from airframe.vehicle import AhrsParams
 
 _BLOCK = 1024
 

@@ -8,7 +8,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from autopilot.cliargs import (
+from airframe.vehicle import VehicleError, load_vehicle
+from autopilot.law import GainError, Gains, make_law
+from mavlink_dialect.cliargs import (
     CliParser,
     finite_float_arg,
     floats_arg,
@@ -17,12 +19,10 @@ from autopilot.cliargs import (
     positive_float_arg,
     seed_arg,
 )
-from autopilot.law import GainError, Gains, make_law
 from sitl import fleet
 from sitl.metrics import summarize
 from sitl.scenarios import SCENARIOS, Scenario
 from sitl.simulation import Model, Trajectory, simulate
-from sitl.vehicle import VehicleError, load_vehicle
 
 
 class UsageError(Exception):

@@ -31,7 +31,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from autopilot.cliargs import port_arg, seed_arg
 from autopilot.zenoh_link import (
     DEFAULT_ROUTER_ENDPOINT,
     ZenohOptions,
@@ -39,7 +38,8 @@ from autopilot.zenoh_link import (
     options_from_args,
     zenoh_child_args,
 )
-from gcs.stack import Child, StackError
+from mavlink_dialect.cliargs import port_arg, seed_arg
+from sitl.stack import Child, StackError
 
 PR_SET_PDEATHSIG = 1
 START_TIMEOUT_S = 60.0

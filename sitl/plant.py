@@ -16,6 +16,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from airframe.vehicle import AhrsParams, Vehicle
 from autopilot import quaternion as quat
 from sitl.ahrs import Ahrs, AhrsSample
 from sitl.disturbance import ZERO3, Disturbance, resultant
@@ -23,7 +24,6 @@ from sitl.ground import AIRBORNE, Contact, Ground, contact
 from sitl.integrator import renormalise_quaternion, rk4_step
 from sitl.quadrotor import Quadrotor
 from sitl.rigid_body import RigidBody
-from sitl.vehicle import AhrsParams, Vehicle
 
 Vec3 = tuple[float, float, float]
 Vec4 = tuple[float, float, float, float]

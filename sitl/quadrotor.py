@@ -8,7 +8,7 @@
 
 NED inertial frame (z down, ``g e3`` is gravity), FRD body frame, thrust along ``-z_b``.
 ``Gamma`` and ``T`` come from the rotor speeds through the mixer N of (42)
-(:class:`autopilot.mixer.QuadrotorGeometry`).  The gyroscopic couple (38) is that of the
+(:class:`airframe.mixer.QuadrotorGeometry`).  The gyroscopic couple (38) is that of the
 rotors' angular momentum ``h = -J_r (s1 - s2 + s3 - s4) e3`` (front and rear spin
 counter-clockwise seen from above, i.e. about ``-z_b``): ``-Gamma_G = -omega x h =
 J_r (s1 - s2 + s3 - s4) (omega x e3)``.  The paper prints (38) with the opposite sign,
@@ -24,12 +24,12 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+from airframe.vehicle import Vehicle
 from sitl.rigid_body import RigidBody
-from sitl.vehicle import Vehicle
 
 
 class Quadrotor:
-    """Right-hand side of the quadrotor model for one :class:`~sitl.vehicle.Vehicle`."""
+    """Right-hand side of the quadrotor model for one :class:`~airframe.vehicle.Vehicle`."""
 
     POS = slice(0, 3)
     VEL = slice(3, 6)

@@ -20,7 +20,7 @@ It receives
 
 * ``HIL_ACTUATOR_CONTROLS``: ``controls[0..3]`` normalised motor commands in [0, 1]
   (rotor speed command ``u s_max``, NaN gives 0, see
-  :meth:`autopilot.mixer.QuadrotorGeometry.speeds_from_commands`); armed when
+  :meth:`airframe.mixer.QuadrotorGeometry.speeds_from_commands`); armed when
   ``mode & MAV_MODE_FLAG_SAFETY_ARMED``; ``time_usec`` the ``t_k`` of the sample answered.
   Motors are commanded 0 while disarmed, and 0 when no command came for
   :data:`ESC_TIMEOUT_S` of simulated time (an ESC timeout);
@@ -71,6 +71,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any, TextIO
 
+from airframe.vehicle import Vehicle
 from autopilot import telemetry
 from autopilot.quaternion import ned_to_body
 from mavlink_dialect import mavlink
@@ -79,7 +80,6 @@ from sitl.ahrs import AhrsSample
 from sitl.disturbance import ZERO3, Disturbance, Frame
 from sitl.ground import ContactEvent
 from sitl.plant import Model, Plant
-from sitl.vehicle import Vehicle
 
 Vec3 = tuple[float, float, float]
 Vec4 = tuple[float, float, float, float]

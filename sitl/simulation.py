@@ -15,12 +15,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from airframe.vehicle import Vehicle
 from autopilot import quaternion as quat
 from autopilot.controller import AttitudeController
 from autopilot.law import AttitudeLaw
 from sitl.plant import Model, Plant
 from sitl.scenarios import Scenario
-from sitl.vehicle import Vehicle
 
 Array = NDArray[np.float64]
 

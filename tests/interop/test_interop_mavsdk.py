@@ -30,7 +30,7 @@ from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
 import mavlink_dialect
-from gcs.stack import StackThread, free_udp_port
+from sitl.stack import StackThread, free_udp_port
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -14,6 +14,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from strategies import unit_quaternions
 
+from airframe.vehicle import load_vehicle
 from autopilot import quaternion as quat
 from autopilot.law import (
     BoundedLaw,
@@ -27,7 +28,6 @@ from sitl.integrator import renormalise_quaternion, rk4_step
 from sitl.rigid_body import RigidBody
 from sitl.scenarios import SCENARIOS
 from sitl.simulation import Model, simulate
-from sitl.vehicle import load_vehicle
 
 PAPER = Gains.paper()
 J_PAPER = np.diag([8.28e-3, 8.28e-3, 15.7e-3])

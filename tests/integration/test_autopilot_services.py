@@ -7,11 +7,11 @@ from typing import Any
 
 import numpy as np
 
+from airframe.vehicle import load_vehicle
 from autopilot.app import Autopilot, AutopilotConfig
 from autopilot.law import BoundedLaw, Gains
 from mavlink_dialect import mavlink
 from mavlink_dialect.links import UdpLink, encode, make_codec
-from sitl.vehicle import load_vehicle
 
 
 def test_encode_advances_the_sequence_number() -> None:

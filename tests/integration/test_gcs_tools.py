@@ -1,6 +1,6 @@
 """Tests of the ground-station subcommands against a real stack (and a few pure parts).
 
-One real-time simulator + autopilot (gcs.stack.Stack) serves the whole module; it runs on
+One real-time simulator + autopilot (sitl.stack.Stack) serves the whole module; it runs on
 an event loop in a background thread so that the children's output is drained while the
 tests run ``python -m gcs ...`` subprocesses with ``--connect`` to the port the
 autopilot sends to.  The autopilot's own flight log (``--log-dir``) is read back to check
@@ -25,21 +25,21 @@ import pytest
 from rich.console import Console
 
 from autopilot import quaternion as quat
-from gcs import stack as gcs_stack
 from gcs.cli import main
-from gcs.stack import free_udp_port
-from gcs.tlog import read_tlog
 from gcs.tools import StatusTextAssembler, TrackProfile, euler_deg_quaternion, text_of
 from gcs.watch import WatchState, render
 from mavlink_dialect import mavlink
 from mavlink_dialect.links import make_codec
+from mavlink_dialect.tlog import read_tlog
+from sitl import stack as sitl_stack
 from sitl.scenarios import Reference
+from sitl.stack import free_udp_port
 
 CLI_TIMEOUT_S = 40.0
 
 
 # ----------------------------------------------------------------------------- the stack
-class StackThread(gcs_stack.StackThread):
+class StackThread(sitl_stack.StackThread):
     """The stack, its GCS port and its flight log."""
 
     def __init__(self, log_dir: Path, *, lockstep: bool = False) -> None:
@@ -422,7 +422,7 @@ def test_disturb_message_and_command(stack: StackThread) -> None:
 
 
 def test_record_and_replay(stack: StackThread, tmp_path: Path) -> None:
-    out = tmp_path / "sub" / "gcs.tlog"
+    out = tmp_path / "sub" / "mavlink_dialect.tlog"
     wall0 = time.time()
     r = gcs("record", str(out), "--duration", "2", *stack.connect)
     wall1 = time.time()

@@ -12,9 +12,9 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 from strategies import unit_quaternions
 
+from airframe.vehicle import AhrsParams, load_vehicle
 from autopilot import quaternion as quat
 from sitl.ahrs import Ahrs
-from sitl.vehicle import AhrsParams, load_vehicle
 
 PARAMS = load_vehicle().ahrs
 CLEAN = PARAMS.without_noise()

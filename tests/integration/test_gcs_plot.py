@@ -13,9 +13,9 @@ import pytest
 
 from autopilot.params import ParamType, encode_wire
 from gcs.plot import figure, log_series
-from gcs.tlog import TlogWriter, read_tlog
 from mavlink_dialect import mavlink
 from mavlink_dialect.links import make_codec
+from mavlink_dialect.tlog import TlogWriter, read_tlog
 from sitl.plant import euler_deg_to_quaternion
 
 matplotlib.use("Agg")
@@ -132,7 +132,7 @@ def test_figure_panels_bounds_and_disturbances(tmp_path: Path) -> None:
 
 
 def test_ahrs_source_without_truth_and_wall_clock_log(tmp_path: Path) -> None:
-    path = tmp_path / "gcs.tlog"
+    path = tmp_path / "mavlink_dialect.tlog"
     make_log(path, truth=False, sim_offset_us=1_700_000_000_000_000)
     series = log_series(list(read_tlog(path)))
     assert series.attitude_source.startswith("ATTITUDE_QUATERNION")

@@ -1,7 +1,7 @@
 """Interoperability with QGroundControl: its connect sequence and the services it uses.
 
 A pymavlink client (the generated bindings of our dialect over a plain UDP socket) plays
-QGroundControl against a real simulator and autopilot (``gcs.stack.Stack``, real time):
+QGroundControl against a real simulator and autopilot (``sitl.stack.Stack``, real time):
 what ``InitialConnectStateMachine`` asks for on connect (REQUEST_MESSAGE AUTOPILOT_VERSION,
 the protocol version, AVAILABLE_MODES, COMPONENT_METADATA / COMPONENT_INFORMATION, the
 whole parameter list with missing entries re-requested by index, mission, fence and rally
@@ -33,9 +33,9 @@ from typing import Any
 
 import pytest
 
-from gcs.stack import StackThread, free_udp_port
+from airframe.vehicle import load_vehicle
 from mavlink_dialect import mavlink as M
-from sitl.vehicle import load_vehicle
+from sitl.stack import StackThread, free_udp_port
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -13,12 +13,12 @@ from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 from strategies import unit_quaternions
 
+from airframe.vehicle import load_vehicle
 from autopilot import quaternion as quat
 from sitl.disturbance import Disturbance, Frame, resultant
 from sitl.integrator import renormalise_quaternion, rk4_step
 from sitl.quadrotor import Quadrotor
 from sitl.rigid_body import RigidBody
-from sitl.vehicle import load_vehicle
 
 VEHICLE = load_vehicle()
 QUAD = Quadrotor(VEHICLE)

@@ -125,7 +125,10 @@ class QuadrotorGeometry:
             return max(p - c, c + r - top), min(top - c - p, c - r)
 
         lo, hi = y_range(c_want)
-        eps = 1e-12 * top  # rounding of the inverse: a demand that fits is taken as is
+        # Rounding of the inverse, relative to the values involved: a demand that fits is
+        # taken as is (an absolute 1e-12 * top took a 1e-13 N m pitch with no thrust as
+        # fitting, then clipped one rotor: half the pitch and a spurious yaw).
+        eps = max(1e-12 * max(c_want, p, r, abs(y_want)), 1e-300)  # 1e-300: subnormals
         if lo - eps <= y_want <= hi + eps:
             c, y = c_want, y_want
         else:

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from airframe.vehicle import load_vehicle
 from autopilot.controller import AttitudeController
 from autopilot.law import BoundedLaw, Gains
 from autopilot.params import ParamType, encode_wire
@@ -24,12 +25,11 @@ from gcs.replay import (
     check_steps,
     control_steps,
 )
-from gcs.stack import Stack, free_udp_port
-from gcs.tlog import TlogWriter, read_tlog
 from mavlink_dialect import mavlink
 from mavlink_dialect.links import make_codec
+from mavlink_dialect.tlog import TlogWriter, read_tlog
 from sitl.plant import euler_deg_to_quaternion
-from sitl.vehicle import load_vehicle
+from sitl.stack import Stack, free_udp_port
 
 VEHICLE = load_vehicle()
 GEO = VEHICLE.geometry

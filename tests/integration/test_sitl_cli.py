@@ -11,14 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from airframe.vehicle import DEFAULT_VEHICLE_FILE, load_vehicle
 from autopilot import quaternion as quat
 from autopilot.law import BoundedLaw, Gains
 from sitl.figures import plot_trajectory
 from sitl.scenarios import SCENARIOS
 from sitl.simulation import Model, simulate
-from sitl.vehicle import DEFAULT_VEHICLE_FILE, load_vehicle
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 SUMMARY_KEYS = {"settle_time_s", "settle_time_euler_s", "final_error_deg", "max_abs_torque_nm",
                 "max_abs_rate_rad_s", "torque_bound_violations", "sim_time_s", "wall_time_s",

@@ -8,11 +8,11 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
+from airframe.vehicle import load_vehicle
 from autopilot import quaternion as quat
 from sitl.ground import AIRBORNE, ContactEvent, Ground, contact, level_keeping_yaw, rest_pose
 from sitl.plant import Plant, euler_deg_to_quaternion
 from sitl.quadrotor import Quadrotor
-from sitl.vehicle import load_vehicle
 
 VEHICLE = load_vehicle()
 WEIGHT = VEHICLE.hover_thrust_n

@@ -1,4 +1,4 @@
-"""Tests of gcs.tlog: round trip, mavutil compatibility, damage, flush policy, cost."""
+"""Tests of mavlink_dialect.tlog: round trip, mavutil compatibility, damage, flush policy, cost."""
 
 from __future__ import annotations
 
@@ -10,15 +10,15 @@ from pathlib import Path
 
 import pytest
 
-from gcs.tlog import (
+from mavlink_dialect import mavlink
+from mavlink_dialect.links import make_codec
+from mavlink_dialect.tlog import (
     TlogError,
     TlogWriter,
     frame_length,
     read_tlog,
     split_frames,
 )
-from mavlink_dialect import mavlink
-from mavlink_dialect.links import make_codec
 
 
 def sample_frames(n: int = 30) -> list[bytes]:
@@ -229,7 +229,7 @@ def test_sigkill_loses_at_most_the_flush_interval(tmp_path: Path) -> None:
     # the child stamps each record with CLOCK_MONOTONIC (shared with this process)
     script = (
         "import sys, time\n"
-        "from gcs.tlog import TlogWriter\n"
+        "from mavlink_dialect.tlog import TlogWriter\n"
         "from mavlink_dialect import mavlink\n"
         "from mavlink_dialect.links import make_codec\n"
         "c = make_codec(1, 1)\n"

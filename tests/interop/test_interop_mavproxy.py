@@ -29,10 +29,10 @@ from pathlib import Path
 import pytest
 
 import mavlink_dialect
-from gcs import stack as gcs_stack
-from gcs.stack import free_udp_port
-from gcs.tlog import read_tlog
 from mavlink_dialect import mavlink as M
+from mavlink_dialect.tlog import read_tlog
+from sitl import stack as sitl_stack
+from sitl.stack import free_udp_port
 
 pytestmark = pytest.mark.timeout(80)
 
@@ -43,7 +43,7 @@ HOLD = 4 << 16 | 3 << 24
 ARMED = M.MAV_MODE_FLAG_SAFETY_ARMED
 
 
-class StackThread(gcs_stack.StackThread):
+class StackThread(sitl_stack.StackThread):
     """The stack, and where its autopilot's GCS link listens."""
 
     def gcs_local_port(self) -> int:

@@ -1,7 +1,7 @@
 """Integration tests of the MAVLink loop: simulator and autopilot as real processes.
 
 Every test runs ``python -m sitl serve`` and ``python -m autopilot`` (through
-:class:`gcs.stack.Stack`, or ``python -m gcs fly`` which starts them itself) over real
+:class:`sitl.stack.Stack`, or ``python -m gcs fly`` which starts them itself) over real
 sockets on 127.0.0.1 with free ports.  Nothing of ours is mocked: the ground station is
 :class:`gcs.client.GcsClient`, the reference runs are :func:`sitl.simulation.simulate` and
 ``python -m sitl simulate``.  Processes are stopped in ``finally`` blocks, and the
@@ -31,18 +31,18 @@ from typing import Any
 import numpy as np
 import pytest
 
+from airframe.vehicle import DEFAULT_VEHICLE_FILE, load_vehicle
 from autopilot import quaternion as quat
 from autopilot.law import BoundedLaw, Gains
 from gcs.client import GcsClient
 from gcs.fly import fly, simulator_args
-from gcs.stack import Child, Stack, free_udp_port, spawn
-from gcs.tlog import read_tlog
 from gcs.tools import StatusTextAssembler
 from mavlink_dialect import mavlink
+from mavlink_dialect.tlog import read_tlog
 from sitl.metrics import summarize
 from sitl.scenarios import SCENARIOS, Scenario
 from sitl.simulation import Trajectory, simulate
-from sitl.vehicle import DEFAULT_VEHICLE_FILE, load_vehicle
+from sitl.stack import Child, Stack, free_udp_port, spawn
 
 _M = mavlink
 VEHICLE = load_vehicle()

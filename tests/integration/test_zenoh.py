@@ -30,11 +30,11 @@ import zenoh
 
 from autopilot import quaternion as quat
 from autopilot import zenoh_link as zl
-from gcs.stack import free_udp_port
-from gcs.tlog import read_tlog
 from mavlink_dialect import mavlink as M
 from mavlink_dialect.links import make_codec
+from mavlink_dialect.tlog import read_tlog
 from sitl.plant import euler_deg_to_quaternion
+from sitl.stack import free_udp_port
 
 pytestmark = pytest.mark.timeout(90)
 

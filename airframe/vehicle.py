@@ -1,6 +1,6 @@
 """Vehicle description: the physical and sensor parameters of a simulated quadrotor.
 
-The default is the paper's vehicle, ``sitl/vehicles/paper_quadrotor.toml``, where every
+The default is the paper's vehicle, ``airframe/vehicles/paper_quadrotor.toml``, where every
 value carries its unit and its source.  :func:`load_vehicle` reads that format.
 """
 
@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from autopilot.mixer import QuadrotorGeometry
+from airframe.mixer import QuadrotorGeometry
 
 DEFAULT_VEHICLE_FILE = Path(__file__).with_name("vehicles") / "paper_quadrotor.toml"
 

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from airframe.vehicle import load_vehicle
 from autopilot import quaternion as quat
 from autopilot.controller import AttitudeController
 from autopilot.law import BoundedLaw, Gains
@@ -30,7 +31,6 @@ from sitl.ahrs import AhrsSample
 from sitl.plant import euler_deg_to_quaternion
 from sitl.scenarios import SCENARIOS
 from sitl.simulation import simulate
-from sitl.vehicle import load_vehicle
 
 VEHICLE = load_vehicle()
 PERIOD_US = 1e6 / VEHICLE.ahrs.rate_hz

@@ -12,12 +12,12 @@ from functools import cache
 import numpy as np
 import pytest
 
+from airframe.vehicle import load_vehicle
 from autopilot import quaternion as quat
 from autopilot.law import BoundedLaw, Gains, UnboundedLaw
 from sitl.metrics import euler_error_deg, geodesic_error_deg, settle_time_s, summarize
 from sitl.scenarios import SCENARIOS
 from sitl.simulation import Model, Trajectory, simulate
-from sitl.vehicle import load_vehicle
 
 VEHICLE = load_vehicle()
 PAPER = Gains.paper()

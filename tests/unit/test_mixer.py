@@ -9,9 +9,9 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from airframe.mixer import QuadrotorGeometry
+from airframe.vehicle import load_vehicle
 from autopilot.law import Gains
-from autopilot.mixer import QuadrotorGeometry
-from sitl.vehicle import load_vehicle
 
 VEHICLE = load_vehicle()
 GEO = VEHICLE.geometry
