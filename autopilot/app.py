@@ -60,14 +60,15 @@ from autopilot.perf import LoopTiming
 from autopilot.streams import DISABLED, LinkKind, StreamTable
 from autopilot.target import AttitudeTarget, TargetRejected, apply_set_attitude_target
 from mavlink_dialect import mavlink
+from mavlink_dialect.constants import FORCE_ARM_DISARM_MAGIC, height_above_home_m
 from mavlink_dialect.links import Address, Link, TcpLink, UdpLink, encode, make_codec
+from mavlink_dialect.statustext import statustext_messages
 
 log = logging.getLogger("autopilot")
 
 WATCHDOG_PERIODS = 3
 IDLE_HEARTBEAT_S = 1.0
 SIM_RETRY_S = 0.2
-FORCE_MAGIC = 21196.0
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
 _M = mavlink
 # Requested by QGroundControl; we cannot send them, so UNSUPPORTED (never ACCEPTED).
@@ -258,7 +259,7 @@ class Autopilot:
         log.log(logging.WARNING if severity <= _M.MAV_SEVERITY_WARNING else logging.INFO,
                 "%s", text)
         self._statustext_id = self._statustext_id % 65535 + 1
-        for msg in tm.statustext(severity, text, self._statustext_id):
+        for msg in statustext_messages(severity, text, self._statustext_id):
             if link is not None:
                 self.reply(msg, link, address)
             else:
@@ -286,7 +287,7 @@ class Autopilot:
                                  and s.received_us is not None)
         if msg_id == _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             alt = None if self.truth is None or self.home is None \
-                else (self.truth.alt - 488_000) / 1000.0
+                else height_above_home_m(self.truth.alt)
             return tm.extended_sys_state(alt, armed=self.armed)
         if msg_id == _M.MAVLINK_MSG_ID_HOME_POSITION:
             return tm.home_position(*self.home) if self.home is not None else None
@@ -562,8 +563,8 @@ class Autopilot:
         if arm == 0.0:
             if self.armed:
                 self.armed = False
-                self.statustext(_M.MAV_SEVERITY_INFO,
-                                "disarmed (forced)" if p[1] == FORCE_MAGIC else "disarmed")
+                forced = p[1] == FORCE_ARM_DISARM_MAGIC
+                self.statustext(_M.MAV_SEVERITY_INFO, "disarmed (forced)" if forced else "disarmed")
             return _M.MAV_RESULT_ACCEPTED
         return _M.MAV_RESULT_DENIED
 

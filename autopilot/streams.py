@@ -57,8 +57,8 @@ import math
 from collections.abc import Mapping
 from enum import StrEnum
 
-from autopilot.params import as_integer
 from mavlink_dialect import mavlink
+from mavlink_dialect.params_wire import as_integer
 
 EVERY_LOOP = math.inf
 """Rate (Hz) meaning "every control step"."""

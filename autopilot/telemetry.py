@@ -118,31 +118,3 @@ def servo_output_raw(time_usec: int, commands: Sequence[float]) -> Any:
     """SERVO_OUTPUT_RAW: the motor commands as PWM, 1000 us (off) to 2000 us (full)."""
     pwm = [round(1000 + 1000 * min(max(u, 0.0), 1.0)) for u in commands]
     return _M.MAVLink_servo_output_raw_message(time_usec % 2**32, 0, *pwm, 0, 0, 0, 0)
-
-
-STATUSTEXT_CHUNK = 50
-
-
-def statustext(severity: int, text: str, chunk_id: int = 0) -> list[Any]:
-    """STATUSTEXT messages for ``text``: one when it fits in 50 bytes, else MAVLink 2 chunks.
-
-    Chunks share a non-zero ``id`` (``chunk_id``) and count up in ``chunk_seq``; a text
-    that is an exact multiple of 50 bytes ends with an empty chunk, as the protocol asks.
-    """
-    data = text.encode("utf-8", errors="replace")
-    if len(data) <= STATUSTEXT_CHUNK:
-        return [_M.MAVLink_statustext_message(severity, data)]
-    parts: list[bytes] = []
-    part = b""
-    for char in text:  # chunks end on whole characters
-        enc = char.encode("utf-8", errors="replace")
-        if len(part) + len(enc) > STATUSTEXT_CHUNK:
-            parts.append(part)
-            part = b""
-        part += enc
-    parts.append(part)
-    if len(parts[-1]) == STATUSTEXT_CHUNK:
-        parts.append(b"")
-    ident = chunk_id or 1
-    return [_M.MAVLink_statustext_message(severity, part, ident, seq)
-            for seq, part in enumerate(parts)]

@@ -14,10 +14,8 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 from mavlink_dialect import mavlink
+from mavlink_dialect.constants import FORCE_ARM_DISARM_MAGIC, GCS_COMPONENT_ID, GCS_SYSTEM_ID
 from mavlink_dialect.links import Address, Link, UdpLink
-
-GCS_SYSTEM_ID = 255
-GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER, as ground stations use
 
 
 class LinkTimeout(TimeoutError):
@@ -126,8 +124,9 @@ class GcsClient:
 
     async def arm(self, arm: bool = True, *, force: bool = False) -> int:
         """ARM_DISARM (400); returns the ACK result."""
+        force_param = FORCE_ARM_DISARM_MAGIC if force else 0.0
         return await self.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                                       (1.0 if arm else 0.0, 21196.0 if force else 0.0))
+                                       (1.0 if arm else 0.0, force_param))
 
     def set_attitude_target(self, q: Sequence[float], thrust: float | None = None,
                             time_boot_ms: int = 0) -> None:

@@ -29,9 +29,9 @@ from autopilot.zenoh_link import (
     fleet_selector,
     options_from_args,
 )
-from gcs.client import GCS_COMPONENT_ID, GCS_SYSTEM_ID
 from gcs.tools import ToolError, UsageError, stop_signals, wait_stop
 from mavlink_dialect import mavlink
+from mavlink_dialect.constants import GCS_COMPONENT_ID, GCS_SYSTEM_ID
 from mavlink_dialect.links import encode, make_codec
 from mavlink_dialect.tlog import TlogWriter
 

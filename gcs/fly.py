@@ -27,6 +27,7 @@ from autopilot import modes
 from autopilot.law import BoundedLaw, Gains
 from gcs.client import GcsClient, LinkTimeout
 from mavlink_dialect import mavlink
+from mavlink_dialect.constants import height_above_home_m
 from sitl.disturbance import Frame
 from sitl.plant import Model
 from sitl.scenarios import Scenario
@@ -73,7 +74,7 @@ class Recorder:
         if kind == "HIL_STATE_QUATERNION":
             self.rows.append(_Row(int(msg.time_usec), tuple(msg.attitude_quaternion),
                                   (msg.rollspeed, msg.pitchspeed, msg.yawspeed),
-                                  (msg.alt - 488_000) / 1000.0))
+                                  height_above_home_m(msg.alt)))
             self.latest_us = int(msg.time_usec)
             self.new_row.set()
         elif not self.rows:

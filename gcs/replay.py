@@ -38,12 +38,13 @@ from typing import Any
 from airframe.vehicle import Vehicle, load_vehicle
 from autopilot.controller import AttitudeController
 from autopilot.law import BoundedLaw, GainError, Gains
-from autopilot.params import ParamType, decode_wire
-from gcs.tools import ToolError, UsageError, stop_signals, text_of
+from gcs.tools import ToolError, UsageError, stop_signals
 from mavlink_dialect import mavlink
+from mavlink_dialect.constants import SIM_COMPONENT_ID
+from mavlink_dialect.fields import text_of
 from mavlink_dialect.links import DATAGRAM_MAX_BYTES, parse_endpoint
+from mavlink_dialect.params_wire import ParamType, decode_wire
 from mavlink_dialect.tlog import TlogRecord, read_tlog
-from sitl.server import SIM_COMPONENT_ID
 
 VEHICLE_COMPONENT = 1
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED

@@ -27,11 +27,14 @@ import numpy as np
 
 from autopilot import modes
 from autopilot import quaternion as quat
-from autopilot.params import ParamType, decode_wire, encode_wire
 from gcs.client import GcsClient, LinkTimeout
 from mavlink_dialect import mavlink
 from mavlink_dialect.cliargs import positive_float_arg
+from mavlink_dialect.constants import FORCE_ARM_DISARM_MAGIC
+from mavlink_dialect.fields import text_of
 from mavlink_dialect.links import Address, Link, parse_endpoint
+from mavlink_dialect.params_wire import ParamType, decode_wire, encode_wire
+from mavlink_dialect.statustext import StatusTextAssembler
 from sitl.scenarios import Reference
 
 DEFAULT_CONNECT = "udp:127.0.0.1:14550"
@@ -158,41 +161,9 @@ def result_name(result: int) -> str:
     return entry.name.removeprefix("MAV_RESULT_") if entry is not None else f"result {result}"
 
 
-def text_of(raw: Any) -> str:
-    """A MAVLink char[] field as text."""
-    text = raw.decode(errors="replace") if isinstance(raw, bytes | bytearray) else str(raw)
-    return text.split("\x00", 1)[0]
-
-
 def mode_text(custom_mode: int) -> str:
     """PX4 name of a HEARTBEAT ``custom_mode``, e.g. ``AUTO.LOITER``."""
     return modes.describe(*modes.split_custom_mode(int(custom_mode)))
-
-
-STATUSTEXT_LEN = 50
-
-
-class StatusTextAssembler:
-    """Whole texts from STATUSTEXTs, joining MAVLink 2 chunks (``id`` != 0, ``chunk_seq``).
-
-    A chunked text ends with a chunk shorter than 50 characters.
-    """
-
-    def __init__(self) -> None:
-        self._chunks: dict[int, dict[int, str]] = {}
-
-    def add(self, msg: Any) -> tuple[int, str] | None:
-        """``(severity, text)`` once a text is complete, else None."""
-        text = text_of(msg.text)
-        ident = int(getattr(msg, "id", 0) or 0)
-        if ident == 0:
-            return int(msg.severity), text
-        parts = self._chunks.setdefault(ident, {})
-        parts[int(getattr(msg, "chunk_seq", 0))] = text
-        if len(text) >= STATUSTEXT_LEN:
-            return None
-        del self._chunks[ident]
-        return int(msg.severity), "".join(parts[k] for k in sorted(parts))
 
 
 class TextLog:
@@ -264,7 +235,7 @@ async def run_command(client: GcsClient, what: str, command: int,
 async def cmd_arm(args: argparse.Namespace) -> int:
     """``arm`` / ``disarm [--force]``: MAV_CMD_COMPONENT_ARM_DISARM."""
     arm = args.command == "arm"
-    params = (1.0 if arm else 0.0, 21196.0 if getattr(args, "force", False) else 0.0)
+    params = (1.0 if arm else 0.0, FORCE_ARM_DISARM_MAGIC if getattr(args, "force", False) else 0.0)
     async with vehicle_link(args) as client:
         return await run_command(client, "ARM" if arm else "DISARM",
                                  _M.MAV_CMD_COMPONENT_ARM_DISARM, params)

@@ -25,7 +25,6 @@ from rich.text import Text
 
 from autopilot import quaternion as quat
 from gcs.tools import (
-    StatusTextAssembler,
     ToolError,
     mode_text,
     stop_signals,
@@ -33,6 +32,7 @@ from gcs.tools import (
     wait_stop,
 )
 from mavlink_dialect import mavlink
+from mavlink_dialect.statustext import StatusTextAssembler
 
 TEXTS_KEPT = 6
 REFRESH_HZ = 4.0

@@ -72,10 +72,11 @@ from dataclasses import dataclass, replace
 from typing import Any, TextIO
 
 from airframe.vehicle import Vehicle
-from autopilot import telemetry
 from autopilot.quaternion import ned_to_body
 from mavlink_dialect import mavlink
+from mavlink_dialect.constants import HOME_ALT_MM, HOME_LAT_DEG, HOME_LON_DEG, SIM_COMPONENT_ID
 from mavlink_dialect.links import Address, TcpLink, run
+from mavlink_dialect.statustext import statustext_messages
 from sitl.ahrs import AhrsSample
 from sitl.disturbance import ZERO3, Disturbance, Frame
 from sitl.ground import ContactEvent
@@ -84,12 +85,6 @@ from sitl.plant import Model, Plant
 Vec3 = tuple[float, float, float]
 Vec4 = tuple[float, float, float, float]
 
-#: Our MAVLink component id: MAV_COMP_ID_USER1.
-SIM_COMPONENT_ID = 25
-#: PX4's default home (deg, deg, mm above mean sea level).
-HOME_LAT_DEG = 47.397742
-HOME_LON_DEG = 8.545594
-HOME_ALT_MM = 488_000
 #: Earth radius of PX4's map projection (m).
 EARTH_RADIUS_M = 6_371_000.0
 #: 1 g for the mG unit of HIL_STATE_QUATERNION (m/s^2).
@@ -233,7 +228,7 @@ def attitude_quaternion(t_us: int, sample: AhrsSample) -> Any:
 
 def statustext(severity: int, text: str) -> list[Any]:
     """``STATUSTEXT`` (MAV_SEVERITY ``severity``), in MAVLink 2 chunks beyond 50 bytes."""
-    return telemetry.statustext(severity, text)
+    return statustext_messages(severity, text)
 
 
 def disturbance_from_message(msg: Any, now_s: float) -> Disturbance | str:

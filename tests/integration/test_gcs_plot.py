@@ -11,10 +11,10 @@ import matplotlib
 import numpy as np
 import pytest
 
-from autopilot.params import ParamType, encode_wire
 from gcs.plot import figure, log_series
 from mavlink_dialect import mavlink
 from mavlink_dialect.links import make_codec
+from mavlink_dialect.params_wire import ParamType, encode_wire
 from mavlink_dialect.tlog import TlogWriter, read_tlog
 from sitl.plant import euler_deg_to_quaternion
 

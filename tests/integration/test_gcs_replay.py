@@ -17,7 +17,6 @@ import pytest
 from airframe.vehicle import load_vehicle
 from autopilot.controller import AttitudeController
 from autopilot.law import BoundedLaw, Gains
-from autopilot.params import ParamType, encode_wire
 from gcs.replay import (
     ReplayError,
     batches,
@@ -27,6 +26,7 @@ from gcs.replay import (
 )
 from mavlink_dialect import mavlink
 from mavlink_dialect.links import make_codec
+from mavlink_dialect.params_wire import ParamType, encode_wire
 from mavlink_dialect.tlog import TlogWriter, read_tlog
 from sitl.plant import euler_deg_to_quaternion
 from sitl.stack import Stack, free_udp_port

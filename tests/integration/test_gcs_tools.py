@@ -26,10 +26,12 @@ from rich.console import Console
 
 from autopilot import quaternion as quat
 from gcs.cli import main
-from gcs.tools import StatusTextAssembler, TrackProfile, euler_deg_quaternion, text_of
+from gcs.tools import TrackProfile, euler_deg_quaternion
 from gcs.watch import WatchState, render
 from mavlink_dialect import mavlink
+from mavlink_dialect.fields import text_of
 from mavlink_dialect.links import make_codec
+from mavlink_dialect.statustext import StatusTextAssembler
 from mavlink_dialect.tlog import read_tlog
 from sitl import stack as sitl_stack
 from sitl.scenarios import Reference

@@ -36,8 +36,8 @@ from autopilot import quaternion as quat
 from autopilot.law import BoundedLaw, Gains
 from gcs.client import GcsClient
 from gcs.fly import fly, simulator_args
-from gcs.tools import StatusTextAssembler
 from mavlink_dialect import mavlink
+from mavlink_dialect.statustext import StatusTextAssembler
 from mavlink_dialect.tlog import read_tlog
 from sitl.metrics import summarize
 from sitl.scenarios import SCENARIOS, Scenario

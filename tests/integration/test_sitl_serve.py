@@ -24,7 +24,7 @@ from airframe.vehicle import load_vehicle
 from autopilot import quaternion as quat
 from autopilot.controller import AttitudeController
 from autopilot.law import BoundedLaw, Gains
-from mavlink_dialect import mavlink
+from mavlink_dialect import constants, mavlink
 from mavlink_dialect.links import make_codec
 from sitl import server
 from sitl.ahrs import AhrsSample
@@ -468,11 +468,11 @@ def test_motor_commands_esc_timeout_and_disarm() -> None:
 
 def test_messages_of_a_sample() -> None:
     lat, lon = server.ned_to_geodetic(0.0, 0.0)
-    assert (lat, lon) == (server.HOME_LAT_DEG, server.HOME_LON_DEG)
+    assert (lat, lon) == (constants.HOME_LAT_DEG, constants.HOME_LON_DEG)
     lat, lon = server.ned_to_geodetic(1000.0, 1000.0)
-    assert lat - server.HOME_LAT_DEG == pytest.approx(math.degrees(1000.0 / 6_371_000), rel=1e-3)
-    scale = math.cos(math.radians(server.HOME_LAT_DEG))
-    assert (lon - server.HOME_LON_DEG) * scale == pytest.approx(
+    assert lat - constants.HOME_LAT_DEG == pytest.approx(math.degrees(1000.0 / 6_371_000), rel=1e-3)
+    scale = math.cos(math.radians(constants.HOME_LAT_DEG))
+    assert (lon - constants.HOME_LON_DEG) * scale == pytest.approx(
         math.degrees(1000.0 / 6_371_000), rel=1e-3)
     f = server.specific_force_body(quat.IDENTITY, 0.0, (0.0, 0.0, 0.0), mass_kg=1.0,
                                    gravity_m_s2=9.80665, resting=True)

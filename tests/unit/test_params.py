@@ -12,19 +12,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autopilot.law import GainError, Gains
-from autopilot.params import (
+from autopilot.params import ParamDef, ParamStore, default_params
+from mavlink_dialect import mavlink
+from mavlink_dialect.params_wire import (
     INT32_MAX,
     INT32_MIN,
-    ParamDef,
-    ParamStore,
     ParamType,
     decode_wire,
-    default_params,
     encode_wire,
     is_signalling_nan_pattern,
     to_float32,
 )
-from mavlink_dialect import mavlink
 
 HOVER = 0.4321
 NAMES = ("ATT_KAPPA", "ATT_RHO_X", "ATT_RHO_Y", "ATT_RHO_Z", "ATT_GMAX_X", "ATT_GMAX_Y",

@@ -1,0 +1,26 @@
+"""Protocol facts shared by every process: component ids, magic numbers, the SITL home.
+
+- Component ids: the autopilot is ``MAV_COMP_ID_AUTOPILOT1`` (1); the simulator sends as
+  ``MAV_COMP_ID_USER1`` (25); ground-station tools as system 255, component 190
+  (``MAV_COMP_ID_MISSIONPLANNER``), as ground stations do.
+- ``FORCE_ARM_DISARM_MAGIC``: param2 of MAV_CMD_COMPONENT_ARM_DISARM that forces the
+  (dis)arm, as PX4 and ArduPilot read it.
+- The SITL home: PX4's default SITL home (Zurich: 47.397742 N, 8.545594 E, 488 m AMSL);
+  HIL_STATE_QUATERNION ``alt`` is ``HOME_ALT_MM`` plus the height above ground.
+"""
+
+from __future__ import annotations
+
+AUTOPILOT_COMPONENT_ID = 1
+SIM_COMPONENT_ID = 25
+GCS_SYSTEM_ID = 255
+GCS_COMPONENT_ID = 190
+FORCE_ARM_DISARM_MAGIC = 21196.0
+HOME_LAT_DEG = 47.397742
+HOME_LON_DEG = 8.545594
+HOME_ALT_MM = 488_000
+
+
+def height_above_home_m(alt_mm: int) -> float:
+    """Height above the SITL home ground (m) from a HIL_STATE_QUATERNION ``alt`` (mm AMSL)."""
+    return (alt_mm - HOME_ALT_MM) / 1000.0
