@@ -53,15 +53,17 @@ from autopilot import quaternion as quat
 from autopilot import telemetry as tm
 from autopilot.clock import Clock, SampleClock, WallClock
 from autopilot.controller import AttitudeController, ControlOutput
+from autopilot.gain_params import ATT_GAIN_NAMES
 from autopilot.law import BoundedLaw, Gains, lyapunov_w_scalar
 from autopilot.modes import FlightMode, ModeManager, from_do_set_mode, from_set_mode
-from autopilot.params import ATT_GAIN_NAMES, ParamStore, as_integer
+from autopilot.params import ParamStore
 from autopilot.perf import LoopTiming
 from autopilot.streams import DISABLED, LinkKind, StreamTable
 from autopilot.target import AttitudeTarget, TargetRejected, apply_set_attitude_target
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import FORCE_ARM_DISARM_MAGIC, height_above_home_m
 from mavlink_dialect.links import Address, Link, TcpLink, UdpLink, encode, make_codec
+from mavlink_dialect.params_wire import as_integer
 from mavlink_dialect.statustext import statustext_messages
 
 log = logging.getLogger("autopilot")

@@ -12,7 +12,8 @@ from pathlib import Path
 
 from airframe.vehicle import VehicleError, load_vehicle
 from autopilot.app import Autopilot, AutopilotConfig
-from autopilot.law import GainError, Gains
+from autopilot.gain_params import paper_gains_with
+from autopilot.law import GainError
 from autopilot.zenoh_link import add_autopilot_options, describe_links, links_from_args
 from mavlink_dialect.cliargs import CliParser, finite_float_arg, floats_arg, port_arg
 from mavlink_dialect.links import parse_endpoint, run
@@ -57,12 +58,7 @@ def config_from_args(args: argparse.Namespace) -> AutopilotConfig:
     scheme, sim = parse_endpoint(args.sim)
     if scheme != "tcp":
         raise ValueError(f"--sim must be a tcp: endpoint, got {args.sim!r}")
-    paper = Gains.paper()
-    gains = Gains(
-        kappa=paper.kappa if args.kappa is None else args.kappa,
-        rho_rad_s=paper.rho_rad_s if args.rho is None else args.rho,
-        gamma_max_nm=paper.gamma_max_nm if args.gamma_max is None else args.gamma_max,
-    )
+    gains = paper_gains_with(args.kappa, args.rho, args.gamma_max)
     host = args.host
     return AutopilotConfig(
         vehicle=load_vehicle(args.vehicle), gains=gains, system_id=args.system_id,

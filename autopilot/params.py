@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
+from autopilot.gain_params import ATT_GAIN_NAMES, gains_from
 from autopilot.law import GainError, Gains
 from mavlink_dialect.params_wire import (
     INT32_MAX,
@@ -86,8 +87,6 @@ class ParamDef:
         object.__setattr__(self, "type", ParamType(self.type))
 
 
-ATT_GAIN_NAMES = ("ATT_KAPPA", "ATT_RHO_X", "ATT_RHO_Y", "ATT_RHO_Z",
-                  "ATT_GMAX_X", "ATT_GMAX_Y", "ATT_GMAX_Z")
 PX4_GENERIC_QUADROTOR = 4001
 
 
@@ -262,10 +261,7 @@ class ParamStore:
 
     def gains(self) -> Gains:
         """The law's gains from the ``ATT_*`` parameters (valid by construction)."""
-        v = self.value
-        return Gains(kappa=v("ATT_KAPPA"),
-                     rho_rad_s=(v("ATT_RHO_X"), v("ATT_RHO_Y"), v("ATT_RHO_Z")),
-                     gamma_max_nm=(v("ATT_GMAX_X"), v("ATT_GMAX_Y"), v("ATT_GMAX_Z")))
+        return gains_from(self.value)
 
     @property
     def sign_selection(self) -> bool:
@@ -382,14 +378,8 @@ class ParamStore:
 
     def _theorem1_reason(self, candidate: Mapping[str, Number]) -> str | None:
         """The GainError message for the gains with ``candidate`` applied, or None."""
-
-        def v(name: str) -> Number:
-            return candidate.get(name, self.value(name))
-
         try:
-            Gains(kappa=v("ATT_KAPPA"),
-                  rho_rad_s=(v("ATT_RHO_X"), v("ATT_RHO_Y"), v("ATT_RHO_Z")),
-                  gamma_max_nm=(v("ATT_GMAX_X"), v("ATT_GMAX_Y"), v("ATT_GMAX_Z")))
+            gains_from(lambda name: candidate.get(name, self.value(name)))
         except GainError as exc:
             return str(exc)
         return None

@@ -37,7 +37,8 @@ from typing import Any
 
 from airframe.vehicle import Vehicle, load_vehicle
 from autopilot.controller import AttitudeController
-from autopilot.law import BoundedLaw, GainError, Gains
+from autopilot.gain_params import LAW_PARAM_NAMES, SIGN_SEL, gains_from
+from autopilot.law import BoundedLaw, GainError
 from gcs.tools import ToolError, UsageError, stop_signals
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import SIM_COMPONENT_ID
@@ -48,8 +49,6 @@ from mavlink_dialect.tlog import TlogRecord, read_tlog
 
 VEHICLE_COMPONENT = 1
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-LAW_PARAMS = ("ATT_KAPPA", "ATT_RHO_X", "ATT_RHO_Y", "ATT_RHO_Z", "ATT_GMAX_X", "ATT_GMAX_Y",
-              "ATT_GMAX_Z", "ATT_SIGN_SEL")
 DEFAULT_TOLERANCE = 1e-6
 
 
@@ -184,7 +183,7 @@ def control_steps(records: Iterable[TlogRecord], *, sim_component: int = SIM_COM
         comp = msg.get_srcComponent()
         if kind == "PARAM_VALUE" and comp == vehicle_component:
             name, value = param_value(msg)
-            if name in LAW_PARAMS:
+            if name in LAW_PARAM_NAMES:
                 params[name] = value
                 frozen = tuple(sorted(params.items()))
             continue
@@ -253,17 +252,15 @@ def _f32(values: Sequence[float]) -> list[float]:
 
 def _controller(params: tuple[tuple[str, float], ...], vehicle: Vehicle) -> AttitudeController:
     p = dict(params)
-    missing = [n for n in LAW_PARAMS if n not in p]
+    missing = [n for n in LAW_PARAM_NAMES if n not in p]
     if missing:
         raise ReplayError(f"the log has no PARAM_VALUE of {', '.join(missing)} before its "
                           "first control step")
     try:
-        gains = Gains(kappa=p["ATT_KAPPA"],
-                      rho_rad_s=(p["ATT_RHO_X"], p["ATT_RHO_Y"], p["ATT_RHO_Z"]),
-                      gamma_max_nm=(p["ATT_GMAX_X"], p["ATT_GMAX_Y"], p["ATT_GMAX_Z"]))
+        gains = gains_from(p)
     except GainError as exc:
         raise ReplayError(f"the logged gains are not valid: {exc}") from None
-    law = BoundedLaw(gains, sign_selection=bool(p["ATT_SIGN_SEL"]))
+    law = BoundedLaw(gains, sign_selection=bool(p[SIGN_SEL]))
     return AttitudeController(law, vehicle.geometry)
 
 

@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from airframe.vehicle import VehicleError, load_vehicle
+from autopilot.gain_params import paper_gains_with
 from autopilot.law import GainError, Gains, make_law
 from mavlink_dialect.cliargs import (
     CliParser,
@@ -60,12 +61,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
 
 def gains_from_args(args: argparse.Namespace) -> Gains:
     """Paper gains with the command-line overrides; raises GainError on Theorem 1."""
-    paper = Gains.paper()
-    return Gains(
-        kappa=paper.kappa if args.kappa is None else args.kappa,
-        rho_rad_s=paper.rho_rad_s if args.rho is None else args.rho,
-        gamma_max_nm=paper.gamma_max_nm if args.gamma_max is None else args.gamma_max,
-    )
+    return paper_gains_with(args.kappa, args.rho, args.gamma_max)
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
