@@ -274,19 +274,6 @@ def from_set_mode(base_mode: int, custom_mode: int) -> ModeRequest:
 
 
 # ----------------------------------------------------------------------------- state machine
-def level_with_heading(q: quat.Quat) -> quat.Quat:
-    """The level attitude with the ZYX yaw of ``q`` (unit, scalar first, body FRD to NED).
-
-    ``yaw = atan2(2 (q0 q3 + q1 q2), 1 - 2 (q2^2 + q3^2))`` (as
-    :func:`autopilot.quaternion.to_euler_zyx`); the result is ``[cos(yaw/2), 0, 0,
-    sin(yaw/2)]``.  At pitch +-90 deg the yaw is not defined and this returns whatever the
-    formula gives.
-    """
-    q0, q1, q2, q3 = q
-    yaw = math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
-    return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
-
-
 class Transition(NamedTuple):
     """Outcome of :meth:`ModeManager.request`; ``result`` is the MAV_RESULT to ACK."""
 
@@ -325,7 +312,7 @@ class ModeManager:
         """
         q = quat.normalized(current_q)
         if q is not None:
-            self.hold_q = level_with_heading(q)
+            self.hold_q = quat.level_with_heading(q)
 
     def setpoint_fresh(self, now_us: int, last_setpoint_us: int | None) -> bool:
         """True when a setpoint arrived within the offboard timeout of ``now_us``.

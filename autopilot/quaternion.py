@@ -182,6 +182,27 @@ def euler_zyx(q: Sequence[float]) -> tuple[float, float, float]:
     )
 
 
+def from_euler_deg(euler_deg: Sequence[float]) -> Quat:
+    """Unit quaternion (body FRD to NED) of ZYX Euler angles in degrees (roll, pitch, yaw).
+
+    :func:`from_euler_zyx` for one attitude, on plain floats.
+    """
+    q = from_euler_zyx(*(math.radians(a) for a in euler_deg))
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+
+def level_with_heading(q: Sequence[float]) -> Quat:
+    """The level attitude with the ZYX yaw of ``q`` (unit, scalar first, body FRD to NED).
+
+    ``yaw = atan2(2 (q0 q3 + q1 q2), 1 - 2 (q2^2 + q3^2))`` (as :func:`to_euler_zyx`); the
+    result is ``[cos(yaw/2), 0, 0, sin(yaw/2)]``, scalar part >= 0.  At pitch +-90 deg the
+    yaw is not defined and this returns whatever the formula gives.
+    """
+    q0, q1, q2, q3 = q
+    yaw = math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
+    return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
+
+
 def multiply_batch(p: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
     """Hamilton product of ``(N, 4)`` (or broadcastable) arrays."""
     p = np.asarray(p, dtype=float)

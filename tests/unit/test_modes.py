@@ -21,7 +21,6 @@ from autopilot.modes import (
     encode,
     from_do_set_mode,
     from_set_mode,
-    level_with_heading,
     mode_name,
     parse_mode_name,
     split_custom_mode,
@@ -336,4 +335,4 @@ def test_level_with_heading_keeps_yaw_only(roll: float, pitch: float, yaw: float
     r, p, y = quat.to_euler_zyx(h)
     assert abs(r) < 1e-12 and abs(p) < 1e-12
     assert abs(math.remainder(y - yaw, 2 * math.pi)) < 1e-9
-    assert same_rotation(h, level_with_heading(q))
+    assert same_rotation(h, quat.level_with_heading(q))
