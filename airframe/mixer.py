@@ -91,6 +91,11 @@ class QuadrotorGeometry:
         db = self.arm_length_m * self.thrust_coeff_n_s2
         return (db * smax_sq, db * smax_sq, 2.0 * self.drag_coeff_nm_s2 * smax_sq)
 
+    @property
+    def max_thrust_n(self) -> float:
+        """Thrust of the four rotors at full speed (N): ``4 b s_max^2``."""
+        return 4.0 * self.thrust_coeff_n_s2 * self.max_speed_rad_s**2
+
     def hover_speed_rad_s(self, thrust_n: float) -> float:
         """Rotor speed at which four equal rotors give ``thrust_n``."""
         return math.sqrt(max(thrust_n, 0.0) / (4.0 * self.thrust_coeff_n_s2))

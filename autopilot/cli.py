@@ -83,13 +83,14 @@ async def _serve(config: AutopilotConfig) -> None:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, autopilot.request_stop)
-    await autopilot.start()
-    gcs, api = autopilot.gcs_links[:2]
-    print(f"autopilot: system {config.system_id}, sim tcp:{config.sim[0]}:{config.sim[1]}"
-          f"{' (lockstep)' if config.lockstep else ''}, gcs udp {gcs.local[0]}:{gcs.local[1]}"
-          f" -> {_port(config.gcs_remote)}, api udp {api.local[0]}:{api.local[1]}"
-          f" -> {_port(config.api_remote)}{describe_links(autopilot)}", flush=True)
-    try:
+    try:  # stop() closes what start() opened, also after a start-up error (a Zenoh session)
+        await autopilot.start()
+        gcs, api = autopilot.gcs_links[:2]
+        print(f"autopilot: system {config.system_id}, sim tcp:{config.sim[0]}:{config.sim[1]}"
+              f"{' (lockstep)' if config.lockstep else ''}, gcs udp {gcs.local[0]}:"
+              f"{gcs.local[1]} -> {_port(config.gcs_remote)}, api udp {api.local[0]}:"
+              f"{api.local[1]} -> {_port(config.api_remote)}{describe_links(autopilot)}",
+              flush=True)
         await autopilot.wait_stopped()
     finally:
         await autopilot.stop()

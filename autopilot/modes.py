@@ -203,11 +203,6 @@ def parse_mode_name(text: str) -> FlightMode:
                          f"{', '.join(MODE_NAMES)}") from None
 
 
-def mode_name(mode: FlightMode) -> str:
-    """CLI name of ``mode`` (``stabilized``, ``offboard``, ``hold``)."""
-    return mode.value
-
-
 # ----------------------------------------------------------------------------- requests
 class ModeRequest(NamedTuple):
     """A mode request read from a command: the mode, or why not and the result to ACK."""
@@ -354,6 +349,13 @@ class ModeManager:
         return (f"offboard setpoints lost for {self.offboard_timeout_us / 1e6:g} s: "
                 "STABILIZED")
 
-    def reference(self, offboard_q: quat.Quat) -> quat.Quat:
-        """The attitude the law should track: ``offboard_q`` in OFFBOARD, else :attr:`hold_q`."""
-        return offboard_q if self.mode is FlightMode.OFFBOARD else self.hold_q
+    def reference(self, offboard_q: quat.Quat, offboard_thrust: float,
+                  hold_thrust: float) -> tuple[quat.Quat, float]:
+        """What the law tracks: the offboard target in OFFBOARD, else :attr:`hold_q`.
+
+        Returns ``(q_ref, thrust)``: the offboard attitude and thrust (0..1) in OFFBOARD,
+        else the hold attitude with ``hold_thrust`` (the hover thrust).
+        """
+        if self.mode is FlightMode.OFFBOARD:
+            return offboard_q, offboard_thrust
+        return self.hold_q, hold_thrust

@@ -16,30 +16,27 @@ Theorem 1: a set of the ``ATT_*`` gains that breaks ``0 < kappa <= min(gamma_max
 ``rho_i > 0`` or ``gamma_max_i > 0`` is refused; the check is :class:`autopilot.law.Gains`
 itself, and its :class:`~autopilot.law.GainError` message is the reason.
 
-Persistence: :meth:`ParamStore.save` writes the values that differ from the defaults as a
-JSON object ``{name: value}`` (atomically: temporary file, then ``os.replace``);
-:meth:`ParamStore.load` applies such a file through the same checks as a PARAM_SET.
+Persistence: :meth:`ParamStore.save` writes the values that differ from the defaults to
+the params file (:mod:`autopilot.params_file`); :meth:`ParamStore.load` applies such a
+file through the same checks as a PARAM_SET.  The table is :mod:`autopilot.param_table`.
 """
 
 from __future__ import annotations
 
-import contextlib
-import json
 import math
 import numbers
 import os
-import tempfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
+from autopilot import params_file
 from autopilot.gain_params import ATT_GAIN_NAMES, gains_from
 from autopilot.law import GainError, Gains
+from autopilot.param_table import ParamDef, default_params
 from mavlink_dialect.params_wire import (
     INT32_MAX,
     INT32_MIN,
-    PARAM_ID_LEN,
     Number,
     ParamType,
     as_integer,
@@ -50,100 +47,6 @@ from mavlink_dialect.params_wire import (
 )
 
 ChangeListener = Callable[[str, Number], None]
-
-
-# ----------------------------------------------------------------------------- definitions
-@dataclass(frozen=True, slots=True)
-class ParamDef:
-    """One parameter of the table.
-
-    Attributes:
-        name: MAVLink ``param_id``, 1..16 ASCII characters.
-        type: :class:`ParamType`.
-        default: default value (in ``unit``).
-        description: one line for a GCS or a CLI.
-        unit: unit of the value (``""`` when none).
-        min: smallest accepted value (inclusive), None for no bound.
-        max: largest accepted value (inclusive), None for no bound.
-        read_only: only a set to the current value is accepted.
-        reboot_required: the new value takes effect at the next start.
-
-    """
-
-    name: str
-    type: ParamType
-    default: Number
-    description: str
-    unit: str = ""
-    min: Number | None = None
-    max: Number | None = None
-    read_only: bool = False
-    reboot_required: bool = False
-
-    def __post_init__(self) -> None:
-        """Check the name and the type."""
-        if not 0 < len(self.name) <= PARAM_ID_LEN or not self.name.isascii():
-            raise ValueError(f"parameter name {self.name!r} must be 1..16 ASCII characters")
-        object.__setattr__(self, "type", ParamType(self.type))
-
-
-PX4_GENERIC_QUADROTOR = 4001
-
-
-def default_params(
-    *, hover_thrust: float, gains: Gains | None = None, sign_selection: bool = True,
-    system_id: int = 1,
-) -> tuple[ParamDef, ...]:
-    """The parameter table in index order, with the defaults that depend on the vehicle.
-
-    Args:
-        hover_thrust: normalised thrust that holds the vehicle's weight (0..1), the
-            default of ``MPC_THR_HOVER``.
-        gains: default gains of the law (``Gains.paper()`` when None).
-        sign_selection: default of ``ATT_SIGN_SEL`` (True: law (26)/(28); False: eq. (11)).
-        system_id: default of ``MAV_SYS_ID``.
-
-    """
-    g = Gains.paper() if gains is None else gains
-    r, m = g.rho_rad_s, g.gamma_max_nm
-    real, i32 = ParamType.REAL32, ParamType.INT32
-    return (
-        ParamDef("ATT_KAPPA", real, g.kappa,
-                 "kappa of eq. (11); Theorem 1: 0 < kappa <= min(ATT_GMAX_*)/2", "N m",
-                 0.0, 10.0),
-        ParamDef("ATT_RHO_X", real, r[0], "rho_1 of eq. (11): roll slew-rate limit "
-                 "(Corollary 1)", "rad/s", 0.0, 50.0),
-        ParamDef("ATT_RHO_Y", real, r[1], "rho_2 of eq. (11): pitch slew-rate limit "
-                 "(Corollary 1)", "rad/s", 0.0, 50.0),
-        ParamDef("ATT_RHO_Z", real, r[2], "rho_3 of eq. (11): yaw slew-rate limit "
-                 "(Corollary 1)", "rad/s", 0.0, 50.0),
-        ParamDef("ATT_GMAX_X", real, m[0], "roll torque bound Gamma_bar_1, eq. (43)", "N m",
-                 0.0, 10.0),
-        ParamDef("ATT_GMAX_Y", real, m[1], "pitch torque bound Gamma_bar_2, eq. (43)", "N m",
-                 0.0, 10.0),
-        ParamDef("ATT_GMAX_Z", real, m[2], "yaw torque bound Gamma_bar_3, eq. (43)", "N m",
-                 0.0, 10.0),
-        ParamDef("ATT_SIGN_SEL", i32, 1 if sign_selection else 0,
-                 "1: sign-selecting law (26)/(28), shorter rotation; 0: eq. (11)", "", 0, 1),
-        ParamDef("COM_OF_LOSS_T", real, 0.5,
-                 "offboard setpoint loss timeout: OFFBOARD falls back to STABILIZED", "s",
-                 0.01, 60.0),
-        ParamDef("MPC_THR_HOVER", real, hover_thrust,
-                 "hover thrust, normalised (0..1 of the maximum)", "", 0.0, 1.0),
-        ParamDef("MAV_SYS_ID", i32, system_id, "MAVLink system id (takes effect at restart)",
-                 "", 1, 250, reboot_required=True),
-        ParamDef("SYS_AUTOSTART", i32, PX4_GENERIC_QUADROTOR,
-                 "airframe id: PX4's generic quadrotor (read-only)", "", 0, 9_999_999,
-                 read_only=True),
-        ParamDef("SIM_TWIST_X", real, 0.0, "simulator disturbance torque, body x (FRD)",
-                 "N m", -10.0, 10.0),
-        ParamDef("SIM_TWIST_Y", real, 0.0, "simulator disturbance torque, body y (FRD)",
-                 "N m", -10.0, 10.0),
-        ParamDef("SIM_TWIST_Z", real, 0.0, "simulator disturbance torque, body z (FRD)",
-                 "N m", -10.0, 10.0),
-        ParamDef("SIM_TWIST_TIME", i32, 0, "duration of the SIM_TWIST_* torque (0: none)",
-                 "ms", 0, 3_600_000),
-    )
 
 
 # ----------------------------------------------------------------------------- the store
@@ -394,49 +297,20 @@ class ParamStore:
         return out
 
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write :meth:`changed_values` to ``path`` as JSON, atomically.
-
-        The file is written next to ``path`` under a temporary name, flushed to disk, then
-        renamed over ``path`` (``os.replace``), so a crash leaves the old file or the new
-        one, never half of one.
-        """
-        target = Path(path)
-        text = json.dumps(self.changed_values(), indent=2) + "\n"
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp",
-                                   dir=target.parent)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                f.write(text)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, target)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
+        """Write :meth:`changed_values` to ``path`` (:func:`autopilot.params_file.write`)."""
+        params_file.write(path, self.changed_values())
 
     def load(self, path: str | os.PathLike[str]) -> list[str]:
-        """Apply a file written by :meth:`save`; return warnings (empty when all went well).
+        """Apply a params file through the same checks as a PARAM_SET; return warnings.
 
-        A missing file changes nothing and gives no warning.  An unreadable file, invalid
-        JSON or anything but a JSON object gives one warning and keeps every value.  Unknown
-        names are ignored with a warning; values :meth:`set` refuses (e.g. gains breaking
-        Theorem 1) are ignored with a warning naming the reason.
+        A missing file changes nothing and gives no warning; a file that cannot be read as
+        a JSON object gives one warning and keeps every value
+        (:func:`autopilot.params_file.read`).  Unknown names are ignored with a warning;
+        values :meth:`set` refuses (e.g. gains breaking Theorem 1) are ignored with a
+        warning naming the reason.
         """
         target = Path(path)
-        try:
-            text = target.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            return []
-        except (OSError, UnicodeDecodeError) as exc:
-            return [f"{target}: cannot read parameters ({exc}); defaults kept"]
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            return [f"{target}: invalid JSON ({exc}); defaults kept"]
-        if not isinstance(data, dict):
-            return [f"{target}: expected a JSON object of name: value; defaults kept"]
-        warnings: list[str] = []
+        data, warnings = params_file.read(target)
         known = {}
         for name, value in data.items():
             if name in self._index:

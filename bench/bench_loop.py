@@ -6,9 +6,15 @@
    split measured in process: MAVLink encode/decode of one step's messages, the law and
    mixer, the physics; the rest of the wall time per step is sockets and event loops.
 2. Real time (``--realtime S``): a flight of S seconds at 1x; prints the autopilot's
-   control-period statistics from its BA_CONTROLLER_STATUS (mean, max, RMS error) and
-   the p50/p99 of |period - 1/76 s| measured from the status timestamps.
-Targets (issue 3): lockstep >= 50x real time; real time p99 period error <= 1 ms.
+   control-period statistics from its BA_CONTROLLER_STATUS (mean, min, max, RMS error,
+   late loops, loops counted and their rate) and the p50/p99 of |period - 1/76 s|
+   measured from the status timestamps, and the real-time factor of the simulator.
+3. Watchdog (``--watchdog N``): N times, the simulator is stopped (SIGSTOP) under a real-time
+   flight; prints the wall time until the autopilot's "AHRS: no sample" STATUSTEXT.
+Targets (issue 3): lockstep >= 50x real time; real time p99 period error <= 1 ms.  On an
+idle machine (these depend on the load, so no test asserts them): mean period within 5 %
+of 1/76 s, late loops (period > 1.2/76 s) at most max(3, 5 % of the loops), loop rate
+within 5 % of 76 Hz; real-time factor 0.85 to 1.1; watchdog detection within 0.25 s.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import os
+import signal
 import time
 import timeit
 from typing import Any
@@ -28,6 +35,7 @@ from autopilot.law import BoundedLaw, Gains
 from gcs.client import GcsClient
 from mavlink_dialect import mavlink
 from mavlink_dialect.links import make_codec
+from mavlink_dialect.statustext import StatusTextAssembler
 from sitl.plant import Plant
 from sitl.stack import Stack
 
@@ -90,6 +98,7 @@ async def realtime(seconds: float) -> dict[str, float]:
     stack = Stack(gcs_port=client.local[1], lockstep=False)
     await stack.start()
     stamps: list[int] = []
+    first: list[Any] = []
     last: list[Any] = []
     try:
         await client.wait_heartbeat(20)
@@ -100,20 +109,67 @@ async def realtime(seconds: float) -> dict[str, float]:
 
         def take(m: Any) -> None:
             stamps.append(m.time_usec)
+            first[:] = first or [m]
             last[:] = [m]
 
         client.subscribe("BA_CONTROLLER_STATUS", take)
+        sim0, wall0 = await sim_time_s(client), time.perf_counter()
         await asyncio.sleep(seconds)
+        sim1, wall1 = await sim_time_s(client), time.perf_counter()
     finally:
         client.close()
         await stack.stop()
     periods = np.diff(np.array(stamps)) * 1e-6
     err = np.abs(periods - 1.0 / 76.0)
     status = last[0]
+    span_s = (status.time_usec - first[0].time_usec) * 1e-6
     return {"steps": len(periods), "p50_ms": float(np.percentile(err, 50) * 1e3),
             "p99_ms": float(np.percentile(err, 99) * 1e3), "max_ms": float(err.max() * 1e3),
-            "ap_mean_ms": status.period_mean_s * 1e3, "ap_max_ms": status.period_max_s * 1e3,
-            "ap_rms_ms": status.period_rms_s * 1e3, "ap_late": status.late_count}
+            "ap_mean_ms": status.period_mean_s * 1e3, "ap_min_ms": status.period_min_s * 1e3,
+            "ap_max_ms": status.period_max_s * 1e3, "ap_rms_ms": status.period_rms_s * 1e3,
+            "ap_late": status.late_count, "ap_loops": status.loop_count,
+            "ap_rate_hz": (status.loop_count - first[0].loop_count) / span_s,
+            "rtf": (sim1 - sim0) / (wall1 - wall0)}
+
+
+async def watchdog(repeats: int) -> list[float]:
+    """Wall seconds from stopping the simulator (SIGSTOP) to "AHRS: no sample", each time."""
+    client = await GcsClient(("127.0.0.1", 0)).open()
+    stack = Stack(gcs_port=client.local[1], lockstep=False)
+    await stack.start()
+    assembler = StatusTextAssembler()
+    texts: asyncio.Queue[tuple[float, str]] = asyncio.Queue()
+
+    def take(m: Any) -> None:
+        got = assembler.add(m)
+        if got is not None:
+            texts.put_nowait((time.monotonic(), got[1]))
+
+    detections: list[float] = []
+    try:
+        await client.wait_heartbeat(20)
+        while await client.arm() != mavlink.MAV_RESULT_ACCEPTED:
+            await asyncio.sleep(0.1)
+        client.subscribe("STATUSTEXT", take)
+        assert stack.sim is not None
+        for _ in range(repeats):
+            await asyncio.sleep(1.0)  # flying again, samples resumed
+            while not texts.empty():
+                texts.get_nowait()
+            os.kill(stack.sim.process.pid, signal.SIGSTOP)
+            t0 = time.monotonic()
+            try:
+                while True:
+                    t, text = await asyncio.wait_for(texts.get(), 10.0)
+                    if "AHRS: no sample" in text:
+                        detections.append(t - t0)
+                        break
+            finally:
+                os.kill(stack.sim.process.pid, signal.SIGCONT)
+    finally:
+        client.close()
+        await stack.stop()
+    return detections
 
 
 def cost_split() -> dict[str, float]:
@@ -158,6 +214,8 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=5.0, help="lockstep wall seconds")
     parser.add_argument("--realtime", type=float, default=0.0, metavar="S",
                         help="also fly S seconds in real time (60 for the issue's figure)")
+    parser.add_argument("--watchdog", type=int, default=0, metavar="N",
+                        help="also time the watchdog's detection of a stopped simulator N times")
     args = parser.parse_args()
     for watch in (False, True):
         r = asyncio.run(lockstep(args.seconds, watch))
@@ -175,8 +233,15 @@ def main() -> None:
         r = asyncio.run(realtime(args.realtime))
         print(f"real time 1x, {args.realtime:g} s, {r['steps']} periods: |period - 1/76 s| "
               f"p50 {r['p50_ms']:.3f} ms, p99 {r['p99_ms']:.3f} ms, max {r['max_ms']:.3f} ms; "
-              f"autopilot perf: mean {r['ap_mean_ms']:.3f} ms, max {r['ap_max_ms']:.3f} ms, "
-              f"rms err {r['ap_rms_ms']:.3f} ms, late {r['ap_late']}")
+              f"autopilot perf: mean {r['ap_mean_ms']:.3f} ms, min {r['ap_min_ms']:.3f} ms, "
+              f"max {r['ap_max_ms']:.3f} ms, rms err {r['ap_rms_ms']:.3f} ms, late "
+              f"{r['ap_late']} of {r['ap_loops']} loops "
+              f"({100.0 * r['ap_late'] / max(1, r['ap_loops']):.1f} %), loop rate "
+              f"{r['ap_rate_hz']:.2f} Hz (nominal 76); real-time factor {r['rtf']:.3f}")
+    if args.watchdog > 0:
+        d = asyncio.run(watchdog(args.watchdog))
+        print(f"watchdog, {len(d)} stops of the simulator: \"AHRS: no sample\" after "
+              f"min {min(d):.3f} s, median {float(np.median(d)):.3f} s, max {max(d):.3f} s")
 
 
 if __name__ == "__main__":

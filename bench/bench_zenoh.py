@@ -45,11 +45,13 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from autopilot import zenoh_link as zl
 from mavlink_dialect import mavlink
+from mavlink_dialect.frames import frame_header, split_frames
 from mavlink_dialect.links import make_codec
 from mavlink_dialect.tlog import read_tlog
-from sitl.stack import Child, Stack, spawn
+from mavlink_dialect.zenoh.options import ZenohOptions
+from sitl.processes import Child, spawn
+from sitl.stack import Stack
 
 M = mavlink
 NOMINAL_S = 1.0 / 76.0
@@ -88,7 +90,7 @@ def machine_cpu_s() -> tuple[float, float, float]:
 
 
 def zenoh_config(endpoint: str) -> zenoh.Config:
-    return zl.ZenohOptions(connect=(endpoint,)).config()
+    return ZenohOptions(connect=(endpoint,)).config()
 
 
 async def start_router(port: int) -> Child:
@@ -142,7 +144,7 @@ class _Udp(asyncio.DatagramProtocol):
     def datagram_received(self, data: bytes, addr: tuple[Any, ...]) -> None:
         now_us = time.time_ns() // 1000
         self.peer = (addr[0], addr[1])
-        for frame in zl.split_frames(data):
+        for frame in split_frames(data):
             self.bench.frame(self.name, frame, now_us)
 
 
@@ -157,7 +159,7 @@ class LatencyBench:
 
     def frame(self, path: str, frame: bytes, now_us: int) -> None:
         """Take one frame that arrived on ``path`` at ``now_us`` (wall clock, us)."""
-        header = zl.frame_header(frame)
+        header = frame_header(frame)
         if header is None or header[0] != 1:
             return
         if header[2] == SYSTEM_TIME and len(frame) >= 18:

@@ -12,7 +12,7 @@ event-loop callback leave together in one datagram.
 
 Telemetry is not decoded on the way (the sysid is read from the key); frames from the UDP
 side are parsed once, for their target.  Zenoh samples are handed to the event loop in
-batches (:class:`~autopilot.zenoh_link.ZenohNode`).
+batches (:class:`~mavlink_dialect.zenoh.node.ZenohNode`).
 """
 
 from __future__ import annotations
@@ -21,17 +21,13 @@ import argparse
 import time
 from typing import Any
 
-from autopilot.zenoh_link import (
-    ZenohNode,
-    ZenohOptions,
-    add_zenoh_options,
-    command_key,
-    fleet_selector,
-    options_from_args,
-)
-from gcs.tools import ToolError, UsageError, stop_signals, wait_stop
+from gcs.connection import udp_address
+from gcs.shell import ToolError, stop_signals, wait_stop
 from mavlink_dialect.cliargs import positive_float_arg
-from mavlink_dialect.links import Address, Link, UdpLink, parse_endpoint
+from mavlink_dialect.links import Address, Link, UdpLink
+from mavlink_dialect.zenoh.keys import command_key, fleet_selector
+from mavlink_dialect.zenoh.node import ZenohNode
+from mavlink_dialect.zenoh.options import ZenohOptions, add_zenoh_options, options_from_args
 
 DEFAULT_REMOTE = "udp:127.0.0.1:14550"
 DEFAULT_LOCAL = "udp:127.0.0.1:0"
@@ -96,17 +92,10 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     return p
 
 
-def _udp_address(url: str, option: str) -> Address:
-    scheme, address = parse_endpoint(url)
-    if scheme != "udp":
-        raise UsageError(f"{option} must be a udp: address, got {url!r}")
-    return address
-
-
 async def cmd_bridge(args: argparse.Namespace) -> int:
     """``bridge [zenoh options] [--remote URL | --no-remote] [--local URL] [--duration S]``."""
-    local = _udp_address(args.local, "--local")
-    remote = None if args.no_remote else _udp_address(args.remote, "--remote")
+    local = udp_address(args.local, "--local")
+    remote = None if args.no_remote else udp_address(args.remote, "--remote")
     options: ZenohOptions = options_from_args(args)
     bridge = Bridge(ZenohNode(options, name="bridge"), args.zenoh_prefix, local=local,
                     remote=remote)

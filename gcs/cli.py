@@ -1,4 +1,11 @@
-"""Command line of the ground-station tools: ``python -m gcs COMMAND``."""
+"""Command line of the ground-station tools: ``python -m gcs COMMAND``.
+
+Each command lives in its own module: ``fly`` (:mod:`gcs.fly`), ``watch``, ``attitude`` and
+``track`` (:mod:`gcs.setpoint_tools`), ``disturb``, ``param`` (:mod:`gcs.param_tool`),
+``arm``, ``disarm`` and ``mode`` (:mod:`gcs.command_tools`), ``record`` (:mod:`gcs.record`,
+with ``--zenoh`` :mod:`gcs.fleet_record`), ``bridge``, ``router``, ``replay`` and
+``check-replay`` (:mod:`gcs.replay`), ``plot``.  Exit codes: see :mod:`gcs.shell`.
+"""
 
 from __future__ import annotations
 
@@ -14,22 +21,30 @@ from typing import Any
 
 from airframe.vehicle import VehicleError, load_vehicle
 from autopilot.law import GainError
-from gcs import bridge, fleet_record, router, tools
+from gcs import bridge, fleet_record, record, router
 from gcs.client import GcsClient, LinkTimeout
+from gcs.command_tools import cmd_arm, cmd_mode, mode_arg
+from gcs.connection import add_link_options
+from gcs.disturb import cmd_disturb
 from gcs.fly import FlightError, fly, simulator_args
-from gcs.tools import ToolError, UsageError
+from gcs.param_tool import cmd_param
+from gcs.setpoint_tools import AXES, cmd_attitude, cmd_track
+from gcs.shell import ToolError
 from mavlink_dialect.cliargs import (
     CliParser,
+    UsageError,
     finite_float_arg,
     floats_arg,
     nonnegative_float_arg,
     positive_float_arg,
 )
+from mavlink_dialect.constants import FORCE_ARM_DISARM_MAGIC
 from mavlink_dialect.links import parse_endpoint, run
 from mavlink_dialect.tlog import TlogError
 from sitl.cli import add_run_options, gains_from_args, scenario_from_args, write_outputs
 from sitl.metrics import summarize
-from sitl.stack import Stack, StackError
+from sitl.processes import ChildError
+from sitl.stack import Stack
 
 
 def _stack_args(args: argparse.Namespace) -> tuple[list[str], list[str]]:
@@ -156,7 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("watch", help="live view of the vehicle (mode, attitude, torques, "
                        "motors, loop timing, messages)")
-    tools.add_link_options(p)
+    add_link_options(p)
     p.add_argument("--duration", type=positive_float_arg, metavar="S",
                    help="stop after S seconds (default: until Ctrl-C)")
     p.add_argument("--once", action="store_true", help="print one snapshot and exit")
@@ -164,16 +179,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("attitude", help="stream a constant attitude setpoint "
                        "(SET_ATTITUDE_TARGET)")
-    tools.add_link_options(p)
-    for axis in tools.AXES:
+    add_link_options(p)
+    for axis in AXES:
         p.add_argument(f"--{axis}", type=finite_float_arg, default=0.0, metavar="DEG",
                        help=f"{axis} angle (deg, ZYX Euler; default 0)")
     _add_setpoint_options(p)
-    p.set_defaults(func=tools.cmd_attitude)
+    p.set_defaults(func=cmd_attitude)
 
     p = sub.add_parser("track", help="stream a sine or step reference on one axis")
-    tools.add_link_options(p)
-    p.add_argument("--axis", choices=tools.AXES, required=True)
+    add_link_options(p)
+    p.add_argument("--axis", choices=AXES, required=True)
     p.add_argument("--offset", type=finite_float_arg, default=0.0, metavar="DEG",
                    help="offset (deg, default 0)")
     p.add_argument("--amplitude", type=finite_float_arg, required=True, metavar="DEG",
@@ -183,10 +198,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", choices=("sine", "step"), default="sine",
                    help="sine (default) or step (square wave)")
     _add_setpoint_options(p)
-    p.set_defaults(func=tools.cmd_track)
+    p.set_defaults(func=cmd_track)
 
     p = sub.add_parser("disturb", help="inject a disturbance into the simulator")
-    tools.add_link_options(p)
+    add_link_options(p)
     p.add_argument("--torque", type=floats_arg(3, "N m"), required=True, metavar="X,Y,Z",
                    help="torque (N m)")
     p.add_argument("--force", type=floats_arg(3, "N"), default=(0.0, 0.0, 0.0),
@@ -200,41 +215,42 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--via", choices=("message", "command"), default="message",
                    help="BA_DISTURBANCE (default) or COMMAND_LONG MAV_CMD_BA_DISTURBANCE "
                    "(body frame, now, checked against its COMMAND_ACK)")
-    p.set_defaults(func=tools.cmd_disturb)
+    p.set_defaults(func=cmd_disturb)
 
     p = sub.add_parser("param", help="list, read or set parameters")
     actions = p.add_subparsers(dest="action", required=True, parser_class=CliParser)
     a = actions.add_parser("list", help="every parameter (PARAM_REQUEST_LIST)")
-    tools.add_link_options(a)
+    add_link_options(a)
     a = actions.add_parser("get", help="one parameter (PARAM_REQUEST_READ)")
     a.add_argument("name", metavar="NAME")
-    tools.add_link_options(a)
+    add_link_options(a)
     a = actions.add_parser("set", help="set one parameter (PARAM_SET) and check the echo")
     a.add_argument("name", metavar="NAME")
     a.add_argument("value", metavar="VALUE")
-    tools.add_link_options(a)
-    p.set_defaults(func=tools.cmd_param)
+    add_link_options(a)
+    p.set_defaults(func=cmd_param)
 
     p = sub.add_parser("arm", help="arm (MAV_CMD_COMPONENT_ARM_DISARM)")
-    tools.add_link_options(p)
-    p.set_defaults(func=tools.cmd_arm)
+    add_link_options(p)
+    p.set_defaults(func=cmd_arm)
     p = sub.add_parser("disarm", help="disarm (MAV_CMD_COMPONENT_ARM_DISARM)")
-    tools.add_link_options(p)
-    p.add_argument("--force", action="store_true", help="force (21196), as in the air")
-    p.set_defaults(func=tools.cmd_arm)
+    add_link_options(p)
+    p.add_argument("--force", action="store_true",
+                   help=f"force ({FORCE_ARM_DISARM_MAGIC:g}), as in the air")
+    p.set_defaults(func=cmd_arm)
     p = sub.add_parser("mode", help="change the flight mode (MAV_CMD_DO_SET_MODE)")
-    p.add_argument("mode", type=tools.mode_arg, metavar="NAME",
+    p.add_argument("mode", type=mode_arg, metavar="NAME",
                    help="stabilized, offboard or hold")
-    tools.add_link_options(p)
-    p.set_defaults(func=tools.cmd_mode)
+    add_link_options(p)
+    p.set_defaults(func=cmd_mode)
 
     p = sub.add_parser("record", help="record everything received as a .tlog")
     p.add_argument("out", metavar="OUT.tlog", nargs="?")
-    tools.add_link_options(p)
+    add_link_options(p)
     p.add_argument("--duration", type=positive_float_arg, metavar="S",
                    help="stop after S seconds (default: until Ctrl-C)")
     fleet_record.add_options(p)  # record --zenoh --out-dir DIR: a Zenoh fleet
-    p.set_defaults(func=fleet_record.cmd_record)
+    p.set_defaults(func=record.cmd_record)
 
     bridge.add_parser(sub)  # a Zenoh fleet as one MAVLink UDP link
     router.add_parser(sub)  # a Zenoh router
@@ -275,6 +291,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (GainError, VehicleError, UsageError, ValueError) as exc:
         print(f"gcs {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except (FlightError, StackError, LinkTimeout, ToolError, TlogError, OSError) as exc:
+    except (FlightError, ChildError, LinkTimeout, ToolError, TlogError, OSError) as exc:
         print(f"gcs {args.command}: error: {exc}", file=sys.stderr)
         return 1

@@ -14,7 +14,12 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 from mavlink_dialect import mavlink
-from mavlink_dialect.constants import FORCE_ARM_DISARM_MAGIC, GCS_COMPONENT_ID, GCS_SYSTEM_ID
+from mavlink_dialect.constants import (
+    AUTOPILOT_COMPONENT_ID,
+    FORCE_ARM_DISARM_MAGIC,
+    GCS_COMPONENT_ID,
+    GCS_SYSTEM_ID,
+)
 from mavlink_dialect.links import Address, Link, UdpLink
 
 
@@ -32,7 +37,7 @@ class GcsClient:
                             remote=remote)
         self.vehicle: Address | None = remote
         self.target_system = 1
-        self.target_component = 1
+        self.target_component = AUTOPILOT_COMPONENT_ID
         self._subscribers: dict[str, list[Callable[[Any], None]]] = defaultdict(list)
         self._heartbeat = asyncio.Event()
 
@@ -52,7 +57,8 @@ class GcsClient:
 
     def _on_message(self, msg: Any, link: Link, address: Address | None) -> None:
         kind = msg.get_type()
-        if kind == "HEARTBEAT" and msg.get_srcComponent() == 1 and not self._heartbeat.is_set():
+        if kind == "HEARTBEAT" and msg.get_srcComponent() == AUTOPILOT_COMPONENT_ID \
+                and not self._heartbeat.is_set():
             self.vehicle = address
             self.link.remote = address
             self.target_system = msg.get_srcSystem()

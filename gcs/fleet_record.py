@@ -10,7 +10,8 @@ each vehicle is asked once for its parameters (PARAM_REQUEST_LIST on its ``in`` 
 that the log holds the gains and bounds ``gcs plot`` draws. ``--system-id`` keeps one
 vehicle.
 
-Without ``--zenoh`` the command is the UDP ``record OUT.tlog`` of :mod:`gcs.record`.
+The ``record`` command itself (which of the two, and the options that go together) is
+:func:`gcs.record.cmd_record`; without ``--zenoh`` it records one UDP link.
 """
 
 from __future__ import annotations
@@ -21,19 +22,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-from autopilot.zenoh_link import (
-    COMMAND_CHUNK,
-    ZenohNode,
-    add_zenoh_options,
-    command_key,
-    fleet_selector,
-    options_from_args,
-)
-from gcs.tools import ToolError, UsageError, stop_signals, wait_stop
+from gcs.shell import ToolError, stop_signals, wait_stop
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import GCS_COMPONENT_ID, GCS_SYSTEM_ID
-from mavlink_dialect.links import encode, make_codec
+from mavlink_dialect.links import encode_frame, make_codec
 from mavlink_dialect.tlog import TlogWriter
+from mavlink_dialect.zenoh.keys import COMMAND_CHUNK, command_key, fleet_selector
+from mavlink_dialect.zenoh.node import ZenohNode
+from mavlink_dialect.zenoh.options import add_zenoh_options, options_from_args
 
 log = logging.getLogger("gcs.record")
 
@@ -101,26 +97,6 @@ def add_options(p: argparse.ArgumentParser) -> None:
     add_zenoh_options(g)
 
 
-async def cmd_record(args: argparse.Namespace) -> int:
-    """``record OUT.tlog`` (UDP), or ``record --zenoh --out-dir DIR`` (a Zenoh fleet)."""
-    if not args.zenoh:
-        if any(getattr(args, name) is not None for name in (
-                "zenoh_connect", "zenoh_listen", "zenoh_mode", "zenoh_config")):
-            raise UsageError("the --zenoh-* options need --zenoh")
-        if args.out is None:
-            raise UsageError("give OUT.tlog (or --zenoh --out-dir DIR for a Zenoh fleet)")
-        if args.out_dir is not None:
-            raise UsageError("--out-dir needs --zenoh")
-        from gcs.record import cmd_record as cmd_record_udp
-
-        return await cmd_record_udp(args)
-    if args.out is not None:
-        raise UsageError("with --zenoh give --out-dir DIR (one tlog per vehicle), not OUT.tlog")
-    if args.out_dir is None:
-        raise UsageError("--zenoh needs --out-dir DIR")
-    return await record_fleet(args)
-
-
 async def record_fleet(args: argparse.Namespace) -> int:
     """Record the fleet until SIGINT, SIGTERM or ``--duration``."""
     out_dir = Path(args.out_dir)
@@ -134,7 +110,7 @@ async def record_fleet(args: argparse.Namespace) -> int:
 
     def request_params(sysid: int) -> None:
         msg = mavlink.MAVLink_param_request_list_message(sysid, 0)
-        node.put(command_key(prefix, sysid), encode(codec, msg))
+        node.put(command_key(prefix, sysid), encode_frame(codec, msg))
 
     recorder = FleetRecorder(out_dir, prefix, system_id=args.system_id,
                              request_params=request_params)

@@ -26,8 +26,11 @@ from airframe.vehicle import Vehicle
 from autopilot import modes
 from autopilot.law import BoundedLaw, Gains
 from gcs.client import GcsClient, LinkTimeout
+from gcs.command_tools import do_set_mode_params
 from mavlink_dialect import mavlink
-from mavlink_dialect.constants import height_above_home_m
+from mavlink_dialect.constants import AUTOPILOT_COMPONENT_ID, height_above_home_m
+from mavlink_dialect.fields import text_of
+from mavlink_dialect.params_wire import param_name
 from sitl.disturbance import Frame
 from sitl.plant import Model
 from sitl.scenarios import Scenario
@@ -57,14 +60,13 @@ class _Row:
 
 
 @dataclass
-class Recorder:
+class FlightTelemetry:
     """Telemetry grouped by control period: truth, then AHRS sample, then law output."""
 
     rows: list[_Row] = field(default_factory=list)
     released_us: int | None = None
     t0_us: int | None = None
     fell_back: str | None = None
-    statustexts: list[str] = field(default_factory=list)
     latest_us: int = 0
     new_row: asyncio.Event = field(default_factory=asyncio.Event)
 
@@ -92,9 +94,8 @@ class Recorder:
             self.rows[-1].motors = tuple(msg.actuator[0:4])
 
     def on_statustext(self, msg: Any) -> None:
-        """Note STATUSTEXTs; the simulator's release message sets the scenario origin."""
-        text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
-        self.statustexts.append(text)
+        """The simulator's release (the scenario origin) and a loss of OFFBOARD, from STATUSTEXT."""
+        text = text_of(msg.text)
         if "offboard setpoints lost" in text and self.t0_us is not None:
             self.fell_back = text
         match = RELEASED.search(text)
@@ -132,7 +133,7 @@ async def fly(
     first (used in lockstep, where the ground station is not part of the lockstep and
     0.5 s of simulated time can be a few milliseconds of wall time).
     """
-    rec = Recorder()
+    rec = FlightTelemetry()
     client.subscribe(("HIL_STATE_QUATERNION", "ATTITUDE_QUATERNION", "BA_CONTROLLER_STATUS",
                       "ACTUATOR_OUTPUT_STATUS"), rec)
     client.subscribe("STATUSTEXT", rec.on_statustext)
@@ -191,31 +192,25 @@ async def fly(
 async def _set_param(client: GcsClient, name: str, value: float) -> None:
     """PARAM_SET of a REAL32 parameter, checked against the PARAM_VALUE echo."""
     waiter = asyncio.create_task(client.wait_message(
-        "PARAM_VALUE", 2.0, lambda m: _name(m.param_id) == name))
+        "PARAM_VALUE", 2.0, lambda m: param_name(m) == name))
     await asyncio.sleep(0)
-    client.send(mavlink.MAVLink_param_set_message(client.target_system, 1, name.encode(),
-                                                  value, mavlink.MAV_PARAM_TYPE_REAL32))
+    client.send(mavlink.MAVLink_param_set_message(client.target_system, AUTOPILOT_COMPONENT_ID,
+                                                  name.encode(), value,
+                                                  mavlink.MAV_PARAM_TYPE_REAL32))
     echo = await waiter
     if abs(echo.param_value - value) > 1e-6 * max(1.0, abs(value)):
         raise FlightError(f"the autopilot refused {name} = {value}")
 
 
-def _name(raw: Any) -> str:
-    text = raw.decode(errors="replace") if isinstance(raw, bytes) else str(raw)
-    return text.split("\x00", 1)[0]
-
-
 async def _offboard(client: GcsClient, q0: tuple[float, ...]) -> None:
     """Stream the first setpoint, then switch to OFFBOARD (as PX4 requires)."""
     deadline = time.monotonic() + ARM_TIMEOUT_S
-    offboard = modes.FlightMode.OFFBOARD
     while True:
         for _ in range(3):
             client.set_attitude_target(q0)
             await asyncio.sleep(0.01)
         result = await client.command_long(
-            mavlink.MAV_CMD_DO_SET_MODE, (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                          offboard.main_mode, offboard.sub_mode))
+            mavlink.MAV_CMD_DO_SET_MODE, do_set_mode_params(modes.FlightMode.OFFBOARD))
         if result == mavlink.MAV_RESULT_ACCEPTED:
             return
         if time.monotonic() > deadline:
@@ -233,7 +228,7 @@ async def _arm(client: GcsClient) -> None:
         await asyncio.sleep(0.1)
 
 
-async def _release_time(rec: Recorder, armed_after: int) -> int:
+async def _release_time(rec: FlightTelemetry, armed_after: int) -> int:
     """Scenario origin: the simulator's release time, else the first state after arming."""
     for _ in range(100):
         if rec.released_us is not None:
@@ -245,8 +240,8 @@ async def _release_time(rec: Recorder, armed_after: int) -> int:
     raise FlightError("no telemetry after arming")
 
 
-def _trajectory(rec: Recorder, scenario: Scenario, vehicle: Vehicle, gains: Gains, t0_us: int,
-                end_us: int, seed: int, noise: bool, wall_s: float) -> Trajectory:
+def _trajectory(rec: FlightTelemetry, scenario: Scenario, vehicle: Vehicle, gains: Gains,
+                t0_us: int, end_us: int, seed: int, noise: bool, wall_s: float) -> Trajectory:
     rows = [r for r in rec.rows if t0_us <= r.t_us <= end_us and r.gamma is not None]
     if not rows:
         raise FlightError("no complete telemetry rows in the flight")

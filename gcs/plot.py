@@ -38,9 +38,11 @@ from numpy.typing import NDArray
 
 from autopilot import quaternion as quat
 from autopilot.law import Gains
-from gcs.replay import load_records, param_value
-from gcs.tools import ToolError
+from gcs.replay import load_records
+from gcs.shell import ToolError
 from mavlink_dialect import mavlink
+from mavlink_dialect.constants import SIM_COMPONENT_ID
+from mavlink_dialect.params_wire import param_name, param_value
 from mavlink_dialect.tlog import TlogRecord
 from sitl.figures import plot_run
 
@@ -84,7 +86,7 @@ def _main_component(records: Sequence[TlogRecord]) -> int | None:
     counts = Counter(r.msg.get_srcComponent() for r in records)
     if not counts:
         return None
-    return max(counts, key=lambda c: (counts[c], c == 25))
+    return max(counts, key=lambda c: (counts[c], c == SIM_COMPONENT_ID))
 
 
 def _series(by_type: ByType, kind: str, values: Any) -> tuple[Array, Array]:
@@ -123,8 +125,7 @@ def _hold(t_src: Array, v_src: Array, t: Array, width: int) -> Array:
 def _params(by_type: ByType) -> dict[str, float]:
     out: dict[str, float] = {}
     for r in by_type.get("PARAM_VALUE", []):
-        name, value = param_value(r.msg)
-        out[name] = float(value)
+        out[param_name(r.msg)] = float(param_value(r.msg))
     return out
 
 

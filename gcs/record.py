@@ -7,6 +7,10 @@ OS every 0.1 s; SIGINT or SIGTERM (or ``--duration``) closes it cleanly.  With
 ``--system-id`` only that system's frames are kept; otherwise every sender's.  At the
 start the parameters are requested once (PARAM_REQUEST_LIST, as QGroundControl does on
 connection), so that the log holds the gains and bounds ``gcs plot`` draws.
+
+With ``--zenoh --out-dir DIR`` the command records a whole Zenoh fleet instead, one log per
+vehicle (:mod:`gcs.fleet_record`); :func:`cmd_record` checks which and that the options go
+together.
 """
 
 from __future__ import annotations
@@ -15,13 +19,16 @@ import argparse
 import time
 from typing import Any
 
-from gcs.tools import ToolError, listen_address, stop_signals, vehicle_link, wait_stop
+from gcs.connection import listen_address, vehicle_link
+from gcs.fleet_record import record_fleet
+from gcs.shell import ToolError, stop_signals, wait_stop
 from mavlink_dialect import mavlink
+from mavlink_dialect.cliargs import UsageError
 from mavlink_dialect.tlog import TlogWriter
 
 
-class Recorder:
-    """Writes each received message's frame to a tlog."""
+class LinkRecorder:
+    """Writes the frame of each message received on one link to a tlog."""
 
     def __init__(self, writer: TlogWriter, system_id: int | None) -> None:
         self.writer = writer
@@ -29,7 +36,7 @@ class Recorder:
         self.frames = 0
 
     def __call__(self, msg: Any) -> None:
-        """Take one received message (a :class:`~gcs.tools.VehicleClient` tap)."""
+        """Take one received message (a :class:`~gcs.connection.VehicleClient` tap)."""
         if self.system_id is not None and msg.get_srcSystem() != self.system_id:
             return
         frame = bytes(msg.get_msgbuf())
@@ -41,13 +48,31 @@ class Recorder:
 
 
 async def cmd_record(args: argparse.Namespace) -> int:
-    """``record OUT.tlog [--duration S]``."""
+    """``record OUT.tlog`` (UDP), or ``record --zenoh --out-dir DIR`` (a Zenoh fleet)."""
+    if not args.zenoh:
+        if any(getattr(args, name) is not None for name in (
+                "zenoh_connect", "zenoh_listen", "zenoh_mode", "zenoh_config")):
+            raise UsageError("the --zenoh-* options need --zenoh")
+        if args.out is None:
+            raise UsageError("give OUT.tlog (or --zenoh --out-dir DIR for a Zenoh fleet)")
+        if args.out_dir is not None:
+            raise UsageError("--out-dir needs --zenoh")
+        return await record_link(args)
+    if args.out is not None:
+        raise UsageError("with --zenoh give --out-dir DIR (one tlog per vehicle), not OUT.tlog")
+    if args.out_dir is None:
+        raise UsageError("--zenoh needs --out-dir DIR")
+    return await record_fleet(args)
+
+
+async def record_link(args: argparse.Namespace) -> int:
+    """Record the UDP link of ``--connect`` to ``OUT.tlog`` until a stop or ``--duration``."""
     listen_address(args.connect)  # a bad --connect: no file
     try:
         writer = TlogWriter(args.out)
     except OSError as exc:
         raise ToolError(f"cannot write {args.out}: {exc.strerror or exc}") from None
-    recorder = Recorder(writer, args.system_id)
+    recorder = LinkRecorder(writer, args.system_id)
     t0 = time.monotonic()
     try:
         async with vehicle_link(args, tap=recorder) as client:

@@ -39,17 +39,15 @@ from airframe.vehicle import Vehicle, load_vehicle
 from autopilot.controller import AttitudeController
 from autopilot.gain_params import LAW_PARAM_NAMES, SIGN_SEL, gains_from
 from autopilot.law import BoundedLaw, GainError
-from gcs.tools import ToolError, UsageError, stop_signals
+from gcs.connection import udp_address
+from gcs.shell import ToolError, stop_signals, wait_stop
 from mavlink_dialect import mavlink
-from mavlink_dialect.constants import SIM_COMPONENT_ID
-from mavlink_dialect.fields import text_of
-from mavlink_dialect.links import DATAGRAM_MAX_BYTES, parse_endpoint
-from mavlink_dialect.params_wire import ParamType, decode_wire
+from mavlink_dialect.constants import AUTOPILOT_COMPONENT_ID, SIM_COMPONENT_ID
+from mavlink_dialect.links import DATAGRAM_MAX_BYTES
+from mavlink_dialect.params_wire import param_name, param_value
 from mavlink_dialect.tlog import TlogRecord, read_tlog
 
-VEHICLE_COMPONENT = 1
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-DEFAULT_TOLERANCE = 1e-6
 
 
 class ReplayError(ToolError):
@@ -94,9 +92,7 @@ class _Sender(asyncio.DatagramProtocol):
 
 async def cmd_replay(args: argparse.Namespace) -> int:
     """``replay LOG.tlog [--to udp:HOST:PORT] [--speed X]``."""
-    scheme, target = parse_endpoint(args.to)
-    if scheme != "udp":
-        raise UsageError(f"--to must be a udp: address, got {args.to!r}")
+    target = udp_address(args.to, "--to")
     records = load_records(args.log)
     if not records:
         raise ReplayError(f"{args.log}: no MAVLink records")
@@ -111,10 +107,7 @@ async def cmd_replay(args: argparse.Namespace) -> int:
                 due = wall0 + (t_us - t_first) * 1e-6 / args.speed
                 delay = due - time.monotonic()
                 if delay > 0:
-                    try:
-                        await asyncio.wait_for(stop.wait(), delay)
-                    except TimeoutError:
-                        pass
+                    await wait_stop(stop, delay)
                 if stop.is_set():
                     break
                 transport.sendto(datagram, target)
@@ -156,16 +149,8 @@ class _Pending:
     actuators: Any = None
 
 
-def param_value(msg: Any) -> tuple[str, int | float]:
-    """Name and decoded value of a PARAM_VALUE (byte-wise INT32)."""
-    kind = int(msg.param_type)
-    value = decode_wire(msg.param_value, ParamType.INT32) if kind == ParamType.INT32 \
-        else float(msg.param_value)
-    return text_of(msg.param_id), value
-
-
 def control_steps(records: Iterable[TlogRecord], *, sim_component: int = SIM_COMPONENT_ID,
-                  vehicle_component: int = VEHICLE_COMPONENT,
+                  vehicle_component: int = AUTOPILOT_COMPONENT_ID,
                   incomplete: list[int] | None = None) -> Iterator[ControlStep]:
     """The control steps of a log, each with the law parameters in force.
 
@@ -182,9 +167,9 @@ def control_steps(records: Iterable[TlogRecord], *, sim_component: int = SIM_COM
         kind = msg.get_type()
         comp = msg.get_srcComponent()
         if kind == "PARAM_VALUE" and comp == vehicle_component:
-            name, value = param_value(msg)
+            name = param_name(msg)
             if name in LAW_PARAM_NAMES:
-                params[name] = value
+                params[name] = param_value(msg)
                 frozen = tuple(sorted(params.items()))
             continue
         if kind == "ATTITUDE_QUATERNION" and comp == sim_component:
@@ -267,7 +252,7 @@ def _controller(params: tuple[tuple[str, float], ...], vehicle: Vehicle) -> Atti
 def check_steps(steps: Iterable[ControlStep], vehicle: Vehicle) -> ReplayCheck:
     """Recompute every step and keep the largest deviation from the log (pure)."""
     geo = vehicle.geometry
-    max_thrust_n = 4.0 * geo.thrust_coeff_n_s2 * geo.max_speed_rad_s**2
+    max_thrust_n = geo.max_thrust_n
     result = ReplayCheck()
     controllers: dict[tuple[tuple[str, float], ...], AttitudeController] = {}
     for k, s in enumerate(steps):

@@ -16,16 +16,16 @@ import asyncio
 import time
 from typing import Any
 
-from autopilot.zenoh_link import (
+from gcs.shell import ToolError, stop_signals, wait_stop
+from mavlink_dialect.cliargs import positive_float_arg
+from mavlink_dialect.zenoh.node import open_session
+from mavlink_dialect.zenoh.options import (
     DEFAULT_ROUTER_ENDPOINT,
     ZenohError,
     ZenohOptions,
     config_file_arg,
     endpoint_arg,
-    open_session,
 )
-from gcs.tools import ToolError, stop_signals, wait_stop
-from mavlink_dialect.cliargs import positive_float_arg
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
@@ -55,7 +55,7 @@ async def cmd_router(args: argparse.Namespace) -> int:
     options = router_options(args)
     options.config("router")  # a bad configuration is a usage error (ValueError, exit 2)
     try:
-        session = await asyncio.to_thread(open_session, options, "router")
+        session = await open_session(options, "router")
     except ZenohError as exc:
         raise ToolError(str(exc)) from None
     t0 = time.monotonic()

@@ -24,14 +24,10 @@ from rich.table import Table
 from rich.text import Text
 
 from autopilot import quaternion as quat
-from gcs.tools import (
-    ToolError,
-    mode_text,
-    stop_signals,
-    vehicle_link,
-    wait_stop,
-)
+from gcs.connection import vehicle_link
+from gcs.shell import ToolError, mode_text, stop_signals, wait_stop
 from mavlink_dialect import mavlink
+from mavlink_dialect.constants import AUTOPILOT_COMPONENT_ID
 from mavlink_dialect.statustext import StatusTextAssembler
 
 TEXTS_KEPT = 6
@@ -73,7 +69,7 @@ class WatchState:
         """Take one message from the vehicle."""
         self.messages += 1
         kind = msg.get_type()
-        if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
+        if kind == "HEARTBEAT" and msg.get_srcComponent() == AUTOPILOT_COMPONENT_ID:
             self.system_id = msg.get_srcSystem()
             self.mode = mode_text(msg.custom_mode)
             self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)

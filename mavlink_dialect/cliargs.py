@@ -2,7 +2,8 @@
 
 :class:`CliParser` reports a bad option in one line and exits with code 2, and takes
 values such as ``-28,13,-23`` as values, not options (as argparse does from Python 3.13).
-The ``*_arg`` functions are argparse types with readable messages.
+The ``*_arg`` functions are argparse types with readable messages.  :class:`UsageError` is
+the error of options that parse but do not go together (exit code 2, as a bad option).
 """
 
 from __future__ import annotations
@@ -12,6 +13,10 @@ import math
 import re
 from collections.abc import Callable
 from typing import Any, NoReturn
+
+
+class UsageError(ValueError):
+    """Command-line options that do not go together: printed as one line, exit code 2."""
 
 
 class CliParser(argparse.ArgumentParser):

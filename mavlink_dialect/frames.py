@@ -1,4 +1,4 @@
-"""MAVLink frames as bytes: their length from the header, and splitting a buffer of them."""
+"""MAVLink frames as bytes: their length and header fields, and splitting a buffer of them."""
 
 from __future__ import annotations
 
@@ -46,3 +46,12 @@ def split_frames(data: bytes | bytearray) -> Iterator[bytes]:
             return
         yield bytes(data[pos:pos + n])
         pos += n
+
+
+def frame_header(frame: bytes | bytearray | memoryview) -> tuple[int, int, int] | None:
+    """``(sysid, compid, msgid)`` of a MAVLink 2 (or 1) frame, None if it is none."""
+    if len(frame) >= 10 and frame[0] == MAGIC_V2:
+        return frame[5], frame[6], frame[7] | frame[8] << 8 | frame[9] << 16
+    if len(frame) >= 6 and frame[0] == MAGIC_V1:
+        return frame[3], frame[4], frame[5]
+    return None

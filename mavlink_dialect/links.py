@@ -13,6 +13,7 @@ import contextlib
 import gc
 import logging
 import socket
+import sys
 import time
 from collections.abc import Callable, Coroutine
 from typing import Any, TypeVar
@@ -33,7 +34,7 @@ RECEIVE_BUFFER_BYTES = 1 << 20
 DATAGRAM_MAX_BYTES = 1400
 
 
-def encode(codec: Any, msg: Any) -> bytes:
+def encode_frame(codec: Any, msg: Any) -> bytes:
     """Pack ``msg`` with ``codec`` and advance its sequence number (``pack`` alone does not)."""
     frame = msg.pack(codec)
     codec.seq = (codec.seq + 1) % 256
@@ -60,7 +61,7 @@ class Link:
 
     def encode(self, msg: Any) -> bytes:
         """The MAVLink 2 frame of ``msg`` with this link's next sequence number."""
-        return encode(self.codec, msg)
+        return encode_frame(self.codec, msg)
 
     def send(self, msg: Any) -> None:
         """Encode and send ``msg`` to every peer of the link."""
@@ -77,6 +78,50 @@ class Link:
     @property
     def connected(self) -> bool:
         """True when the link has somewhere to send to."""
+        raise NotImplementedError
+
+
+class BatchedLink(Link):
+    """A link whose frames sent within one event-loop callback leave together after it.
+
+    :meth:`send_bytes` queues; the batch is handed to :meth:`send_batch` once, in a
+    ``loop.call_soon`` after the current callback (as PX4 fills a network buffer per loop),
+    so a control step never waits for the transport.  :meth:`flush` sends the batch now;
+    a frame that would take the batch past :attr:`max_batch_bytes` sends it first.
+    """
+
+    #: Bytes a batch may hold before it is sent early (no limit unless a subclass sets one).
+    max_batch_bytes: int = sys.maxsize
+
+    def __init__(self, name: str, system_id: int, component_id: int) -> None:
+        super().__init__(name, system_id, component_id)
+        self._pending: list[bytes] = []
+        self._pending_bytes = 0
+        self._flush_handle: asyncio.Handle | None = None
+
+    def send_bytes(self, frame: bytes) -> None:
+        """Queue one or several frames; they leave with the others of this callback."""
+        if self._pending_bytes + len(frame) > self.max_batch_bytes:
+            self.flush()
+        self._pending.append(frame)
+        self._pending_bytes += len(frame)
+        if self._flush_handle is None:
+            self._flush_handle = asyncio.get_running_loop().call_soon(self.flush)
+
+    def flush(self) -> None:
+        """Send the queued frames now."""
+        if self._flush_handle is not None:
+            self._flush_handle.cancel()
+            self._flush_handle = None
+        pending = self._pending
+        if not pending:
+            return
+        self._pending = []
+        self._pending_bytes = 0
+        self.send_batch(pending)
+
+    def send_batch(self, frames: list[bytes]) -> None:
+        """Send the frames queued during one callback (in order)."""
         raise NotImplementedError
 
 
@@ -177,15 +222,17 @@ class _UdpProtocol(asyncio.DatagramProtocol):
         return
 
 
-class UdpLink(Link):
+class UdpLink(BatchedLink):
     """MAVLink over UDP as PX4 does it: a local port, a default remote, and every peer heard.
 
     Messages go to the default remote (if any) and to every address that sent us
     something in the last :data:`PEER_TIMEOUT_S` seconds, so several ground stations can
     share one link and a ground station on another port is answered where it listens.
     Frames sent within one event-loop callback go out together in one datagram per peer
-    (as PX4 fills a network buffer per loop), up to :data:`DATAGRAM_MAX_BYTES`.
+    (a :class:`BatchedLink`), up to :data:`DATAGRAM_MAX_BYTES`.
     """
+
+    max_batch_bytes = DATAGRAM_MAX_BYTES
 
     def __init__(
         self, name: str, system_id: int, component_id: int, on_message: MessageHandler,
@@ -198,9 +245,6 @@ class UdpLink(Link):
         self._parsers: dict[Address, Any] = {}
         self._seen: dict[Address, float] = {}
         self._transport: asyncio.DatagramTransport | None = None
-        self._pending: list[bytes] = []
-        self._pending_bytes = 0
-        self._flush_handle: asyncio.Handle | None = None
         self._system_id = system_id
         self._component_id = component_id
 
@@ -251,32 +295,15 @@ class UdpLink(Link):
         """True when the socket is bound and there is at least one peer."""
         return self._transport is not None and bool(self.peers())
 
-    def send_bytes(self, frame: bytes) -> None:
-        """Queue a frame for every peer; it leaves with the others of this callback."""
-        if self._transport is None:
+    def send_batch(self, frames: list[bytes]) -> None:
+        """One datagram of the frames to every peer (dropped while the socket is closed)."""
+        transport = self._transport
+        if transport is None:
             return
-        if self._pending_bytes + len(frame) > DATAGRAM_MAX_BYTES:
-            self.flush()
-        self._pending.append(frame)
-        self._pending_bytes += len(frame)
-        self.sent += 1
-        if self._flush_handle is None:
-            self._flush_handle = asyncio.get_running_loop().call_soon(self.flush)
-
-    def flush(self) -> None:
-        """Send the queued frames now, one datagram per peer."""
-        if self._flush_handle is not None:
-            self._flush_handle.cancel()
-            self._flush_handle = None
-        if not self._pending or self._transport is None:
-            self._pending.clear()
-            self._pending_bytes = 0
-            return
-        data = b"".join(self._pending)
-        self._pending.clear()
-        self._pending_bytes = 0
+        self.sent += len(frames)
+        data = b"".join(frames)
         for addr in self.peers():
-            self._transport.sendto(data, addr)
+            transport.sendto(data, addr)
 
     def send_to(self, msg: Any, address: Address | None) -> None:
         """Send to one peer only (a reply), or to all when ``address`` is None."""
@@ -322,11 +349,12 @@ def run(main: Coroutine[Any, Any, T]) -> T:
 def parse_endpoint(text: str, *, default_host: str = "127.0.0.1") -> tuple[str, Address]:
     """Split ``tcp:HOST:PORT`` / ``udp:HOST:PORT`` (or ``HOST:PORT``, ``:PORT``, ``PORT``).
 
-    Returns ``(scheme, (host, port))``; raises ValueError with a readable message.
+    Returns ``(scheme, (host, port))``; raises ValueError with a readable message.  Slashes
+    after the scheme are skipped (``udp://HOST:PORT`` too).
     """
     scheme = "udp"
     rest = text.strip()
-    for prefix in ("tcp:", "udp:", "tcp://", "udp://"):
+    for prefix in ("tcp:", "udp:"):
         if rest.startswith(prefix):
             scheme, rest = prefix[:3], rest[len(prefix):]
             break

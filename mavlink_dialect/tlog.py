@@ -269,9 +269,3 @@ def _resync(codec: Any, data: bytes, start: int) -> int | None:
             return j - TIMESTAMP_LEN
         i = j + 1
     return None
-
-
-def read_messages(path: str | Path, *, on_warning: WarningHandler | None = None
-                  ) -> list[TlogRecord]:
-    """All the records of a log as a list (see :func:`read_tlog`)."""
-    return list(read_tlog(path, on_warning=on_warning))

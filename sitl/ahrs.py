@@ -49,11 +49,6 @@ class Ahrs:
         self._noise: list[list[float]] = []
         self._queue: deque[AhrsSample] = deque()
 
-    @property
-    def rate_range_rad_s(self) -> tuple[float, ...]:
-        """Rate-gyro range per axis (rad/s)."""
-        return self._range
-
     def _next_noise(self) -> list[float]:
         if not self._noise:
             block = self._rng.standard_normal((_BLOCK, 6))

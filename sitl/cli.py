@@ -3,16 +3,19 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from airframe.vehicle import VehicleError, load_vehicle
 from autopilot.gain_params import paper_gains_with
 from autopilot.law import GainError, Gains, make_law
 from mavlink_dialect.cliargs import (
     CliParser,
+    UsageError,
     finite_float_arg,
     floats_arg,
     nonnegative_float_arg,
@@ -24,10 +27,6 @@ from sitl import fleet
 from sitl.metrics import summarize
 from sitl.scenarios import SCENARIOS, Scenario
 from sitl.simulation import Model, Trajectory, simulate
-
-
-class UsageError(Exception):
-    """A bad command-line option; printed as one line, exit code 2."""
 
 
 def add_run_options(p: argparse.ArgumentParser) -> None:
@@ -67,7 +66,7 @@ def gains_from_args(args: argparse.Namespace) -> Gains:
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """The named scenario with the initial-state and duration overrides."""
     scenario = SCENARIOS[args.scenario]
-    changes: dict[str, object] = {}
+    changes: dict[str, Any] = {}
     if args.init_euler_deg is not None:
         changes["init_euler_deg"] = args.init_euler_deg
     if args.init_rates_deg_s is not None:
@@ -76,7 +75,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         changes["duration_s"] = args.duration
     if getattr(args, "altitude_m", None) is not None:
         changes["altitude_m"] = args.altitude_m
-    return scenario.replace(**changes) if changes else scenario
+    return dataclasses.replace(scenario, **changes) if changes else scenario
 
 
 def write_outputs(summary: dict, traj: Trajectory | None, args: argparse.Namespace) -> None:
@@ -106,7 +105,7 @@ def run_simulate(args: argparse.Namespace) -> int:
 
 
 def add_serve_options(p: argparse.ArgumentParser) -> None:
-    """Options of ``sitl serve`` (see :mod:`sitl.server`)."""
+    """Options of ``sitl serve`` (see :mod:`sitl.server` and :mod:`sitl.sim_core`)."""
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--port", type=port_arg, default=4560,
                    help="TCP port to listen on (default 4560; 0 picks a free one)")
@@ -140,21 +139,22 @@ def add_serve_options(p: argparse.ArgumentParser) -> None:
 
 def run_serve(args: argparse.Namespace) -> int:
     """``sitl serve``: the simulator process, a MAVLink HIL peer over TCP."""
-    from sitl import server
+    from sitl.server import serve
+    from sitl.sim_core import ConfigError, ServeConfig
 
     if Model(args.model) is not Model.QUADROTOR:
         raise UsageError("--model rigid-body is not supported: HIL_ACTUATOR_CONTROLS carries "
                          "motor commands, the rigid body has no motors")
     try:
-        config = server.ServeConfig(
+        config = ServeConfig(
             host=args.host, port=args.port, lockstep=args.lockstep, speed=args.speed,
             seed=args.seed, noise=not args.no_noise, init_euler_deg=args.init_euler_deg,
             init_rates_deg_s=args.init_rates_deg_s, altitude_m=args.altitude_m,
             system_id=args.system_id, rate_range_deg_s=args.rate_range_deg_s,
             hold=not args.no_hold, duration_s=args.duration, spin_s=args.spin_ms / 1000.0)
-    except server.ConfigError as exc:
+    except ConfigError as exc:
         raise UsageError(str(exc)) from None
-    return server.serve(config, load_vehicle(args.vehicle))
+    return serve(config, load_vehicle(args.vehicle))
 
 
 def build_parser() -> argparse.ArgumentParser:

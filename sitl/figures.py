@@ -22,7 +22,6 @@ from autopilot import quaternion as quat  # noqa: E402
 from sitl.simulation import Model, Trajectory  # noqa: E402
 
 Array = NDArray[np.float64]
-_AXES = ("x (roll)", "y (pitch)", "z (yaw)")
 _COLOURS = ("tab:blue", "tab:green", "tab:red", "tab:purple")
 
 

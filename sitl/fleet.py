@@ -9,8 +9,9 @@ PX4's multi-vehicle SITL does for its API ports) or ``--api-base-port A``; its U
 still answer whoever talks to them.  ``--router`` also starts ``gcs router`` listening on
 the connect endpoints (or the default one), first.
 
-Processes: every child is started with ``PR_SET_PDEATHSIG`` = SIGTERM (Linux), so that it
-is stopped even if this process is killed with SIGKILL: children are never orphaned.
+Processes (:mod:`sitl.processes`): every child is started with ``PR_SET_PDEATHSIG`` =
+SIGTERM (Linux), so that it is stopped even if this process is killed with SIGKILL:
+children are never orphaned.
 SIGINT or SIGTERM stops the autopilots, then the simulators, then the router (SIGTERM,
 then SIGKILL after 5 s each), and exits 0; a child that exits on its own stops the whole
 fleet with exit code 1 (its last output lines are printed).
@@ -23,59 +24,27 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
-import ctypes
-import os
 import signal
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from autopilot.zenoh_link import (
+from mavlink_dialect.cliargs import port_arg, seed_arg
+from mavlink_dialect.zenoh.options import (
     DEFAULT_ROUTER_ENDPOINT,
     ZenohOptions,
     add_zenoh_options,
     options_from_args,
     zenoh_child_args,
 )
-from mavlink_dialect.cliargs import port_arg, seed_arg
-from sitl.stack import Child, StackError
+from sitl.processes import Child, ChildError, spawn
 
-PR_SET_PDEATHSIG = 1
 START_TIMEOUT_S = 60.0
 
 
 class FleetError(RuntimeError):
     """A child did not start, or exited on its own (exit code 1)."""
-
-
-def _die_with_parent(parent: int) -> Callable[[], None] | None:
-    """A ``preexec_fn`` asking Linux to SIGTERM the child when its parent dies."""
-    if not sys.platform.startswith("linux"):
-        return None
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-    except OSError:
-        return None
-
-    def preexec() -> None:
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-        if os.getppid() != parent:  # the parent died before prctl took effect
-            os.kill(os.getpid(), signal.SIGTERM)
-
-    return preexec
-
-
-async def spawn(name: str, args: Sequence[str]) -> Child:
-    """``python -m ...`` with this interpreter, output piped, killed with its parent."""
-    process = await asyncio.create_subprocess_exec(
-        sys.executable, *args, stdin=asyncio.subprocess.DEVNULL,
-        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
-        preexec_fn=_die_with_parent(os.getpid()))
-    child = Child(name, process)
-    if process.stderr is not None:  # drained from the start, so an early error is kept
-        child._drain.append(asyncio.create_task(child._read_all(process.stderr)))
-    return child
 
 
 @dataclass
@@ -102,8 +71,8 @@ class FleetConfig:
 
 
 @dataclass
-class Vehicle:
-    """One simulator and autopilot pair."""
+class FleetMember:
+    """One vehicle of the fleet: its simulator and autopilot children."""
 
     system_id: int
     sim: Child | None = None
@@ -118,7 +87,7 @@ class Fleet:
         self.config = config
         self.out = out if out is not None else sys.stdout
         self.router: Child | None = None
-        self.vehicles: list[Vehicle] = [Vehicle(i) for i in config.system_ids()]
+        self.vehicles: list[FleetMember] = [FleetMember(i) for i in config.system_ids()]
 
     def say(self, text: str, *, error: bool = False) -> None:
         """One line of output (an error on stderr)."""
@@ -138,18 +107,19 @@ class Fleet:
         cfg = self.config
         if cfg.router:
             listen = [a for ep in self.router_endpoints() for a in ("--listen", ep)]
-            self.router = await spawn("router", ["-m", "gcs", "router", *listen])
+            self.router = await spawn("router", ["-m", "gcs", "router", *listen],
+                                      die_with_parent=True)
             await self._started(self.router, r"^router: listening")
             self.say(f"router listening on {','.join(self.router_endpoints())} "
                      f"(pid {self.router.process.pid})")
         lock = ["--lockstep"] if cfg.lockstep else []
 
-        async def start_sim(v: Vehicle) -> None:
+        async def start_sim(v: FleetMember) -> None:
             v.sim = await spawn(f"simulator {v.system_id}", [
                 "-m", "sitl", "serve", "--host", cfg.host, "--port", "0", "--system-id",
                 str(v.system_id), "--seed", str(cfg.seed + v.system_id - cfg.first_system_id),
                 "--spin-ms", "0",  # N spinning simulators would take a CPU each
-                *lock, *cfg.sim_args])
+                *lock, *cfg.sim_args], die_with_parent=True)
             match = await self._started(v.sim, r"listening on tcp:([\d.]+):(\d+)")
             v.sim_port = int(match.group(2))
 
@@ -157,7 +127,7 @@ class Fleet:
         zenoh = ["--zenoh", "--zenoh-prefix", cfg.prefix, *zenoh_child_args(cfg.zenoh)]
         logging = ["--log-dir", cfg.log_dir] if cfg.log_dir is not None else ["--no-log"]
 
-        async def start_autopilot(v: Vehicle) -> None:
+        async def start_autopilot(v: FleetMember) -> None:
             k = v.system_id - cfg.first_system_id
             udp = ["--gcs-local-port", "0", "--api-local-port", "0"]
             udp += ["--no-gcs-remote"] if cfg.gcs_base_port is None \
@@ -167,7 +137,7 @@ class Fleet:
             v.autopilot = await spawn(f"autopilot {v.system_id}", [
                 "-m", "autopilot", "--sim", f"tcp:{cfg.host}:{v.sim_port}", "--host", cfg.host,
                 "--system-id", str(v.system_id), *udp, *zenoh, *lock, *logging,
-                *cfg.autopilot_args])
+                *cfg.autopilot_args], die_with_parent=True)
             line = await self._started(v.autopilot, r"^autopilot: system.*")
             self.say(f"vehicle {v.system_id}: sim tcp:{cfg.host}:{v.sim_port} (pid "
                      f"{v.sim.process.pid if v.sim else '?'}), autopilot pid "
@@ -181,7 +151,7 @@ class Fleet:
     async def _started(self, child: Child, pattern: str) -> Any:
         try:
             match = await child.first_line(pattern, START_TIMEOUT_S)
-        except StackError as exc:
+        except ChildError as exc:
             raise FleetError(str(exc)) from None
         child.start_draining()
         return match
@@ -203,7 +173,7 @@ class Fleet:
             await asyncio.gather(*(c.stop() for c in group if c is not None))
 
 
-async def _all(start: Callable[[Vehicle], Any], vehicles: Sequence[Vehicle]) -> None:
+async def _all(start: Callable[[FleetMember], Any], vehicles: Sequence[FleetMember]) -> None:
     """``start(v)`` for every vehicle at once; the first failure cancels the others."""
     try:
         async with asyncio.TaskGroup() as group:

@@ -8,7 +8,8 @@ period, on the state the integrator produced (state layout of :mod:`sitl.quadrot
 * airborne and ``z > 0`` (below the plane): **touchdown**.  The impact is inelastic and
   without sliding: ``z = 0``, NED velocity ``v = 0``, body rates ``omega = 0``, and the
   vehicle sits on its legs: attitude level with its yaw kept,
-  ``q = (cos(psi/2), 0, 0, sin(psi/2))`` with ``psi`` the ZYX yaw of the touching attitude.
+  ``q = (cos(psi/2), 0, 0, sin(psi/2))`` with ``psi`` the ZYX yaw of the touching attitude
+  (:func:`autopilot.quaternion.level_with_heading`).
   That pose is the *rest pose*; the impact speed reported is ``|v|`` (m/s) at detection;
 * on the ground: while the rotors' thrust ``T <= m g`` (or the period's integration did not
   leave the plane, ``z > 0``) the vehicle stays: position, velocity, attitude and rates are
@@ -29,6 +30,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import NamedTuple
 
+from autopilot.quaternion import level_with_heading
 from sitl.quadrotor import Quadrotor
 
 
@@ -67,17 +69,10 @@ class Contact(NamedTuple):
     impact_speed_m_s: float
 
 
-def level_keeping_yaw(q: Sequence[float]) -> tuple[float, float, float, float]:
-    """Level attitude with the ZYX yaw of ``q`` (body FRD to NED), scalar part >= 0."""
-    q0, q1, q2, q3 = q
-    yaw = math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
-    return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
-
-
 def rest_pose(state: Sequence[float]) -> tuple[float, ...]:
     """The pose the vehicle takes on touching down from ``state`` (components 0..12)."""
     x, y = state[0], state[1]
-    return (x, y, 0.0, 0.0, 0.0, 0.0, *level_keeping_yaw(state[Quadrotor.Q]), 0.0, 0.0, 0.0)
+    return (x, y, 0.0, 0.0, 0.0, 0.0, *level_with_heading(state[Quadrotor.Q]), 0.0, 0.0, 0.0)
 
 
 def contact(

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import replace
 from enum import StrEnum
 
 import numpy as np
@@ -34,13 +33,6 @@ class Model(StrEnum):
 
     RIGID_BODY = "rigid-body"  # eqs. (5)-(6), the law's torque applied exactly
     QUADROTOR = "quadrotor"  # eqs. (32)-(42) with mixer, rotor limits and motor lag
-
-
-def euler_deg_to_quaternion(euler_deg: Sequence[float]) -> quat.Quat:
-    """Quaternion of ZYX Euler angles given in degrees (roll, pitch, yaw)."""
-    r, p, y = (math.radians(a) for a in euler_deg)
-    q = quat.from_euler_zyx(r, p, y)
-    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 
 
 class Plant:
@@ -74,7 +66,7 @@ class Plant:
         self._substeps = range(vehicle.physics_substeps)
         self.k = 0
         self.ground: Ground = AIRBORNE
-        q0 = euler_deg_to_quaternion(init_euler_deg)
+        q0 = quat.from_euler_deg(init_euler_deg)
         w0 = [math.radians(w) for w in init_rates_deg_s]
         self.quadrotor = model is Model.QUADROTOR
         if self.quadrotor:
@@ -153,11 +145,6 @@ class Plant:
     def restart_ahrs(self) -> None:
         """Start the AHRS noise sequence again from the seed (and empty its latency)."""
         self.ahrs = Ahrs(self.ahrs_params, np.random.default_rng(self.seed))
-
-    def set_rate_range(self, rate_range_deg_s: Vec3) -> None:
-        """Replace the rate-gyro range (Corollary 2 experiments)."""
-        self.ahrs_params = replace(self.ahrs_params, rate_range_deg_s=rate_range_deg_s)
-        self.restart_ahrs()
 
     def sample(self) -> AhrsSample:
         """The AHRS sample the controller receives at the current time."""

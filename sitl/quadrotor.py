@@ -43,13 +43,17 @@ class Quadrotor:
         self.vehicle = vehicle
         self.body = RigidBody(vehicle.inertia_kg_m2)
         geo = vehicle.geometry
-        self._db = geo.arm_length_m * geo.thrust_coeff_n_s2
-        self._b = geo.thrust_coeff_n_s2
-        self._k = geo.drag_coeff_nm_s2
-        self._inv_m = 1.0 / vehicle.mass_kg
-        self._g = vehicle.gravity_m_s2
-        self._inv_tau = 1.0 / vehicle.motor_time_constant_s
-        self._jr = vehicle.rotor_inertia_kg_m2
+        # What derivative() needs, read with one attribute lookup (it runs 4 times a step).
+        self._constants = (
+            geo.arm_length_m * geo.thrust_coeff_n_s2,  # d b
+            geo.drag_coeff_nm_s2,  # k
+            vehicle.rotor_inertia_kg_m2,  # J_r
+            geo.thrust_coeff_n_s2,  # b
+            1.0 / vehicle.mass_kg,
+            vehicle.gravity_m_s2,
+            1.0 / vehicle.motor_time_constant_s,
+            self.body.attitude_derivative,
+        )
 
     def derivative(
         self,
@@ -64,16 +68,13 @@ class Quadrotor:
         te1, te2, te3 = torque_ext_nm
         fx, fy, fz = force_ext_n
         r1, r2, r3, r4 = s1 * s1, s2 * s2, s3 * s3, s4 * s4
-        db, k = self._db, self._k
-        spin = self._jr * (s1 - s2 + s3 - s4)
+        db, k, jr, b, inv_m, g, inv_tau, attitude_derivative = self._constants
+        spin = jr * (s1 - s2 + s3 - s4)
         # Gamma (42) + Gamma_ext - Gamma_G, with omega x e3 = (w2, -w1, 0).
         t1 = db * (r2 - r4) + te1 + spin * w2
         t2 = db * (r1 - r3) + te2 - spin * w1
         t3 = k * (r1 - r2 + r3 - r4) + te3
-        a1, a2, a3 = self.body.angular_acceleration(w1, w2, w3, t1, t2, t3)
-        thrust_over_m = self._b * (r1 + r2 + r3 + r4) * self._inv_m
-        inv_m = self._inv_m
-        inv_tau = self._inv_tau
+        thrust_over_m = b * (r1 + r2 + r3 + r4) * inv_m
         return [
             vx,
             vy,
@@ -81,14 +82,9 @@ class Quadrotor:
             # -(T/m) C^T e3: the body z axis in NED is the third column of C^T.
             -thrust_over_m * 2.0 * (q1 * q3 + q0 * q2) + fx * inv_m,
             -thrust_over_m * 2.0 * (q2 * q3 - q0 * q1) + fy * inv_m,
-            self._g - thrust_over_m * (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3) + fz * inv_m,
-            -0.5 * (q1 * w1 + q2 * w2 + q3 * w3),
-            0.5 * (q0 * w1 + q2 * w3 - q3 * w2),
-            0.5 * (q0 * w2 + q3 * w1 - q1 * w3),
-            0.5 * (q0 * w3 + q1 * w2 - q2 * w1),
-            a1,
-            a2,
-            a3,
+            g - thrust_over_m * (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3) + fz * inv_m,
+            # (34)-(35): q_dot and omega_dot, as for the rigid body.
+            *attitude_derivative(q0, q1, q2, q3, w1, w2, w3, t1, t2, t3),
             (c1 - s1) * inv_tau,
             (c2 - s2) * inv_tau,
             (c3 - s3) * inv_tau,

@@ -31,36 +31,40 @@ class RigidBody:
         self._j = tuple(float(x) for x in j.ravel())
         self._jinv = tuple(float(x) for x in np.linalg.inv(j).ravel())
         self._diagonal = bool(np.count_nonzero(j - np.diag(np.diag(j))) == 0)
+        self._diagonals = (*self._j[0::4], *self._jinv[0::4])  # J_ii, (J^-1)_ii
 
-    def angular_acceleration(
-        self, w1: Any, w2: Any, w3: Any, t1: Any, t2: Any, t3: Any
-    ) -> tuple[Any, Any, Any]:
-        """``J^-1 (-omega x J omega + torque)`` (rad/s^2), torque in N m, body axes."""
-        j11, j12, j13, j21, j22, j23, j31, j32, j33 = self._j
+    def attitude_derivative(
+        self, q0: Any, q1: Any, q2: Any, q3: Any, w1: Any, w2: Any, w3: Any, t1: Any, t2: Any,
+        t3: Any,
+    ) -> tuple[Any, Any, Any, Any, Any, Any, Any]:
+        """``(q_dot, omega_dot)`` of eqs. (5)-(6) on components, torque in N m, body axes.
+
+        ``q_dot = 1/2 Xi(q) omega`` is :func:`autopilot.quaternion.kinematics` written out:
+        calling it costs about 0.15 us a call, 4 % of a quadrotor control step in process;
+        ``omega_dot = J^-1 (-omega x J omega + torque)`` (rad/s^2).  Also the attitude part of
+        :class:`sitl.quadrotor.Quadrotor`, eqs. (34)-(35).  It runs four times per RK4 step:
+        one branch on the inertia's shape, the cross product written in each, is the fastest.
+        """
         if self._diagonal:
-            h1, h2, h3 = j11 * w1, j22 * w2, j33 * w3
+            j1, j2, j3, i1, i2, i3 = self._diagonals
+            h1, h2, h3 = j1 * w1, j2 * w2, j3 * w3
+            r1 = t1 - (w2 * h3 - w3 * h2)
+            r2 = t2 - (w3 * h1 - w1 * h3)
+            r3 = t3 - (w1 * h2 - w2 * h1)
+            a1, a2, a3 = i1 * r1, i2 * r2, i3 * r3
         else:
+            j11, j12, j13, j21, j22, j23, j31, j32, j33 = self._j
             h1 = j11 * w1 + j12 * w2 + j13 * w3
             h2 = j21 * w1 + j22 * w2 + j23 * w3
             h3 = j31 * w1 + j32 * w2 + j33 * w3
-        r1 = t1 - (w2 * h3 - w3 * h2)
-        r2 = t2 - (w3 * h1 - w1 * h3)
-        r3 = t3 - (w1 * h2 - w2 * h1)
-        i11, i12, i13, i21, i22, i23, i31, i32, i33 = self._jinv
-        if self._diagonal:
-            return (i11 * r1, i22 * r2, i33 * r3)
+            r1 = t1 - (w2 * h3 - w3 * h2)
+            r2 = t2 - (w3 * h1 - w1 * h3)
+            r3 = t3 - (w1 * h2 - w2 * h1)
+            i11, i12, i13, i21, i22, i23, i31, i32, i33 = self._jinv
+            a1 = i11 * r1 + i12 * r2 + i13 * r3
+            a2 = i21 * r1 + i22 * r2 + i23 * r3
+            a3 = i31 * r1 + i32 * r2 + i33 * r3
         return (
-            i11 * r1 + i12 * r2 + i13 * r3,
-            i21 * r1 + i22 * r2 + i23 * r3,
-            i31 * r1 + i32 * r2 + i33 * r3,
-        )
-
-    def derivative(self, y: Sequence[Any], torque_nm: Sequence[Any]) -> list[Any]:
-        """Time derivative of the state under a body torque (N m)."""
-        q0, q1, q2, q3, w1, w2, w3 = y
-        t1, t2, t3 = torque_nm
-        a1, a2, a3 = self.angular_acceleration(w1, w2, w3, t1, t2, t3)
-        return [
             -0.5 * (q1 * w1 + q2 * w2 + q3 * w3),
             0.5 * (q0 * w1 + q2 * w3 - q3 * w2),
             0.5 * (q0 * w2 + q3 * w1 - q1 * w3),
@@ -68,9 +72,10 @@ class RigidBody:
             a1,
             a2,
             a3,
-        ]
+        )
 
-    def kinetic_energy(self, omega_rad_s: Sequence[float]) -> float:
-        """``1/2 omega^T J omega`` (J), the V of eq. (12)."""
-        w = np.asarray(omega_rad_s, dtype=float)
-        return float(0.5 * w @ self.inertia_kg_m2 @ w)
+    def derivative(self, y: Sequence[Any], torque_nm: Sequence[Any]) -> list[Any]:
+        """Time derivative of the state under a body torque (N m)."""
+        q0, q1, q2, q3, w1, w2, w3 = y
+        t1, t2, t3 = torque_nm
+        return [*self.attitude_derivative(q0, q1, q2, q3, w1, w2, w3, t1, t2, t3)]

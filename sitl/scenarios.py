@@ -7,7 +7,6 @@ ground station flies the same data over the wire.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -40,9 +39,7 @@ class Reference:
 
     def quaternion(self, t_s: float) -> quat.Quat:
         """Reference quaternion (body FRD to NED) at ``t_s``."""
-        r, p, y = (math.radians(v) for v in self.euler_deg(t_s))
-        q = quat.from_euler_zyx(r, p, y)
-        return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+        return quat.from_euler_deg(self.euler_deg(t_s))
 
     @property
     def is_identity(self) -> bool:
@@ -65,10 +62,6 @@ class Scenario:
     """Rate-gyro range that replaces the vehicle's (Corollary 2), deg/s."""
     altitude_m: float = 10.0
     """Initial height above the ground (m): high enough for the run not to reach it."""
-
-    def replace(self, **changes: object) -> Scenario:
-        """A copy with some fields changed (command-line overrides)."""
-        return dataclasses.replace(self, **changes)  # type: ignore[arg-type]
 
 
 def _paper_disturbances() -> tuple[Disturbance, ...]:

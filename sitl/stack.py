@@ -2,119 +2,21 @@
 
 Used by ``gcs fly`` and by the integration tests: the children are real processes
 talking over real sockets on 127.0.0.1.  Each child prints one line when it listens; the
-ports are read from it.  :meth:`Stack.stop` sends SIGTERM, waits, then kills.
+ports are read from it.  The children are :class:`sitl.processes.Child`:
+:meth:`Stack.stop` sends SIGTERM, waits, then kills.
 """
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
-import re
-import signal
-import socket
-import sys
 import threading
-from collections import deque
 from collections.abc import Coroutine, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
+from sitl.processes import START_TIMEOUT_S, Child, free_udp_port, spawn
+
 T = TypeVar("T")
-STOP_TIMEOUT_S = 5.0
-START_TIMEOUT_S = 30.0
-
-
-class StackError(RuntimeError):
-    """A child process did not start."""
-
-
-def free_udp_port(host: str = "127.0.0.1") -> int:
-    """A UDP port that is free now (bound and released)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
-
-
-@dataclass
-class Child:
-    """One child process with the tail of its output."""
-
-    name: str
-    process: asyncio.subprocess.Process
-    tail: deque[str] = field(default_factory=lambda: deque(maxlen=40))
-    _drain: list[asyncio.Task[None]] = field(default_factory=list)
-
-    async def first_line(self, pattern: str, timeout_s: float = START_TIMEOUT_S) -> re.Match[str]:
-        """Wait for the stdout line matching ``pattern`` (the child's 'listening' line)."""
-        assert self.process.stdout is not None
-        regex = re.compile(pattern)
-
-        async def read() -> re.Match[str]:
-            assert self.process.stdout is not None
-            while True:
-                raw = await self.process.stdout.readline()
-                if not raw:
-                    await asyncio.sleep(0.2)  # let stderr be drained for the message
-                    raise StackError(f"{self.name} exited with code "
-                                     f"{self.process.returncode}: {self.error_text()}")
-                line = raw.decode(errors="replace").rstrip()
-                self.tail.append(line)
-                match = regex.search(line)
-                if match:
-                    return match
-
-        try:
-            return await asyncio.wait_for(read(), timeout_s)
-        except TimeoutError:
-            raise StackError(f"{self.name} did not start within {timeout_s:g} s: "
-                             f"{self.error_text()}") from None
-
-    def start_draining(self) -> None:
-        """Keep reading the child's stdout so that it never blocks on a full pipe.
-
-        (stderr is drained from the start by :func:`spawn`.)
-        """
-        if self.process.stdout is not None:
-            self._drain.append(asyncio.create_task(self._read_all(self.process.stdout)))
-
-    async def _read_all(self, stream: asyncio.StreamReader) -> None:
-        while True:
-            raw = await stream.readline()
-            if not raw:
-                return
-            self.tail.append(raw.decode(errors="replace").rstrip())
-
-    def error_text(self) -> str:
-        """The last lines the child printed, on one line."""
-        return " | ".join(line for line in self.tail if line) or "(no output)"
-
-    async def stop(self) -> int | None:
-        """SIGTERM, then SIGKILL after :data:`STOP_TIMEOUT_S`; returns the exit code."""
-        proc = self.process
-        if proc.returncode is None:
-            with contextlib.suppress(ProcessLookupError):
-                proc.send_signal(signal.SIGTERM)
-            try:
-                await asyncio.wait_for(proc.wait(), STOP_TIMEOUT_S)
-            except TimeoutError:
-                with contextlib.suppress(ProcessLookupError):
-                    proc.kill()
-                await proc.wait()
-        for task in self._drain:
-            task.cancel()
-        return proc.returncode
-
-
-async def spawn(name: str, args: Sequence[str]) -> Child:
-    """Start ``python -m ...`` with this interpreter; stdout and stderr piped."""
-    process = await asyncio.create_subprocess_exec(
-        sys.executable, *args, stdin=asyncio.subprocess.DEVNULL,
-        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
-    child = Child(name, process)
-    # stderr drained from the start so that an early error message is kept.
-    if process.stderr is not None:
-        child._drain.append(asyncio.create_task(child._read_all(process.stderr)))
-    return child
 
 
 @dataclass
@@ -135,7 +37,10 @@ class Stack:
     api_port: int = 0
 
     async def start(self) -> Stack:
-        """Start both children; raises :class:`StackError` (after stopping them) on failure."""
+        """Start both children; raises :class:`~sitl.processes.ChildError` when one fails.
+
+        On any failure both children are stopped first.
+        """
         try:
             lock = ["--lockstep"] if self.lockstep else []
             self.sim = await spawn("simulator", [

@@ -11,13 +11,13 @@ from airframe.vehicle import load_vehicle
 from autopilot.app import Autopilot, AutopilotConfig
 from autopilot.law import BoundedLaw, Gains
 from mavlink_dialect import mavlink
-from mavlink_dialect.links import UdpLink, encode, make_codec
+from mavlink_dialect.links import UdpLink, encode_frame, make_codec
 
 
 def test_encode_advances_the_sequence_number() -> None:
     codec = make_codec(1, 1)
     hb = mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)
-    seqs = [encode(codec, hb)[4] for _ in range(300)]
+    seqs = [encode_frame(codec, hb)[4] for _ in range(300)]
     assert seqs == [k % 256 for k in range(300)]
 
 
@@ -88,7 +88,7 @@ async def test_replies_carry_consecutive_sequence_numbers() -> None:
     ap, client, got = await _autopilot_and_client()
     try:
         client.send(mavlink.MAVLink_param_request_list_message(1, 1))
-        values = await _wait_for(got, "PARAM_VALUE", ap.params.count)
+        values = await _wait_for(got, "PARAM_VALUE", ap.core.params.count)
         seqs = [m.get_seq() for m in values]
         assert seqs == [(seqs[0] + k) % 256 for k in range(len(seqs))]
     finally:

@@ -11,12 +11,12 @@ import matplotlib
 import numpy as np
 import pytest
 
+from autopilot.quaternion import from_euler_deg
 from gcs.plot import figure, log_series
 from mavlink_dialect import mavlink
 from mavlink_dialect.links import make_codec
 from mavlink_dialect.params_wire import ParamType, encode_wire
 from mavlink_dialect.tlog import TlogWriter, read_tlog
-from sitl.plant import euler_deg_to_quaternion
 
 matplotlib.use("Agg")
 PERIOD_US = round(1e6 / 76)
@@ -46,8 +46,8 @@ def make_log(path: Path, *, steps: int = 760, params: bool = True, truth: bool =
             t = sim_t + sim_offset_us
             ts = k * PERIOD_US * 1e-6
             roll = 20.0 * math.sin(ts)
-            q = euler_deg_to_quaternion((roll, -3.0, 45.0))
-            q_ahrs = euler_deg_to_quaternion((roll + 1.0, -3.0, 45.0))
+            q = from_euler_deg((roll, -3.0, 45.0))
+            q_ahrs = from_euler_deg((roll + 1.0, -3.0, 45.0))
             rates = (math.radians(20.0) * math.cos(ts), 0.0, 0.0)
             if truth:
                 w.write(t, mavlink.MAVLink_hil_state_quaternion_message(
@@ -56,7 +56,7 @@ def make_log(path: Path, *, steps: int = 760, params: bool = True, truth: bool =
                 sim_t // 1000, *q_ahrs, *rates, [0.0] * 4).pack(sim))
             w.write(t, mavlink.MAVLink_hil_actuator_controls_message(
                 sim_t, [0.5, 0.6, 0.7, 0.8 * ts / 10] + [0.0] * 12, 128, 1).pack(ap))
-            ref = euler_deg_to_quaternion((10.0, 0.0, 45.0))
+            ref = from_euler_deg((10.0, 0.0, 45.0))
             w.write(t, mavlink.MAVLink_attitude_target_message(
                 (t // 1000) % 2**32, 7, list(ref), 0, 0, 0, 0.5).pack(ap))
             status = mavlink.MAVLink_ba_controller_status_message(

@@ -22,52 +22,28 @@ from typing import Any
 
 import numpy as np
 import pytest
+from live_stack import LiveStack
 from rich.console import Console
 
 from autopilot import quaternion as quat
 from gcs.cli import main
-from gcs.tools import TrackProfile, euler_deg_quaternion
+from gcs.setpoint_tools import TrackProfile
 from gcs.watch import WatchState, render
 from mavlink_dialect import mavlink
 from mavlink_dialect.fields import text_of
 from mavlink_dialect.links import make_codec
 from mavlink_dialect.statustext import StatusTextAssembler
 from mavlink_dialect.tlog import read_tlog
-from sitl import stack as sitl_stack
+from sitl.processes import free_udp_port
 from sitl.scenarios import Reference
-from sitl.stack import free_udp_port
 
 CLI_TIMEOUT_S = 40.0
 
 
 # ----------------------------------------------------------------------------- the stack
-class StackThread(sitl_stack.StackThread):
-    """The stack, its GCS port and its flight log."""
-
-    def __init__(self, log_dir: Path, *, lockstep: bool = False) -> None:
-        self.log_dir = log_dir
-        self.gcs_port = free_udp_port()
-        super().__init__(gcs_port=self.gcs_port, lockstep=lockstep, log_dir=str(log_dir))
-
-    @property
-    def connect(self) -> list[str]:
-        return ["--connect", f"udp:127.0.0.1:{self.gcs_port}", "--timeout", "10"]
-
-    def log_path(self) -> Path:
-        logs = sorted(self.log_dir.glob("*.tlog"))
-        assert len(logs) == 1, logs
-        return logs[0]
-
-    def log(self) -> list[Any]:
-        """The autopilot's flight log so far (flushed every 0.1 s; a cut last record is ok)."""
-        time.sleep(0.25)
-        return list(read_tlog(self.log_path()))
-
-
-
 @pytest.fixture(scope="module")
-def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[StackThread]:
-    s = StackThread(tmp_path_factory.mktemp("aplog"))
+def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveStack]:
+    s = LiveStack(tmp_path_factory.mktemp("aplog"))
     try:
         yield s
     finally:
@@ -90,7 +66,7 @@ def since(records: list[Any], t_us: int) -> list[Any]:
     return [r for r in records if r.t_us >= t_us]
 
 
-def vehicle_now_us(s: StackThread) -> int:
+def vehicle_now_us(s: LiveStack) -> int:
     return s.log()[-1].t_us
 
 
@@ -117,7 +93,7 @@ def test_track_profile_step() -> None:
 
 
 def test_euler_quaternion() -> None:
-    q = euler_deg_quaternion(10.0, -20.0, 30.0)
+    q = quat.from_euler_deg((10.0, -20.0, 30.0))
     assert euler_deg(q) == pytest.approx([10.0, -20.0, 30.0])
 
 
@@ -135,7 +111,7 @@ def test_render_is_pure_and_shows_everything() -> None:
     hb = mavlink.MAVLink_heartbeat_message(2, 12, 128 | 1, 4 << 16 | 3 << 24, 4, 3)
     hb._header = mavlink.MAVLink_header(0, srcSystem=3, srcComponent=1)
     state.update(hb)
-    q = euler_deg_quaternion(12.5, -7.25, 33.0)
+    q = quat.from_euler_deg((12.5, -7.25, 33.0))
     state.update(mavlink.MAVLink_attitude_quaternion_message(0, *q, 0.1, -0.2, 0.3, [0] * 4))
     state.update(mavlink.MAVLink_ba_controller_status_message(
         0, [0.5, -0.01, 0.02], [0.4, -0.01, 0.02], 1, 2, 0.075, 0.5, 0.0131, 0.0125, 0.0142,
@@ -288,7 +264,7 @@ def test_no_vehicle_exits_1_with_one_line() -> None:
 
 
 # ----------------------------------------------------------------------------- real stack
-def test_watch_once_and_duration(stack: StackThread) -> None:
+def test_watch_once_and_duration(stack: LiveStack) -> None:
     r = gcs("watch", "--once", *stack.connect)
     assert r.returncode == 0, r.stderr
     for needle in ("system 1", "mode STABILIZED", "angle (deg)", "rate (deg/s)",
@@ -301,7 +277,7 @@ def test_watch_once_and_duration(stack: StackThread) -> None:
     assert "mode STABILIZED" in r.stdout and "control loop" in r.stdout
 
 
-def test_param_list_get_set(stack: StackThread) -> None:
+def test_param_list_get_set(stack: LiveStack) -> None:
     r = gcs("param", "list", *stack.connect)
     assert r.returncode == 0, r.stderr
     rows = {line.split()[0]: line.split()[1:] for line in r.stdout.splitlines()}
@@ -334,7 +310,7 @@ def test_param_list_get_set(stack: StackThread) -> None:
     assert r.returncode == 1 and "unknown parameter" in one_line_error(r)
 
 
-def test_arm_mode_disarm(stack: StackThread) -> None:
+def test_arm_mode_disarm(stack: LiveStack) -> None:
     r = gcs("arm", *stack.connect)
     assert r.returncode == 0 and "ARM: ACCEPTED" in r.stdout, (r.stdout, r.stderr)
     r = gcs("mode", "offboard", *stack.connect)  # no setpoint stream: refused
@@ -355,7 +331,7 @@ def test_arm_mode_disarm(stack: StackThread) -> None:
     assert (400, 0.0, 21196.0, 0.0) in commands  # forced disarm
 
 
-def test_attitude_offboard_is_flown(stack: StackThread) -> None:
+def test_attitude_offboard_is_flown(stack: LiveStack) -> None:
     assert gcs("arm", *stack.connect).returncode == 0
     t0 = vehicle_now_us(stack)
     r = gcs("attitude", "--roll", "10", "--pitch", "-5", "--yaw", "20", "--thrust", "0.6",
@@ -365,7 +341,7 @@ def test_attitude_offboard_is_flown(stack: StackThread) -> None:
     log = since(stack.log(), t0)
     setpoints = [m.msg for m in log if m.msg.get_type() == "SET_ATTITUDE_TARGET"]
     assert len(setpoints) >= 40  # 20 Hz for 3 s
-    assert setpoints[-1].q == pytest.approx(euler_deg_quaternion(10, -5, 20), abs=1e-6)
+    assert setpoints[-1].q == pytest.approx(quat.from_euler_deg((10, -5, 20)), abs=1e-6)
     assert setpoints[-1].thrust == pytest.approx(0.6)
     assert setpoints[-1].type_mask == 7  # rates ignored, thrust given
     targets = [m for m in log if m.msg.get_type() == "ATTITUDE_TARGET"
@@ -379,7 +355,7 @@ def test_attitude_offboard_is_flown(stack: StackThread) -> None:
     gcs("disarm", "--force", *stack.connect)
 
 
-def test_track_sine_and_step(stack: StackThread) -> None:
+def test_track_sine_and_step(stack: LiveStack) -> None:
     t0 = vehicle_now_us(stack)
     r = gcs("track", "--axis", "yaw", "--offset", "9", "--amplitude", "9", "--period", "30",
             "--duration", "2", *stack.connect)
@@ -401,7 +377,7 @@ def test_track_sine_and_step(stack: StackThread) -> None:
     assert min(pitch) < 0 < max(pitch)
 
 
-def test_disturb_message_and_command(stack: StackThread) -> None:
+def test_disturb_message_and_command(stack: LiveStack) -> None:
     t0 = vehicle_now_us(stack)
     r = gcs("disturb", "--torque", "0.05,0,0", "--force", "0,0,-1", "--duration", "0.25",
             *stack.connect)
@@ -423,7 +399,7 @@ def test_disturb_message_and_command(stack: StackThread) -> None:
     assert to_sim[2].duration_s == pytest.approx(0.2)
 
 
-def test_record_and_replay(stack: StackThread, tmp_path: Path) -> None:
+def test_record_and_replay(stack: LiveStack, tmp_path: Path) -> None:
     out = tmp_path / "sub" / "mavlink_dialect.tlog"
     wall0 = time.time()
     r = gcs("record", str(out), "--duration", "2", *stack.connect)
@@ -464,7 +440,7 @@ def test_record_and_replay(stack: StackThread, tmp_path: Path) -> None:
     assert span / 4 - 0.2 <= time.monotonic() - t0 <= span / 4 + 5.0
 
 
-def test_record_stops_cleanly_on_sigterm(stack: StackThread, tmp_path: Path) -> None:
+def test_record_stops_cleanly_on_sigterm(stack: LiveStack, tmp_path: Path) -> None:
     out = tmp_path / "term.tlog"
     proc = subprocess.Popen([sys.executable, "-m", "gcs", "record", str(out), *stack.connect],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -76,8 +77,8 @@ def test_plot_writes_png(tmp_path: Path) -> None:
 @pytest.mark.parametrize("model", [Model.RIGID_BODY, Model.QUADROTOR])
 def test_plot_trajectory_figure(tmp_path: Path, model: Model) -> None:
     gains = Gains.paper()
-    traj = simulate(SCENARIOS["paper-disturbance"].replace(duration_s=6.0), BoundedLaw(gains),
-                    load_vehicle(), model=model, noise=False)
+    scenario = dataclasses.replace(SCENARIOS["paper-disturbance"], duration_s=6.0)
+    traj = simulate(scenario, BoundedLaw(gains), load_vehicle(), model=model, noise=False)
     png = tmp_path / "fig.png"
     fig = plot_trajectory(traj, png)
     try:

@@ -27,12 +27,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from live_stack import LiveStack
 
 import mavlink_dialect
 from mavlink_dialect import mavlink as M
 from mavlink_dialect.tlog import read_tlog
-from sitl import stack as sitl_stack
-from sitl.stack import free_udp_port
+from sitl.processes import free_udp_port
 
 pytestmark = pytest.mark.timeout(80)
 
@@ -41,20 +41,6 @@ STABILIZED = 7 << 16
 OFFBOARD = 6 << 16
 HOLD = 4 << 16 | 3 << 24
 ARMED = M.MAV_MODE_FLAG_SAFETY_ARMED
-
-
-class StackThread(sitl_stack.StackThread):
-    """The stack, and where its autopilot's GCS link listens."""
-
-    def gcs_local_port(self) -> int:
-        """The autopilot's own GCS-link port (from its 'listening' line)."""
-        assert self.stack.autopilot is not None
-        for line in list(self.stack.autopilot.tail):
-            match = re.search(r"gcs udp [\d.]+:(\d+)", line)
-            if match:
-                return int(match.group(1))
-        raise AssertionError("no 'gcs udp' in the autopilot's first line")
-
 
 
 class MavProxy:
@@ -195,7 +181,7 @@ class SideGcs:
 
 @dataclass
 class Rig:
-    stack: StackThread
+    stack: LiveStack
     mavproxy: MavProxy
     side: SideGcs
     log_dir: Path
@@ -209,8 +195,7 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     port = free_udp_port()
     stack = mavproxy = side = None
     try:
-        stack = StackThread(gcs_port=port, lockstep=False, log_dir=str(log_dir),
-                            sim_args=["--altitude-m", "100"])
+        stack = LiveStack(log_dir, gcs_port=port, sim_args=["--altitude-m", "100"])
         t_started = time.monotonic()
         mavproxy = MavProxy(port, work)
         side = SideGcs(stack.gcs_local_port())

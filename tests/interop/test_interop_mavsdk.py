@@ -30,7 +30,8 @@ from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
 import mavlink_dialect
-from sitl.stack import StackThread, free_udp_port
+from sitl.processes import free_udp_port
+from sitl.stack import StackThread
 
 pytestmark = pytest.mark.timeout(60)
 

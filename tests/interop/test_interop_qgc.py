@@ -35,7 +35,8 @@ import pytest
 
 from airframe.vehicle import load_vehicle
 from mavlink_dialect import mavlink as M
-from sitl.stack import StackThread, free_udp_port
+from sitl.processes import free_udp_port
+from sitl.stack import StackThread
 
 pytestmark = pytest.mark.timeout(60)
 

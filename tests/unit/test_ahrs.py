@@ -114,7 +114,6 @@ def test_noise_on_rates_only() -> None:
 def test_rate_saturation_corollary2() -> None:
     params = dataclasses.replace(CLEAN, rate_range_deg_s=(250.0, 100.0, 300.0), float32=False)
     a = ahrs(params)
-    assert a.rate_range_rad_s == pytest.approx(tuple(math.radians(r) for r in (250, 100, 300)))
     s = a.sample(quat.IDENTITY, (10.0, -10.0, 1.0))
     assert s.omega_rad_s == (math.radians(250.0), -math.radians(100.0), 1.0)
     s = a.sample(quat.IDENTITY, (-1e6, 1e6, -math.radians(299.0)))

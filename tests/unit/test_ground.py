@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 
 from airframe.vehicle import load_vehicle
 from autopilot import quaternion as quat
-from sitl.ground import AIRBORNE, ContactEvent, Ground, contact, level_keeping_yaw, rest_pose
-from sitl.plant import Plant, euler_deg_to_quaternion
+from sitl.ground import AIRBORNE, ContactEvent, Ground, contact, rest_pose
+from sitl.plant import Plant
 from sitl.quadrotor import Quadrotor
 
 VEHICLE = load_vehicle()
@@ -21,7 +21,7 @@ ROTORS = [150.0, 160.0, 170.0, 180.0]
 
 def state(z: float, *, euler_deg: tuple[float, float, float] = (10.0, -5.0, 40.0),
           v: tuple[float, float, float] = (1.0, -2.0, 3.0)) -> list[float]:
-    return [2.0, -3.0, z, *v, *euler_deg_to_quaternion(euler_deg), 0.5, -0.4, 0.3, *ROTORS]
+    return [2.0, -3.0, z, *v, *quat.from_euler_deg(euler_deg), 0.5, -0.4, 0.3, *ROTORS]
 
 
 finite = st.floats(-1e3, 1e3, allow_nan=False)
@@ -50,13 +50,13 @@ def test_touchdown_is_inelastic_and_level_keeping_yaw() -> None:
     assert len(c.state) == Quadrotor.SIZE
 
 
-def test_level_keeping_yaw_upside_down_and_unit() -> None:
+def test_rest_attitude_level_with_heading_upside_down_and_unit() -> None:
     for euler in [(0.0, 0.0, -170.0), (179.0, 10.0, 30.0), (-60.0, 80.0, 100.0)]:
-        q = level_keeping_yaw(euler_deg_to_quaternion(euler))
+        q = quat.level_with_heading(quat.from_euler_deg(euler))
         assert q[1] == q[2] == 0.0 and q[0] >= 0.0
         assert math.isclose(quat.norm(q), 1.0)
         yaw = math.degrees(quat.to_euler_zyx(q)[2])
-        expected = math.degrees(quat.to_euler_zyx(euler_deg_to_quaternion(euler))[2])
+        expected = math.degrees(quat.to_euler_zyx(quat.from_euler_deg(euler))[2])
         assert math.isclose(yaw, expected, abs_tol=1e-9)
 
 

@@ -52,6 +52,14 @@ def test_hover_speed() -> None:
     assert GEO.hover_speed_rad_s(-1.0) == 0.0
 
 
+def test_max_thrust_is_four_rotors_at_full_speed() -> None:
+    assert GEO.hover_speed_rad_s(GEO.max_thrust_n) == pytest.approx(GEO.max_speed_rad_s,
+                                                                    rel=1e-14)
+    full = GEO.allocate((0.0, 0.0, 0.0), 10.0 * GEO.max_thrust_n)
+    assert full.limited and full.speeds_sq == (TOP,) * 4
+    assert full.thrust_n == pytest.approx(GEO.max_thrust_n, rel=1e-14)
+
+
 def test_geometry_rejects_bad_values() -> None:
     with pytest.raises(ValueError, match="arm_length_m"):
         QuadrotorGeometry(0.0, B, K, 260.0)

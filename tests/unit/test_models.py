@@ -62,10 +62,8 @@ def test_rigid_body_derivative_matches_eq5_eq6(q: tuple, w: tuple, tq: tuple,
     np.testing.assert_allclose(f[4:7], w_dot, rtol=1e-9, atol=1e-9 * (1 + np.abs(w_dot).max()))
 
 
-def test_rigid_body_kinetic_energy_and_batch() -> None:
+def test_rigid_body_batch() -> None:
     body = RigidBody(J_FULL)
-    w = np.array([1.0, -2.0, 0.5])
-    assert body.kinetic_energy(w) == pytest.approx(0.5 * w @ J_FULL @ w, rel=1e-15)
     rng = np.random.default_rng(0)
     qs = rng.normal(size=(4, 5))
     ws = rng.normal(size=(3, 5))

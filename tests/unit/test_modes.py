@@ -21,7 +21,6 @@ from autopilot.modes import (
     encode,
     from_do_set_mode,
     from_set_mode,
-    mode_name,
     parse_mode_name,
     split_custom_mode,
 )
@@ -113,7 +112,7 @@ def test_base_mode_flags_as_px4() -> None:
 ])
 def test_parse_mode_name(text: str, mode: FlightMode) -> None:
     assert parse_mode_name(text) is mode
-    assert parse_mode_name(mode_name(mode)) is mode
+    assert parse_mode_name(mode.value) is mode
 
 
 @pytest.mark.parametrize("text", ["posctl", "POSCTL", "auto.loiter", "", "manual"])
@@ -213,7 +212,7 @@ def test_initial_state() -> None:
     assert mm.mode is FlightMode.STABILIZED
     assert mm.hold_q == quat.IDENTITY
     assert mm.offboard_timeout_us == DEFAULT_OFFBOARD_TIMEOUT_US == 500_000
-    assert mm.reference((0.0, 1.0, 0.0, 0.0)) == quat.IDENTITY
+    assert mm.reference((0.0, 1.0, 0.0, 0.0), 0.9, 0.5) == (quat.IDENTITY, 0.5)
 
 
 def test_initial_heading_from_initial_attitude() -> None:
@@ -240,7 +239,7 @@ def test_offboard_reference_is_the_setpoint() -> None:
     mm = ModeManager()
     assert mm.request(FlightMode.OFFBOARD, 1_000, 900, YAWED).accepted
     target = q_euler(0.1, 0.2, 0.3)
-    assert mm.reference(target) == target
+    assert mm.reference(target, 0.7, 0.5) == (target, 0.7)
 
 
 def test_offboard_loss_falls_back_to_stabilized() -> None:
@@ -291,7 +290,7 @@ def test_hold_and_stabilized_capture_heading_at_entry() -> None:
     assert mm.request(FlightMode.HOLD, 0, None, YAWED).accepted
     assert mm.mode is FlightMode.HOLD
     assert same_rotation(mm.hold_q, q_euler(0.0, 0.0, 1.1))
-    assert mm.reference(q_euler(1.0, 0.0, 0.0)) == mm.hold_q
+    assert mm.reference(q_euler(1.0, 0.0, 0.0), 0.7, 0.5) == (mm.hold_q, 0.5)
     other = q_euler(0.0, 0.1, -2.0)
     assert mm.request(FlightMode.STABILIZED, 0, None, other).accepted
     assert same_rotation(mm.hold_q, q_euler(0.0, 0.0, -2.0))

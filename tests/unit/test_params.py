@@ -11,8 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.law import GainError, Gains
-from autopilot.params import ParamDef, ParamStore, default_params
+from autopilot.law import Gains
+from autopilot.param_table import ParamDef, default_params
+from autopilot.params import ParamStore
 from mavlink_dialect import mavlink
 from mavlink_dialect.params_wire import (
     INT32_MAX,
@@ -223,14 +224,12 @@ def test_gain_set_accepted_iff_theorem_1_and_range_hold(name: str, value: float)
     candidate = {n: s.value(n) for n in ("ATT_KAPPA", "ATT_RHO_X", "ATT_RHO_Y", "ATT_RHO_Z",
                                          "ATT_GMAX_X", "ATT_GMAX_Y", "ATT_GMAX_Z")}
     candidate[name] = to_float32(value)
-    try:
-        Gains(kappa=candidate["ATT_KAPPA"],
-              rho_rad_s=(candidate["ATT_RHO_X"], candidate["ATT_RHO_Y"], candidate["ATT_RHO_Z"]),
-              gamma_max_nm=(candidate["ATT_GMAX_X"], candidate["ATT_GMAX_Y"],
-                            candidate["ATT_GMAX_Z"]))
-        valid = True
-    except GainError:
-        valid = False
+    # Theorem 1 of the paper, on the float32 values the store holds (not via Gains, the code
+    # under test): rho_i > 0, gamma_max_i > 0 and 0 < kappa <= min(gamma_max) / 2.
+    kappa = candidate["ATT_KAPPA"]
+    rho = [candidate[f"ATT_RHO_{axis}"] for axis in "XYZ"]
+    gamma_max = [candidate[f"ATT_GMAX_{axis}"] for axis in "XYZ"]
+    valid = min(rho) > 0.0 and min(gamma_max) > 0.0 and 0.0 < kappa <= min(gamma_max) / 2.0
     d = s.definition(name)
     assert d is not None and d.max is not None
     in_range = to_float32(value) <= to_float32(d.max)

@@ -1,17 +1,17 @@
-"""Tests of mavlink_dialect.tlog: round trip, mavutil compatibility, damage, flush policy, cost."""
+"""Tests of mavlink_dialect.tlog: round trip, damage, flush policy, cost (in process).
+
+Reading by mavutil and SIGKILL are in ``tests/integration/test_tlog_processes.py``.
+"""
 
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
+from tlog_frames import sample_frames, write_log
 
-from mavlink_dialect import mavlink
-from mavlink_dialect.links import make_codec
 from mavlink_dialect.tlog import (
     TlogError,
     TlogWriter,
@@ -19,38 +19,6 @@ from mavlink_dialect.tlog import (
     read_tlog,
     split_frames,
 )
-
-
-def sample_frames(n: int = 30) -> list[bytes]:
-    """A mix of common and dialect messages, MAVLink 2, plus one MAVLink 1 frame."""
-    codec = make_codec(1, 1)
-    frames: list[bytes] = []
-    for k in range(n):
-        kind = k % 4
-        if kind == 0:
-            msg = mavlink.MAVLink_heartbeat_message(2, 12, 129, 7 << 16, 4, 3)
-        elif kind == 1:
-            msg = mavlink.MAVLink_attitude_quaternion_message(
-                k * 13, 1.0, 0.01 * k, -0.02, 0.03, 0.1, 0.2, 0.3, [0, 0, 0, 0])
-        elif kind == 2:
-            msg = mavlink.MAVLink_ba_controller_status_message(
-                k, [0.1, -0.2, 0.3], [0.1, -0.2, 0.15], 4, 0, 0.1, 0.5, 0.013, 0.012,
-                0.014, 1e-4, 0, k)
-        else:
-            msg = mavlink.MAVLink_statustext_message(6, f"text {k}".encode())
-        frames.append(msg.pack(codec))
-    v1 = make_codec(1, 1)
-    frames.append(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3).pack(
-        v1, force_mavlink1=True))
-    return frames
-
-
-def write_log(path: Path, frames: list[bytes], t0: int = 1_700_000_000_000_000) -> list[int]:
-    stamps = [t0 + 13_158 * k for k in range(len(frames))]
-    with TlogWriter(path) as w:
-        for t, f in zip(stamps, frames, strict=True):
-            w.write(t, f)
-    return stamps
 
 
 def test_frame_length_v1_v2_signed() -> None:
@@ -99,32 +67,6 @@ def test_write_frames_splits_and_skips_garbage(tmp_path: Path) -> None:
     records = list(read_tlog(path))
     assert [r.raw for r in records] == frames
     assert {r.t_us for r in records} == {42}
-
-
-def test_readable_by_mavutil(tmp_path: Path) -> None:
-    frames = sample_frames()
-    path = tmp_path / "m.tlog"
-    stamps = write_log(path, frames)
-    ours = [(r.msg.get_type(), r.t_us) for r in read_tlog(path)]
-    # In a child process: the dialect switch of mavutil is process-global.
-    script = (
-        "import sys\n"
-        "from mavlink_dialect import install_as_pymavlink_dialect, DIALECT_NAME\n"
-        "install_as_pymavlink_dialect()\n"
-        "from pymavlink import mavutil\n"
-        "m = mavutil.mavlink_connection(sys.argv[1], dialect=DIALECT_NAME)\n"
-        "while True:\n"
-        "    msg = m.recv_msg()\n"
-        "    if msg is None: break\n"
-        "    print(msg.get_type(), round(msg._timestamp * 1e6))\n")
-    out = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True,
-                         text=True, timeout=60, check=True).stdout.split("\n")
-    theirs = [(line.split()[0], int(line.split()[1])) for line in out if line]
-    assert len(theirs) == len(frames)
-    assert [k for k, _ in theirs] == [k for k, _ in ours]
-    # float seconds in mavutil: within a microsecond
-    assert all(abs(a - b) <= 1 for (_, a), (_, b) in zip(theirs, ours, strict=True))
-    assert [t for _, t in ours] == stamps
 
 
 def test_truncated_last_record(tmp_path: Path) -> None:
@@ -224,50 +166,19 @@ def test_flush_policy(tmp_path: Path) -> None:
         w.write(5, frames[0])
 
 
-def test_sigkill_loses_at_most_the_flush_interval(tmp_path: Path) -> None:
-    path = tmp_path / "k.tlog"
-    # the child stamps each record with CLOCK_MONOTONIC (shared with this process)
-    script = (
-        "import sys, time\n"
-        "from mavlink_dialect.tlog import TlogWriter\n"
-        "from mavlink_dialect import mavlink\n"
-        "from mavlink_dialect.links import make_codec\n"
-        "c = make_codec(1, 1)\n"
-        "w = TlogWriter(sys.argv[1], flush_interval_s=0.1)\n"
-        "k = 0\n"
-        "while True:\n"
-        "    f = mavlink.MAVLink_system_time_message(k, k).pack(c)\n"
-        "    w.write(round(time.monotonic() * 1e6), f)\n"
-        "    k += 1\n"
-        "    if k == 50: print('go', flush=True)\n"
-        "    time.sleep(0.002)\n")
-    proc = subprocess.Popen([sys.executable, "-c", script, str(path)], stdout=subprocess.PIPE)
-    try:
-        assert proc.stdout is not None
-        assert proc.stdout.readline().strip() == b"go"
-        time.sleep(0.6)
-        killed_at = time.monotonic()
-        proc.kill()
-    finally:
-        proc.kill()
-        proc.wait()
-    records = list(read_tlog(path))
-    assert records, "nothing flushed"
-    assert all(r.msg.time_boot_ms == k for k, r in enumerate(records))
-    lost_s = killed_at - records[-1].t_us * 1e-6
-    # 0.1 s of flush interval, plus one sleep and scheduling slack
-    assert 0.0 <= lost_s < 0.1 + 0.08, lost_s
-
-
 def test_write_cost(tmp_path: Path) -> None:
-    """write() must be cheap: report it (a few hundred ns on a laptop)."""
+    """write() must be cheap: report it (a few hundred ns on a laptop).
+
+    Measured in this process's CPU time, which other processes on a busy machine do not
+    lengthen (wall time would).
+    """
     frame = sample_frames(2)[1]
     n = 100_000
     with TlogWriter(tmp_path / "cost.tlog") as w:
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for k in range(n):
             w.write(k, frame)
-        cost = (time.perf_counter() - t0) / n
+        cost = (time.process_time() - t0) / n
     print(f"TlogWriter.write: {cost * 1e9:.0f} ns per record")
     assert cost < 20e-6
 

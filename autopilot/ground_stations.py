@@ -1,0 +1,114 @@
+"""The ground-station links of the autopilot, their stream tables, and sending to them.
+
+Every link (UDP as PX4: GCS and offboard API; any extra transport such as Zenoh) has its
+own :class:`~autopilot.streams.StreamTable` and its own sequence numbers.  A message sent
+on several links is built once and logged once (the first frame).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from autopilot.flight_log import FlightLog
+from autopilot.streams import DISABLED, StreamTable
+from mavlink_dialect import mavlink
+from mavlink_dialect.links import Address, Link, UdpLink
+from mavlink_dialect.statustext import statustext_messages
+
+log = logging.getLogger("autopilot")
+_M = mavlink
+
+
+@dataclass(slots=True)
+class GroundLink:
+    """A ground-station link (UDP, or another transport) and its stream table."""
+
+    link: Any
+    streams: StreamTable
+
+
+class GroundStations:
+    """Every ground-station link of one vehicle, writing what it sends to the flight log."""
+
+    def __init__(self, flight_log: FlightLog, now_us: Callable[[], int]) -> None:
+        self.links: list[GroundLink] = []
+        self.flight_log = flight_log
+        self._now_us = now_us
+        self._statustext_id = 0
+
+    def add(self, link: Any, streams: StreamTable) -> None:
+        """Serve one more link."""
+        self.links.append(GroundLink(link, streams))
+
+    def table(self, link: Any) -> StreamTable | None:
+        """The stream table of ``link`` (None for a link that is not ours)."""
+        for g in self.links:
+            if g.link is link:
+                return g.streams
+        return None
+
+    def broadcast(self, msg: Any, stream: int | None = None) -> None:
+        """Send ``msg`` on every link and log it.
+
+        With ``stream``, only on the links where that stream is enabled (STATUSTEXT: the
+        texts go out as they occur; SET_MESSAGE_INTERVAL -1 stops them on a link).
+        """
+        logged = False
+        for g in self.links:
+            if stream is not None and g.streams.interval_us(stream) == DISABLED:
+                continue
+            frame = g.link.encode(msg)  # each link its own sequence numbers
+            g.link.send_bytes(frame)
+            if not logged:
+                self.flight_log.write(self._now_us(), frame)
+                logged = True
+
+    def reply(self, msg: Any, link: Link, address: Address | None) -> None:
+        """Send ``msg`` to one peer of one link, and log it."""
+        frame = link.encode(msg)
+        if isinstance(link, UdpLink) and address is not None:
+            link.send_frame_to(frame, address)
+        else:
+            link.send_bytes(frame)
+        self.flight_log.write(self._now_us(), frame)
+
+    def statustext(self, severity: int, text: str, link: Link | None = None,
+                   address: Address | None = None) -> None:
+        """A STATUSTEXT to every ground station (or to one), also written to the log."""
+        log.log(logging.WARNING if severity <= _M.MAV_SEVERITY_WARNING else logging.INFO,
+                "%s", text)
+        self._statustext_id = self._statustext_id % 65535 + 1
+        for msg in statustext_messages(severity, text, self._statustext_id):
+            if link is not None:
+                self.reply(msg, link, address)
+            else:
+                self.broadcast(msg, _M.MAVLINK_MSG_ID_STATUSTEXT)
+
+    def send_streams(self, now_us: int, build: Callable[[int], Any],
+                     step: dict[int, Any] | None = None) -> None:
+        """Send every message that is due on each link (each built and encoded once).
+
+        ``step``: messages of this step already built and logged (by id).
+        """
+        built: dict[int, Any] = dict(step) if step is not None else {}
+        logged = set(built)
+        for g in self.links:
+            for msg_id in g.streams.due_all(now_us):
+                if msg_id not in built:
+                    built[msg_id] = build(msg_id)
+                msg = built[msg_id]
+                if msg is None:
+                    continue
+                frame = g.link.encode(msg)  # each link its own sequence numbers
+                g.link.send_bytes(frame)
+                if msg_id not in logged:
+                    self.flight_log.write(now_us, frame)
+                    logged.add(msg_id)
+
+    def restart_streams(self) -> None:
+        """Start every stream's schedule again (a new simulator restarted the time)."""
+        for g in self.links:
+            g.streams.restart()

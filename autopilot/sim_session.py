@@ -1,0 +1,143 @@
+"""The simulator session: the TCP link to the simulator (PX4's port 4560) and its messages.
+
+- The connection is retried every :data:`SIM_RETRY_S` until the simulator is there, and
+  again after it closes.  A new connection restarts the lockstep clock (a new simulator
+  may start its time from 0), the loop timing and the stream schedules.
+- HIL_STATE_QUATERNION (the ground truth) gives the simulated time of the sample that
+  follows it, the truth for telemetry on request, and the home position (the first one).
+- ATTITUDE_QUATERNION is the AHRS sample: it runs one control step (``on_sample``).  Its
+  simulated time is the preceding HIL_STATE_QUATERNION's when that is for this sample,
+  else its own ``time_boot_ms``.
+- A STATUSTEXT of the simulator is forwarded to the ground stations.
+Every message is logged once the clock has its time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Callable
+from typing import Any
+
+from autopilot.clock import SampleClock
+from autopilot.core import FlightCore
+from autopilot.flight_log import FlightLog
+from autopilot.ground_stations import GroundStations
+from autopilot.state import Sample
+from mavlink_dialect import mavlink
+from mavlink_dialect.links import Address, Link, TcpLink
+
+log = logging.getLogger("autopilot")
+SIM_RETRY_S = 0.2
+
+
+class SimSession:
+    """The link to the simulator of one vehicle."""
+
+    def __init__(self, core: FlightCore, address: Address, flight_log: FlightLog,
+                 ground: GroundStations, on_sample: Callable[[], None]) -> None:
+        self.core = core
+        self.address = address
+        self.flight_log = flight_log
+        self.ground = ground
+        self.on_sample = on_sample
+        self.link: TcpLink | None = None
+        self._sim_time_us = 0
+
+    def send(self, msg: Any) -> bool:
+        """Send a message to the simulator and log it; False when it is not connected."""
+        link = self.link
+        if link is None or not link.connected:
+            return False
+        frame = link.encode(msg)
+        link.send_bytes(frame)
+        self.flight_log.write(self.core.now_us, frame)
+        return True
+
+    def send_actuators(self, commands: tuple[float, float, float, float],
+                       sim_time_us: int) -> None:
+        """HIL_ACTUATOR_CONTROLS: motor commands 0..1, the armed bit, lockstep in ``flags``."""
+        link = self.link
+        if link is None:
+            return
+        mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.core.state.armed:
+            mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        msg = mavlink.MAVLink_hil_actuator_controls_message(
+            sim_time_us, [*commands, *([0.0] * 12)], mode, 1 if self.core.lockstep else 0)
+        frame = link.encode(msg)
+        link.send_bytes(frame)
+        self.flight_log.write(self.core.now_us, frame)
+
+    async def run(self, stopping: asyncio.Event) -> None:
+        """Connect, serve until the link closes, and again, until ``stopping`` is set."""
+        host, port = self.address
+        core = self.core
+        loop = asyncio.get_running_loop()
+        while not stopping.is_set():
+            try:
+                # on_open: the simulator's first sample may arrive before this task resumes.
+                _, link = await loop.create_connection(
+                    lambda: TcpLink("sim", core.system_id, core.component_id,
+                                    self._on_link_message, on_open=self._connected),
+                    host, port)
+            except OSError:
+                await asyncio.sleep(SIM_RETRY_S)
+                continue
+            log.info("connected to simulator tcp:%s:%d", host, port)
+            await link.wait_closed()
+            self.link = None
+            core.state.sim_connected = False
+            log.warning("simulator connection closed")
+            await asyncio.sleep(SIM_RETRY_S)
+
+    def close(self) -> None:
+        """Close the link to the simulator."""
+        if self.link is not None:
+            self.link.close()
+
+    def _connected(self, link: TcpLink) -> None:
+        core = self.core
+        self.link = link
+        core.state.sim_connected = True
+        core.timing.restart()
+        if isinstance(core.clock, SampleClock):
+            core.clock.reset()
+            core.state.last_setpoint_us = None
+            self._sim_time_us = 0
+            self.ground.restart_streams()
+
+    def _on_link_message(self, msg: Any, link: Link, peer: Address | None) -> None:
+        self.on_message(msg)
+
+    def on_message(self, msg: Any) -> None:
+        """Handle one message from the simulator."""
+        core, st = self.core, self.core.state
+        clock = core.clock if isinstance(core.clock, SampleClock) else None
+        kind = msg.get_type()
+        if kind == "HIL_STATE_QUATERNION":
+            self._sim_time_us = msg.time_usec
+            if clock is not None:
+                clock.set_us(msg.time_usec)
+            self.flight_log.write(core.now_us, msg.get_msgbuf())
+            st.truth = msg
+            if st.home is None:
+                st.home = (msg.lat, msg.lon, msg.alt)
+        elif kind == "ATTITUDE_QUATERNION":
+            sim_us = self._sim_time_us
+            if (sim_us // 1000) % 2**32 != msg.time_boot_ms:  # no HIL_STATE for this sample
+                sim_us = msg.time_boot_ms * 1000
+            if clock is not None:
+                clock.set_us(sim_us)
+            self.flight_log.write(core.now_us, msg.get_msgbuf())
+            st.sample = Sample((msg.q1, msg.q2, msg.q3, msg.q4),
+                               (msg.rollspeed, msg.pitchspeed, msg.yawspeed), sim_us,
+                               core.now_us)
+            if st.fault_watchdog:
+                st.fault_watchdog = False
+                self.ground.statustext(mavlink.MAV_SEVERITY_NOTICE, "AHRS: samples resumed")
+            self.on_sample()
+        else:
+            self.flight_log.write(core.now_us, msg.get_msgbuf())
+            if kind == "STATUSTEXT":
+                self.ground.broadcast(msg, mavlink.MAVLINK_MSG_ID_STATUSTEXT)

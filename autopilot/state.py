@@ -1,0 +1,60 @@
+"""What the autopilot knows at an instant: the latest AHRS sample, arming, references.
+
+Plain data (no I/O, no clock): the control step (:mod:`autopilot.step`) and the services
+(:mod:`autopilot.services`) read and change it; the process (:mod:`autopilot.app`) owns
+one instance per vehicle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from autopilot import quaternion as quat
+from autopilot.controller import ControlOutput
+from autopilot.target import AttitudeTarget
+
+ZERO4 = (0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(slots=True)
+class Sample:
+    """The latest AHRS sample and the simulated time it was taken at."""
+
+    q: quat.Quat = quat.IDENTITY
+    omega_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    sim_time_us: int = 0
+    received_us: int | None = None
+    """Autopilot time of its arrival; None before the first sample."""
+
+
+@dataclass(slots=True)
+class VehicleState:
+    """The vehicle's state between control steps (times in autopilot us)."""
+
+    target: AttitudeTarget
+    """The offboard reference (SET_ATTITUDE_TARGET), float32-exact as logged."""
+    armed: bool = False
+    fault_watchdog: bool = False
+    """True while the AHRS samples are missing (real time only)."""
+    sim_connected: bool = False
+    sample: Sample = field(default_factory=Sample)
+    last_setpoint_us: int | None = None
+    q_ref: quat.Quat = quat.IDENTITY
+    """The attitude the last step tracked."""
+    thrust: float = 0.0
+    """The collective thrust (0..1) the last step commanded."""
+    commands: tuple[float, float, float, float] = ZERO4
+    """Motor commands (0..1) last sent to the simulator."""
+    last_output: ControlOutput | None = None
+    truth: Any = None
+    """The simulator's last HIL_STATE_QUATERNION (ground truth, for telemetry on request)."""
+    home: tuple[int, int, int] | None = None
+    """lat, lon (degE7), alt (mm) of the first ground truth."""
+    load: float = 0.0
+    """CPU time of the last step over the control period."""
+
+    @property
+    def has_sample(self) -> bool:
+        """True once an AHRS sample has arrived."""
+        return self.sample.received_us is not None

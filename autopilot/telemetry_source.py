@@ -1,0 +1,92 @@
+"""The current value of each telemetry message the vehicle can send (no I/O).
+
+:func:`build` gives the message for a MAVLink id from the vehicle's core, or None when it
+cannot be sent now (the attitude messages before the first AHRS sample, HOME_POSITION
+before the first ground truth, ids this vehicle does not send).  Used for the streams, for
+MAV_CMD_REQUEST_MESSAGE and for the flight log.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+from autopilot import quaternion as quat
+from autopilot import telemetry as tm
+from autopilot.core import FlightCore
+from autopilot.law import lyapunov_w_scalar
+from mavlink_dialect import mavlink
+from mavlink_dialect.constants import height_above_home_m
+
+_M = mavlink
+NEEDS_SAMPLE = frozenset({_M.MAVLINK_MSG_ID_ATTITUDE, _M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                          _M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS})
+"""Messages that report the AHRS sample: not sent (nor ACCEPTED on request) before one."""
+
+
+def build(core: FlightCore, msg_id: int) -> Any:
+    """The current value of telemetry message ``msg_id``, or None if it cannot be sent now."""
+    now_ms = core.time_boot_ms
+    st = core.state
+    s = st.sample
+    if not st.has_sample and msg_id in NEEDS_SAMPLE:
+        return None
+    if msg_id == _M.MAVLINK_MSG_ID_HEARTBEAT:
+        return tm.heartbeat(core.mode, armed=st.armed, critical=st.fault_watchdog)
+    if msg_id == _M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+        return tm.attitude_quaternion(now_ms, s.q, s.omega_rad_s)
+    if msg_id == _M.MAVLINK_MSG_ID_ATTITUDE:
+        return tm.attitude(now_ms, s.q, s.omega_rad_s)
+    if msg_id == _M.MAVLINK_MSG_ID_ATTITUDE_TARGET:
+        return tm.attitude_target(now_ms, st.q_ref, st.thrust)
+    if msg_id == _M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS:
+        return controller_status(core) if st.last_output else None
+    if msg_id == _M.MAVLINK_MSG_ID_SYS_STATUS:
+        return tm.sys_status(load=st.load, ahrs_healthy=not st.fault_watchdog and st.has_sample)
+    if msg_id == _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+        alt = None if st.truth is None or st.home is None \
+            else height_above_home_m(st.truth.alt)
+        return tm.extended_sys_state(alt, armed=st.armed)
+    if msg_id == _M.MAVLINK_MSG_ID_HOME_POSITION:
+        return tm.home_position(*st.home) if st.home is not None else None
+    if msg_id == _M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS:
+        return tm.actuator_output_status(core.now_us, st.commands)
+    if msg_id == _M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW:
+        return tm.servo_output_raw(core.now_us, st.commands)
+    if msg_id == _M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
+        return st.truth
+    if msg_id == _M.MAVLINK_MSG_ID_SYSTEM_TIME:
+        return _M.MAVLink_system_time_message(int(time.time() * 1e6), now_ms % 2**32)
+    if msg_id == _M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+        return tm.autopilot_version(core.system_id)
+    if msg_id == _M.MAVLINK_MSG_ID_PROTOCOL_VERSION:
+        return tm.protocol_version()
+    return None
+
+
+def controller_status(core: FlightCore) -> Any:
+    """BA_CONTROLLER_STATUS of the last step: torques, saturation, faults, W, loop timing."""
+    st = core.state
+    out = st.last_output
+    assert out is not None
+    gains = core.law.gains
+    demand = out.law.demand_nm
+    saturated = 0
+    for i in range(3):
+        if abs(demand[i]) > gains.gamma_max_nm[i]:
+            saturated |= 1 << i
+    fault = (1 if out.law.fault else 0) | (2 if st.fault_watchdog else 0)
+    q_e = quat.error(st.sample.q, st.q_ref)
+    w = lyapunov_w_scalar(q_e, st.sample.omega_rad_s, core.vehicle.inertia_kg_m2,
+                          gains.kappa, sign_selection=core.law.sign_selection)
+    t = core.timing
+    return _M.MAVLink_ba_controller_status_message(
+        core.now_us, [0.0 if math.isnan(d) else d for d in demand], list(out.law.gamma_nm),
+        saturated, fault, gains.kappa, w if math.isfinite(w) else 0.0, _finite(t.mean_s),
+        _finite(t.min_s) if t.count else 0.0, t.max_s, _finite(t.rms_error_s), t.late_count,
+        t.count)
+
+
+def _finite(value: float) -> float:
+    return value if math.isfinite(value) else 0.0

@@ -1,0 +1,124 @@
+"""How a ground-station command reaches its vehicle: the link options and the client.
+
+Every command listens where a ground station listens (``--connect udp:HOST:PORT``, default
+``udp:127.0.0.1:14550``, QGroundControl's port), takes as its vehicle the first system that
+sends a HEARTBEAT from the autopilot component (``--system-id`` to pick one), and from then
+on sends a ground-station HEARTBEAT every second, as QGroundControl does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+from collections.abc import AsyncIterator, Callable
+from typing import Any
+
+from gcs.client import GcsClient, LinkTimeout
+from gcs.shell import ToolError
+from mavlink_dialect import mavlink
+from mavlink_dialect.cliargs import UsageError, positive_float_arg
+from mavlink_dialect.constants import AUTOPILOT_COMPONENT_ID
+from mavlink_dialect.links import Address, Link, parse_endpoint
+
+DEFAULT_CONNECT = "udp:127.0.0.1:14550"
+DEFAULT_TIMEOUT_S = 10.0
+GCS_HEARTBEAT_S = 1.0
+_M = mavlink
+
+
+class VehicleClient(GcsClient):
+    """:class:`GcsClient` that can pick its vehicle by system id and tap every message.
+
+    ``want_system``: only a HEARTBEAT from this system (the autopilot component) selects the
+    vehicle; once selected, messages from other systems are not delivered to subscribers.
+    ``tap(msg)`` sees every message received, before any filtering.
+    """
+
+    def __init__(self, local: Address, *, want_system: int | None = None,
+                 tap: Callable[[Any], None] | None = None) -> None:
+        self.want_system = want_system
+        self.tap = tap
+        self.selected = False
+        self._beat: asyncio.Task[None] | None = None
+        super().__init__(local)
+
+    def _on_message(self, msg: Any, link: Link, address: Address | None) -> None:
+        if self.tap is not None:
+            self.tap(msg)
+        source = msg.get_srcSystem()
+        if not self.selected:
+            if self.want_system is not None and source != self.want_system:
+                return
+            if msg.get_type() == "HEARTBEAT" \
+                    and msg.get_srcComponent() == AUTOPILOT_COMPONENT_ID:
+                self.selected = True
+                self.vehicle = address
+                self.link.remote = address
+                self.target_system = source
+                self._heartbeat.set()
+                self._beat = asyncio.get_running_loop().create_task(self._heartbeats())
+        elif source != self.target_system:
+            return
+        kind = msg.get_type()
+        for fn in (*self._subscribers.get(kind, ()), *self._subscribers.get("*", ())):
+            fn(msg)
+
+    async def _heartbeats(self) -> None:
+        while True:
+            self.send(_M.MAVLink_heartbeat_message(
+                _M.MAV_TYPE_GCS, _M.MAV_AUTOPILOT_INVALID, 0, 0, _M.MAV_STATE_ACTIVE, 3))
+            await asyncio.sleep(GCS_HEARTBEAT_S)
+
+    def close(self) -> None:
+        """Stop the heartbeats and close the socket."""
+        if self._beat is not None:
+            self._beat.cancel()
+            self._beat = None
+        super().close()
+
+
+def add_link_options(p: argparse.ArgumentParser) -> None:
+    """``--connect``, ``--system-id`` and ``--timeout``."""
+    p.add_argument("--connect", metavar="URL", default=DEFAULT_CONNECT,
+                   help=f"where to listen for the vehicle (default {DEFAULT_CONNECT})")
+    p.add_argument("--system-id", type=int, choices=range(1, 256), metavar="1..255",
+                   help="the vehicle's system id (default: the first heard)")
+    p.add_argument("--timeout", type=positive_float_arg, default=DEFAULT_TIMEOUT_S,
+                   metavar="S", help=f"wait this long for the vehicle (default "
+                   f"{DEFAULT_TIMEOUT_S:g} s)")
+
+
+def udp_address(url: str, option: str) -> Address:
+    """The UDP address of the option ``option``'s ``url`` (UsageError if not ``udp:``)."""
+    scheme, address = parse_endpoint(url)
+    if scheme != "udp":
+        raise UsageError(f"{option} must be a udp: address, got {url!r}")
+    return address
+
+
+def listen_address(url: str) -> Address:
+    """The local UDP address of ``--connect`` (UsageError if not ``udp:``)."""
+    return udp_address(url, "--connect")
+
+
+@contextlib.asynccontextmanager
+async def vehicle_link(args: argparse.Namespace, *,
+                       tap: Callable[[Any], None] | None = None) -> AsyncIterator[VehicleClient]:
+    """Open the link of ``--connect`` and wait for the vehicle's HEARTBEAT."""
+    local = listen_address(args.connect)
+    client = VehicleClient(local, want_system=args.system_id, tap=tap)
+    try:
+        await client.open()
+    except OSError as exc:
+        raise ToolError(f"cannot listen on udp:{local[0]}:{local[1]}: "
+                        f"{exc.strerror or exc}") from None
+    try:
+        try:
+            await client.wait_heartbeat(args.timeout)
+        except LinkTimeout as exc:
+            which = f"system {args.system_id}" if args.system_id else "vehicle"
+            raise ToolError(str(exc).replace("vehicle", which, 1)) from None
+        yield client
+    finally:
+        client.close()

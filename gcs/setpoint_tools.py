@@ -1,0 +1,138 @@
+"""``attitude`` and ``track``: attitude setpoints (SET_ATTITUDE_TARGET) streamed to the vehicle.
+
+``attitude`` holds one attitude (ZYX Euler angles in degrees); ``track`` follows a sine or
+step reference on one axis (:class:`TrackProfile`).  Both stream at ``--rate-hz`` until
+Ctrl-C or ``--duration``, and with ``--offboard`` switch the vehicle to OFFBOARD once the
+stream has started (:func:`stream_setpoints`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from autopilot import modes
+from autopilot import quaternion as quat
+from gcs.client import GcsClient
+from gcs.command_tools import do_set_mode_params, run_command
+from gcs.connection import vehicle_link
+from gcs.shell import ToolError, stop_signals
+from mavlink_dialect import mavlink
+from sitl.scenarios import Reference
+
+AXES = ("roll", "pitch", "yaw")
+_M = mavlink
+
+
+@dataclass(frozen=True, slots=True)
+class TrackProfile:
+    """A reference on one axis, ``sine`` or ``step``.
+
+    ``sine``: ``offset + amplitude sin(2 pi t / period)``, as
+    :class:`sitl.scenarios.Reference`; ``step``: a square wave, ``offset + amplitude`` for
+    the first half of each period, ``offset - amplitude`` for the second.
+    """
+
+    axis: str
+    offset_deg: float
+    amplitude_deg: float
+    period_s: float
+    profile: str = "sine"
+
+    def euler_deg(self, t_s: float) -> tuple[float, float, float]:
+        """Reference roll, pitch, yaw (deg) at ``t_s`` (s) after the start."""
+        i = AXES.index(self.axis)
+        if self.profile == "sine":
+            offset = [0.0, 0.0, 0.0]
+            amplitude = [0.0, 0.0, 0.0]
+            offset[i], amplitude[i] = self.offset_deg, self.amplitude_deg
+            ref = Reference(offset_deg=tuple(offset), amplitude_deg=tuple(amplitude),  # type: ignore[arg-type]
+                            period_s=self.period_s)
+            return ref.euler_deg(t_s)
+        sign = 1.0 if math.fmod(max(t_s, 0.0), self.period_s) < 0.5 * self.period_s else -1.0
+        out = [0.0, 0.0, 0.0]
+        out[i] = self.offset_deg + sign * self.amplitude_deg
+        return (out[0], out[1], out[2])
+
+    def quaternion(self, t_s: float) -> tuple[float, float, float, float]:
+        """Reference quaternion at ``t_s``."""
+        return quat.from_euler_deg(self.euler_deg(t_s))
+
+
+async def stream_setpoints(client: GcsClient, reference: Callable[[float], Sequence[float]],
+                           *, thrust: float | None, rate_hz: float, duration_s: float | None,
+                           offboard: bool) -> int:
+    """Send SET_ATTITUDE_TARGET at ``rate_hz`` until stopped; optionally enter OFFBOARD.
+
+    The OFFBOARD request goes out once a few setpoints have been sent (PX4 refuses it
+    before).  Returns the number of setpoints sent.
+    """
+    period = 1.0 / rate_hz
+    sent = 0
+    with stop_signals() as stop:
+        t0 = time.monotonic()
+        end = None if duration_s is None else t0 + duration_s
+        streaming = asyncio.Event()
+
+        async def stream() -> None:
+            nonlocal sent
+            k = 0
+            while not stop.is_set():
+                now = time.monotonic()
+                if end is not None and now >= end:
+                    break
+                boot_ms = round((now - t0) * 1000.0) % 2**32
+                client.set_attitude_target(reference(now - t0), thrust, time_boot_ms=boot_ms)
+                sent += 1
+                if sent >= 3:
+                    streaming.set()
+                k += 1
+                await asyncio.sleep(max(0.0, t0 + k * period - time.monotonic()))
+            stop.set()
+
+        task = asyncio.create_task(stream())
+        try:
+            if offboard:
+                await asyncio.wait({task, asyncio.create_task(streaming.wait())},
+                                   return_when=asyncio.FIRST_COMPLETED)
+                if not stop.is_set():
+                    code = await run_command(client, "MODE OFFBOARD", _M.MAV_CMD_DO_SET_MODE,
+                                             do_set_mode_params(modes.FlightMode.OFFBOARD))
+                    if code != 0:
+                        raise ToolError("the vehicle refused OFFBOARD")
+            await task
+        finally:
+            stop.set()
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+    return sent
+
+
+async def cmd_attitude(args: argparse.Namespace) -> int:
+    """``attitude``: stream a constant attitude setpoint."""
+    q = quat.from_euler_deg((args.roll, args.pitch, args.yaw))
+    async with vehicle_link(args) as client:
+        sent = await stream_setpoints(client, lambda t: q, thrust=args.thrust,
+                                      rate_hz=args.rate_hz, duration_s=args.duration,
+                                      offboard=args.offboard)
+    print(f"sent {sent} SET_ATTITUDE_TARGET (roll {args.roll:g}, pitch {args.pitch:g}, "
+          f"yaw {args.yaw:g} deg; q = {', '.join(f'{v:.6f}' for v in q)})")
+    return 0
+
+
+async def cmd_track(args: argparse.Namespace) -> int:
+    """``track``: stream a sine or step reference on one axis."""
+    profile = TrackProfile(args.axis, args.offset, args.amplitude, args.period, args.profile)
+    async with vehicle_link(args) as client:
+        sent = await stream_setpoints(client, profile.quaternion, thrust=args.thrust,
+                                      rate_hz=args.rate_hz, duration_s=args.duration,
+                                      offboard=args.offboard)
+    print(f"sent {sent} SET_ATTITUDE_TARGET ({args.profile} on {args.axis}: offset "
+          f"{args.offset:g} deg, amplitude {args.amplitude:g} deg, period {args.period:g} s)")
+    return 0

@@ -1,0 +1,141 @@
+"""The MAVLink HIL messages of ``sitl serve``: built from the plant, read into the simulator.
+
+Pure functions: no sockets, no clock.  Each control period ``k`` (sample time
+``t_k = plant.t_us`` us) the simulator sends
+
+* ``HIL_STATE_QUATERNION`` (:func:`hil_state_quaternion`), ground truth: ``time_usec = t_k``,
+  attitude, body rates (rad/s), lat/lon (degE7) of the NED position around PX4's default home
+  (47.397742 N, 8.545594 E, PX4's azimuthal equidistant projection, :func:`ned_to_geodetic`),
+  ``alt = 488000 mm + altitude above ground``, NED velocity (cm/s), ``ind/true_airspeed`` =
+  horizontal speed (cm/s), and ``x/y/zacc`` the specific force in body FRD axes (mG,
+  1 g = 9.80665 m/s^2, :func:`specific_force_body`): ``(F_ext_b - T e3) / m`` in the air,
+  ``C(q) (-g e3)`` (-1000 mG on z when level) while the vehicle is held or on the ground;
+* ``ATTITUDE_QUATERNION`` (:func:`attitude_quaternion`), the AHRS sample of
+  :meth:`sitl.plant.Plant.sample`: ``time_boot_ms = t_k // 1000``, q, body rates (rad/s),
+  ``repr_offset_q`` zero.
+
+It reads ``BA_DISTURBANCE`` with :func:`disturbance_from_message` (``HIL_ACTUATOR_CONTROLS``
+with :meth:`sitl.sim_core.ActuatorCommand.from_message`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from autopilot.quaternion import ned_to_body
+from mavlink_dialect import mavlink
+from mavlink_dialect.constants import HOME_ALT_MM, HOME_LAT_DEG, HOME_LON_DEG
+from sitl.ahrs import AhrsSample
+from sitl.disturbance import Disturbance, Frame
+
+Vec3 = tuple[float, float, float]
+
+#: Earth radius of PX4's map projection (m).
+EARTH_RADIUS_M = 6_371_000.0
+#: 1 g for the mG unit of HIL_STATE_QUATERNION (m/s^2).
+STANDARD_GRAVITY_M_S2 = 9.80665
+
+_INT16 = (-32768, 32767)
+_UINT16 = (0, 65535)
+_INT32 = (-(2**31), 2**31 - 1)
+
+
+def clamp_int(value: float, bounds: tuple[int, int]) -> int:
+    """``value`` rounded and clipped to an integer field's range; NaN gives 0."""
+    if math.isnan(value):
+        return 0
+    lo, hi = bounds
+    if value <= lo:
+        return lo
+    if value >= hi:
+        return hi
+    return round(value)
+
+
+def ned_to_geodetic(
+    north_m: float, east_m: float, *, lat0_deg: float = HOME_LAT_DEG,
+    lon0_deg: float = HOME_LON_DEG,
+) -> tuple[float, float]:
+    """Latitude, longitude (deg) of a horizontal NED offset (m) from the home position.
+
+    Inverse azimuthal equidistant projection, as PX4's ``MapProjection::reproject``.
+    """
+    lat0, lon0 = math.radians(lat0_deg), math.radians(lon0_deg)
+    x, y = north_m / EARTH_RADIUS_M, east_m / EARTH_RADIUS_M
+    c = math.hypot(x, y)
+    if c == 0.0 or not math.isfinite(c):
+        return lat0_deg, lon0_deg
+    sin_c, cos_c = math.sin(c), math.cos(c)
+    sin_lat0, cos_lat0 = math.sin(lat0), math.cos(lat0)
+    lat = math.asin(cos_c * sin_lat0 + x * sin_c * cos_lat0 / c)
+    lon = lon0 + math.atan2(y * sin_c, c * cos_lat0 * cos_c - x * sin_lat0 * sin_c)
+    return math.degrees(lat), math.degrees(lon)
+
+
+def specific_force_body(
+    q: Sequence[float], thrust_n: float, force_ext_ned_n: Vec3, *, mass_kg: float,
+    gravity_m_s2: float, resting: bool,
+) -> Vec3:
+    """What an accelerometer reads (m/s^2, body FRD): acceleration minus gravity.
+
+    In the air ``(C(q) F_ext - T e3) / m``; at rest (held, on the ground) ``C(q) (-g e3)``.
+    """
+    q0, q1, q2, q3 = q
+    if resting:
+        # Third column of C(q) times -g.
+        g = -gravity_m_s2
+        return (2.0 * (q1 * q3 - q0 * q2) * g, 2.0 * (q2 * q3 + q0 * q1) * g,
+                (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3) * g)
+    fx, fy, fz = ned_to_body(q, force_ext_ned_n)
+    inv_m = 1.0 / mass_kg
+    return (fx * inv_m, fy * inv_m, (fz - thrust_n) * inv_m)
+
+
+def hil_state_quaternion(
+    *, t_us: int, q: Sequence[float], omega_rad_s: Sequence[float], position_m: Vec3,
+    velocity_m_s: Vec3, specific_force_m_s2: Vec3,
+) -> Any:
+    """``HIL_STATE_QUATERNION`` of the true state (see the module docstring for the units)."""
+    north, east, down = position_m
+    lat, lon = ned_to_geodetic(north, east)
+    vx, vy, vz = velocity_m_s
+    w1, w2, w3 = omega_rad_s
+    ax, ay, az = (a * 1000.0 / STANDARD_GRAVITY_M_S2 for a in specific_force_m_s2)
+    airspeed = clamp_int(100.0 * math.hypot(vx, vy), _UINT16)
+    return mavlink.MAVLink_hil_state_quaternion_message(
+        t_us, [float(c) for c in q], w1, w2, w3,
+        clamp_int(lat * 1e7, _INT32), clamp_int(lon * 1e7, _INT32),
+        clamp_int(HOME_ALT_MM - 1000.0 * down, _INT32),
+        clamp_int(100.0 * vx, _INT16), clamp_int(100.0 * vy, _INT16),
+        clamp_int(100.0 * vz, _INT16), airspeed, airspeed,
+        clamp_int(ax, _INT16), clamp_int(ay, _INT16), clamp_int(az, _INT16),
+    )
+
+
+def attitude_quaternion(t_us: int, sample: AhrsSample) -> Any:
+    """``ATTITUDE_QUATERNION`` of one AHRS sample taken at ``t_us``."""
+    q0, q1, q2, q3 = sample.q
+    w1, w2, w3 = sample.omega_rad_s
+    return mavlink.MAVLink_attitude_quaternion_message(
+        (t_us // 1000) % 2**32, q0, q1, q2, q3, w1, w2, w3, [0.0, 0.0, 0.0, 0.0])
+
+
+def disturbance_from_message(msg: Any, now_s: float) -> Disturbance | str:
+    """The :class:`~sitl.disturbance.Disturbance` a ``BA_DISTURBANCE`` asks for, or why not.
+
+    ``start_time_usec = 0`` means ``now_s`` (s).
+    """
+    torque = tuple(float(v) for v in msg.torque_nm)
+    force = tuple(float(v) for v in msg.force_n)
+    duration = float(msg.duration_s)
+    if not all(math.isfinite(v) for v in (duration, *torque, *force)):
+        return "non-finite value"
+    if duration < 0.0:
+        return f"duration {duration:g} s < 0"
+    if msg.frame not in (Frame.BODY, Frame.WORLD):
+        return f"unknown frame {msg.frame}"
+    start = msg.start_time_usec / 1e6 if msg.start_time_usec else now_s
+    return Disturbance(start_s=start, duration_s=duration, torque_nm=torque,  # type: ignore[arg-type]
+                       force_n=force, frame=Frame(msg.frame))  # type: ignore[arg-type]
