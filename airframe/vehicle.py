@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from airframe.files import FileRefused, read_small_file
 from airframe.mixer import QuadrotorGeometry
 
 DEFAULT_VEHICLE_FILE = Path(__file__).with_name("vehicles") / "paper_quadrotor.toml"
@@ -25,6 +26,28 @@ Mat3 = tuple[Vec3, Vec3, Vec3]
 
 class VehicleError(ValueError):
     """A vehicle file that cannot be used."""
+
+
+MAX_LATENCY_S = 0.5
+"""Longest AHRS latency (s): half a second of delay leaves no attitude loop stable."""
+
+RANGES: dict[str, tuple[float, float, str]] = {
+    "body.mass_kg": (0.01, 100.0, "a 10 g micro quadrotor to a 100 kg heavy-lift one"),
+    "body.gravity_m_s2": (1.0, 30.0, "the Moon's 1.62 to Jupiter's 24.8 m/s^2"),
+    "rotors.arm_length_m": (0.01, 5.0, "1 cm to 5 m from the centre of mass"),
+    "rotors.thrust_coeff_n_s2": (1e-12, 1.0, "positive, below any real propeller's 1 N s^2"),
+    "rotors.drag_coeff_nm_s2": (1e-14, 1.0, "positive, below any real propeller's 1 N m s^2"),
+    "rotors.max_speed_rad_s": (1.0, 1e4, "up to about 95,000 rpm"),
+    "rotors.time_constant_s": (1e-4, 1.0, "a motor lag of 0.1 ms to 1 s"),
+    "rotors.rotor_inertia_kg_m2": (0.0, 1.0, "zero (ignored) to a large rotor's 1 kg m^2"),
+    "ahrs.rate_hz": (10.0, 1000.0, "below 10 Hz no loop can follow a quadrotor's tens of ms "
+                     "dynamics; above 1 kHz beyond any AHRS's output rate"),
+    "ahrs.attitude_noise_deg": (0.0, 10.0, "above 10 deg 1-sigma no AHRS is usable"),
+    "ahrs.rate_noise_deg_s": (0.0, 10.0, "above 10 deg/s 1-sigma no rate gyro is usable"),
+    "ahrs.rate_range_deg_s": (10.0, 5000.0, "MEMS gyros measure +-10 to +-4000 deg/s"),
+    "simulation.physics_substeps": (1, 100, "one RK4 step is already within 2e-5 rad"),
+}
+"""Documented range of each numeric key: ``(lowest, highest, reason)``."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,28 +84,46 @@ class Vehicle:
     physics_substeps: int = 1
 
     def __post_init__(self) -> None:
-        """Check that the parameters describe a physical vehicle."""
+        """Check that the parameters describe a physical vehicle (the ranges of :data:`RANGES`)."""
         j = np.asarray(self.inertia_kg_m2, dtype=float)
         if j.shape != (3, 3) or not np.all(np.isfinite(j)):
-            raise VehicleError("inertia_kg_m2 must be a finite 3x3 matrix")
+            raise VehicleError("body.inertia_kg_m2 must be a finite 3x3 matrix")
         if not np.allclose(j, j.T, rtol=0.0, atol=1e-12 * float(np.abs(j).max())):
-            raise VehicleError("inertia_kg_m2 must be symmetric")
-        if np.linalg.eigvalsh(j).min() <= 0.0:
-            raise VehicleError("inertia_kg_m2 must be positive definite")
-        for name in ("mass_kg", "gravity_m_s2", "motor_time_constant_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise VehicleError(f"{name} must be a positive number, got {value}")
-        if not (math.isfinite(self.rotor_inertia_kg_m2) and self.rotor_inertia_kg_m2 >= 0.0):
-            raise VehicleError("rotor_inertia_kg_m2 must be >= 0")
-        if self.physics_substeps < 1:
-            raise VehicleError("physics_substeps must be >= 1")
-        if not (math.isfinite(self.ahrs.rate_hz) and self.ahrs.rate_hz > 0.0):
-            raise VehicleError("ahrs.rate_hz must be positive")
-        if self.ahrs.latency_samples < 0:
-            raise VehicleError("ahrs.latency_samples must be >= 0")
-        if min(self.ahrs.rate_range_deg_s) <= 0.0:
-            raise VehicleError("ahrs.rate_range_deg_s must be positive")
+            raise VehicleError("body.inertia_kg_m2 must be symmetric")
+        eig = np.linalg.eigvalsh(j)
+        if eig.min() <= 0.0:
+            raise VehicleError("body.inertia_kg_m2 must be positive definite")
+        if eig[0] + eig[1] < eig[2] * (1.0 - 1e-9):
+            raise VehicleError("body.inertia_kg_m2 breaks the triangle inequality of a rigid "
+                               f"body's principal moments ({eig[0]:g} + {eig[1]:g} < {eig[2]:g})")
+        g, a = self.geometry, self.ahrs
+        for key, value in (("body.mass_kg", self.mass_kg),
+                           ("body.gravity_m_s2", self.gravity_m_s2),
+                           ("rotors.arm_length_m", g.arm_length_m),
+                           ("rotors.thrust_coeff_n_s2", g.thrust_coeff_n_s2),
+                           ("rotors.drag_coeff_nm_s2", g.drag_coeff_nm_s2),
+                           ("rotors.max_speed_rad_s", g.max_speed_rad_s),
+                           ("rotors.time_constant_s", self.motor_time_constant_s),
+                           ("rotors.rotor_inertia_kg_m2", self.rotor_inertia_kg_m2),
+                           ("ahrs.rate_hz", a.rate_hz),
+                           ("ahrs.attitude_noise_deg", a.attitude_noise_deg),
+                           ("ahrs.rate_noise_deg_s", a.rate_noise_deg_s),
+                           *((f"ahrs.rate_range_deg_s[{i}]", v)
+                             for i, v in enumerate(a.rate_range_deg_s)),
+                           ("simulation.physics_substeps", self.physics_substeps)):
+            _check_range(key, value)
+        for i, (bias, top) in enumerate(zip(a.rate_bias_deg_s, a.rate_range_deg_s,
+                                            strict=True)):
+            if not (math.isfinite(bias) and abs(bias) < top):
+                raise VehicleError(f"ahrs.rate_bias_deg_s[{i}] = {bias} must be finite and "
+                                   f"within the gyro range +-{top:g} deg/s")
+        max_latency = int(a.rate_hz * MAX_LATENCY_S)
+        if not 0 <= a.latency_samples <= max_latency:
+            raise VehicleError(f"ahrs.latency_samples = {a.latency_samples} is outside "
+                               f"[0, {max_latency}] (at most {MAX_LATENCY_S:g} s of delay)")
+        if g.max_thrust_n <= self.hover_thrust_n:
+            raise VehicleError(f"the rotors cannot lift the vehicle: maximum thrust "
+                               f"{g.max_thrust_n:.3g} N <= weight {self.hover_thrust_n:.3g} N")
 
     @property
     def hover_thrust_n(self) -> float:
@@ -95,66 +136,157 @@ class Vehicle:
         return 1.0 / self.ahrs.rate_hz
 
 
+def _check_range(key: str, value: float) -> None:
+    lo, hi, why = RANGES[key.split("[")[0]]
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise VehicleError(f"{key} = {value} is outside [{lo:g}, {hi:g}]: {why}")
+
+
+_TABLES = {
+    "body": {"mass_kg", "gravity_m_s2", "inertia_kg_m2"},
+    "rotors": {"arm_length_m", "thrust_coeff_n_s2", "drag_coeff_nm_s2", "max_speed_rad_s",
+               "time_constant_s", "rotor_inertia_kg_m2"},
+    "ahrs": {f.name for f in dataclasses.fields(AhrsParams)},
+    "simulation": {"physics_substeps"},
+}
+_REQUIRED = {"body": {"mass_kg", "inertia_kg_m2"},
+             "rotors": _TABLES["rotors"] - {"rotor_inertia_kg_m2"}}
+
+
+class _Table:
+    """One TOML table with typed getters that name the key in their errors."""
+
+    def __init__(self, data: dict[str, Any], name: str) -> None:
+        value = data.get(name, {})
+        if not isinstance(value, dict):
+            raise VehicleError(f"{name} must be a table ([{name}]), got {_kind(value)}")
+        unknown = sorted(set(value) - _TABLES[name])
+        if unknown:
+            raise VehicleError(f"{name}.{unknown[0]} is not a known key")
+        for key in sorted(_REQUIRED.get(name, set()) - set(value)):
+            raise VehicleError(f"{name}.{key} is missing")
+        self.name, self.data = name, value
+
+    def number(self, key: str, default: float | None = None) -> float:
+        return _number(self.data.get(key, default), f"{self.name}.{key}")
+
+    def integer(self, key: str, default: int) -> int:
+        value = self.data.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise VehicleError(f"{self.name}.{key} must be an integer, got {_kind(value)}")
+        if abs(value) > 2**31:
+            raise VehicleError(f"{self.name}.{key} = {value} is out of range")
+        return value
+
+    def boolean(self, key: str, default: bool) -> bool:
+        value = self.data.get(key, default)
+        if not isinstance(value, bool):
+            raise VehicleError(f"{self.name}.{key} must be true or false, got {_kind(value)}")
+        return value
+
+    def vec3(self, key: str, default: Vec3 | None = None) -> Vec3:
+        return _vec3(self.data.get(key, default), f"{self.name}.{key}")
+
+
+def _number(value: Any, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise VehicleError(f"{key} must be a number, got {_kind(value)}")
+    try:
+        return float(value)
+    except OverflowError:
+        raise VehicleError(f"{key} is beyond the float range") from None
+
+
 def _vec3(value: Any, key: str) -> Vec3:
-    if not isinstance(value, list) or len(value) != 3:
-        raise VehicleError(f"{key} must be a list of 3 numbers")
-    return (float(value[0]), float(value[1]), float(value[2]))
+    if not isinstance(value, list | tuple) or len(value) != 3:
+        raise VehicleError(f"{key} must be a list of 3 numbers, got {_kind(value)}")
+    return (_number(value[0], f"{key}[0]"), _number(value[1], f"{key}[1]"),
+            _number(value[2], f"{key}[2]"))
+
+
+def _kind(value: Any) -> str:
+    text = repr(value)
+    return f"{type(value).__name__} {text if len(text) <= 30 else text[:27] + '...'}"
 
 
 def vehicle_from_dict(data: dict[str, Any]) -> Vehicle:
-    """Build a :class:`Vehicle` from the parsed TOML tables (see the default file)."""
+    """Build a :class:`Vehicle` from the parsed TOML tables (see the default file).
+
+    Every key is checked: its type (a table where a table is expected, numbers, integers,
+    booleans), that it is known, and its range (:data:`RANGES`); the error names the key.
+    """
+    if not isinstance(data, dict):
+        raise VehicleError("a vehicle file is a TOML document of tables")
+    unknown = sorted(set(data) - {"name", *_TABLES})
+    if unknown:
+        raise VehicleError(f"{unknown[0]} is not a known key (tables: {', '.join(_TABLES)})")
+    name = data.get("name", "vehicle")
+    if not isinstance(name, str) or not 0 < len(name) <= 64 or not name.isprintable():
+        raise VehicleError("name must be a string of 1..64 printable characters")
+    body, rotors = _Table(data, "body"), _Table(data, "rotors")
+    ahrs_t, sim = _Table(data, "ahrs"), _Table(data, "simulation")
+    inertia = body.data["inertia_kg_m2"]
+    if not isinstance(inertia, list) or len(inertia) != 3:
+        raise VehicleError("body.inertia_kg_m2 must be a 3x3 list")
+    rows = tuple(_vec3(row, f"body.inertia_kg_m2[{i}]") for i, row in enumerate(inertia))
+    d = AhrsParams()
+    ahrs = AhrsParams(
+        rate_hz=ahrs_t.number("rate_hz", d.rate_hz),
+        attitude_noise_deg=ahrs_t.number("attitude_noise_deg", d.attitude_noise_deg),
+        rate_noise_deg_s=ahrs_t.number("rate_noise_deg_s", d.rate_noise_deg_s),
+        rate_bias_deg_s=ahrs_t.vec3("rate_bias_deg_s", d.rate_bias_deg_s),
+        rate_range_deg_s=ahrs_t.vec3("rate_range_deg_s", d.rate_range_deg_s),
+        latency_samples=ahrs_t.integer("latency_samples", d.latency_samples),
+        float32=ahrs_t.boolean("float32", d.float32),
+    )
     try:
-        body, rotors = data["body"], data["rotors"]
-        ahrs_t = data.get("ahrs", {})
-        sim = data.get("simulation", {})
-        inertia = body["inertia_kg_m2"]
-        if not isinstance(inertia, list) or len(inertia) != 3:
-            raise VehicleError("body.inertia_kg_m2 must be a 3x3 list")
-        defaults = AhrsParams()
-        ahrs = AhrsParams(
-            rate_hz=float(ahrs_t.get("rate_hz", defaults.rate_hz)),
-            attitude_noise_deg=float(ahrs_t.get("attitude_noise_deg", defaults.attitude_noise_deg)),
-            rate_noise_deg_s=float(ahrs_t.get("rate_noise_deg_s", defaults.rate_noise_deg_s)),
-            rate_bias_deg_s=_vec3(ahrs_t.get("rate_bias_deg_s", list(defaults.rate_bias_deg_s)),
-                                  "ahrs.rate_bias_deg_s"),
-            rate_range_deg_s=_vec3(
-                ahrs_t.get("rate_range_deg_s", list(defaults.rate_range_deg_s)),
-                "ahrs.rate_range_deg_s"),
-            latency_samples=int(ahrs_t.get("latency_samples", defaults.latency_samples)),
-            float32=bool(ahrs_t.get("float32", defaults.float32)),
+        geometry = QuadrotorGeometry(
+            arm_length_m=rotors.number("arm_length_m"),
+            thrust_coeff_n_s2=rotors.number("thrust_coeff_n_s2"),
+            drag_coeff_nm_s2=rotors.number("drag_coeff_nm_s2"),
+            max_speed_rad_s=rotors.number("max_speed_rad_s"),
         )
-        return Vehicle(
-            name=str(data.get("name", "vehicle")),
-            mass_kg=float(body["mass_kg"]),
-            gravity_m_s2=float(body.get("gravity_m_s2", 9.81)),
-            inertia_kg_m2=tuple(_vec3(row, "body.inertia_kg_m2 row") for row in inertia),  # type: ignore[arg-type]
-            geometry=QuadrotorGeometry(
-                arm_length_m=float(rotors["arm_length_m"]),
-                thrust_coeff_n_s2=float(rotors["thrust_coeff_n_s2"]),
-                drag_coeff_nm_s2=float(rotors["drag_coeff_nm_s2"]),
-                max_speed_rad_s=float(rotors["max_speed_rad_s"]),
-            ),
-            motor_time_constant_s=float(rotors["time_constant_s"]),
-            rotor_inertia_kg_m2=float(rotors.get("rotor_inertia_kg_m2", 0.0)),
-            ahrs=ahrs,
-            physics_substeps=int(sim.get("physics_substeps", 1)),
-        )
-    except KeyError as exc:
-        raise VehicleError(f"vehicle file lacks {exc.args[0]!r}") from exc
-    except (TypeError, ValueError) as exc:
-        if isinstance(exc, VehicleError):
-            raise
-        raise VehicleError(f"bad vehicle value: {exc}") from exc
+    except VehicleError:
+        raise
+    except ValueError as exc:
+        raise VehicleError(f"rotors.{exc}") from None
+    return Vehicle(
+        name=name,
+        mass_kg=body.number("mass_kg"),
+        gravity_m_s2=body.number("gravity_m_s2", 9.81),
+        inertia_kg_m2=tuple(rows),  # type: ignore[arg-type]
+        geometry=geometry,
+        motor_time_constant_s=rotors.number("time_constant_s"),
+        rotor_inertia_kg_m2=rotors.number("rotor_inertia_kg_m2", 0.0),
+        ahrs=ahrs,
+        physics_substeps=sim.integer("physics_substeps", 1),
+    )
 
 
 def load_vehicle(path: str | Path | None = None) -> Vehicle:
-    """Read a vehicle TOML file; ``None`` reads the paper's vehicle."""
+    """Read a vehicle TOML file; ``None`` reads the paper's vehicle.
+
+    Any content, file type or size gives one :class:`VehicleError` line naming the file
+    (and the key): a missing or unreadable file, a FIFO or a device (refused without being
+    opened), more than 1 MiB (:func:`airframe.files.read_small_file`), bytes that are not
+    UTF-8, invalid TOML, or a value :func:`vehicle_from_dict` refuses.
+    """
     file = Path(path) if path is not None else DEFAULT_VEHICLE_FILE
     try:
-        with file.open("rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as exc:
-        raise VehicleError(f"cannot read vehicle file {file}: {exc.strerror}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise VehicleError(f"vehicle file {file} is not valid TOML: {exc}") from exc
-    return vehicle_from_dict(data)
+        raw = read_small_file(file)
+    except FileNotFoundError:
+        raise VehicleError(f"cannot read vehicle file {file}: no such file") from None
+    except FileRefused as exc:
+        raise VehicleError(f"cannot read vehicle file {file}: {exc}") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise VehicleError(f"vehicle file {file} is not UTF-8 text (byte {exc.start})") from None
+    except RecursionError:
+        raise VehicleError(f"vehicle file {file} is not valid TOML: nested too deeply") from None
+    except ValueError as exc:  # TOMLDecodeError, and the int digit limit
+        raise VehicleError(f"vehicle file {file} is not valid TOML: {exc}") from None
+    try:
+        return vehicle_from_dict(data)
+    except VehicleError as exc:
+        raise VehicleError(f"vehicle file {file}: {exc}") from None

@@ -19,12 +19,8 @@ simulator link is :mod:`autopilot.sim_session`, the ground-station links
   (commands 0, the safe state of a multirotor that has lost its attitude) and a STATUSTEXT
   sent; the fault clears, with another STATUSTEXT, when samples return.  In lockstep the
   simulator cannot run ahead of the autopilot, so the watchdog is off.
-- Flight log: every frame sent and received on every link.  Per control step, in this
-  order: the simulator's HIL_STATE_QUATERNION and ATTITUDE_QUATERNION (the sample), the
-  HIL_ACTUATOR_CONTROLS answer, the ATTITUDE_TARGET the law tracked and the
-  BA_CONTROLLER_STATUS (logged every step whatever the stream rates), then the streamed
-  telemetry; every parameter at the start and on each change.  That is what
-  ``gcs check-replay`` needs to re-run the law exactly.
+- Flight log (:mod:`autopilot.flight_log`, what ``gcs check-replay`` reads): every frame
+  sent and received, and per step the ATTITUDE_TARGET and BA_CONTROLLER_STATUS.
 """
 
 from __future__ import annotations
@@ -48,6 +44,7 @@ from autopilot.flight_log import FlightLog
 from autopilot.ground_stations import GroundStations
 from autopilot.law import Gains
 from autopilot.params import ParamStore
+from autopilot.params_file import Saver
 from autopilot.services import Services
 from autopilot.services.effects import Broadcast, Effect, Reply, SaveParams, Text, ToSim
 from autopilot.sim_session import SimSession
@@ -55,6 +52,7 @@ from autopilot.state import ZERO4
 from autopilot.streams import LinkKind, StreamTable
 from mavlink_dialect import mavlink
 from mavlink_dialect.links import Address, Link, UdpLink
+from mavlink_dialect.signing import KeyFile, link_signing
 
 log = logging.getLogger("autopilot")
 
@@ -85,6 +83,7 @@ class AutopilotConfig:
     extra_links: list[Callable[[Autopilot], Any]] = field(default_factory=list)
     """Factories of more ground-station links (e.g. Zenoh): called at start with the
     autopilot, each returns an awaitable giving ``(link, stream_table)``."""
+    signing: KeyFile | None = None  # MAVLink 2 signing key file of the UDP links; None: off
 
 
 class Autopilot:
@@ -95,17 +94,18 @@ class Autopilot:
         vehicle = config.vehicle
         self.period_s = vehicle.control_period_s
         self.clock: Clock = SampleClock() if config.lockstep else WallClock()
-        params = ParamStore.for_vehicle(
-            hover_thrust=min(1.0, vehicle.hover_thrust_n / vehicle.geometry.max_thrust_n),
-            gains=config.gains, system_id=config.system_id or 1)
+        params = ParamStore.for_airframe(vehicle, gains=config.gains,
+                                         system_id=config.system_id or 1)
         self.param_warnings = [] if config.params_file is None else params.load(config.params_file)
         if config.system_id is None:  # MAV_SYS_ID "takes effect at restart": here
             config.system_id = int(params.value("MAV_SYS_ID"))
         self.core = FlightCore(vehicle, params, self.clock, system_id=config.system_id,
                                component_id=config.component_id, lockstep=config.lockstep)
         self.services = Services(self.core, persistent_params=config.params_file is not None)
-        self.flight_log = FlightLog(config.system_id, config.component_id)
+        self.services.signing.keys = config.signing
+        self.flight_log = FlightLog(config.system_id, config.component_id, self.core.state)
         self.ground = GroundStations(self.flight_log, self.clock.now_us)
+        self.params_saver = Saver(config.params_file, params.save, self.ground.statustext)
         self.sim = SimSession(self.core, config.sim, self.flight_log, self.ground,
                               self.control_step)
         self._last_step_wall = time.monotonic()
@@ -157,7 +157,7 @@ class Autopilot:
             last = st.sample.received_us
             if last is not None and now - last > timeout_us and not st.fault_watchdog:
                 st.fault_watchdog = True
-                self.core.timing.restart()
+                self.core.timing.watchdog_trips += 1  # the stall's period counts as late
                 self.ground.statustext(_M.MAV_SEVERITY_CRITICAL,
                                        "AHRS: no sample for 3 periods: motors stopped")
             if st.fault_watchdog:
@@ -169,6 +169,7 @@ class Autopilot:
         """While no sample drives the loop: heartbeat and streams on the wall clock."""
         while not self._stopping.is_set():
             await asyncio.sleep(IDLE_HEARTBEAT_S)
+            self.params_saver.retry()
             if time.monotonic() - self._last_step_wall >= IDLE_HEARTBEAT_S:
                 self.ground.broadcast(self.build(_M.MAVLINK_MSG_ID_HEARTBEAT))
                 self.ground.broadcast(self.build(_M.MAVLINK_MSG_ID_SYS_STATUS))
@@ -195,26 +196,26 @@ class Autopilot:
                     self.ground.statustext(e.severity, e.text)
             elif isinstance(e, ToSim):
                 self.sim.send(e.msg)
-            elif isinstance(e, SaveParams) and self.config.params_file is not None:
-                self.core.params.save(self.config.params_file)
+            elif isinstance(e, SaveParams):
+                self.params_saver.save()
 
     # ----------------------------------------------------------------- lifecycle
     async def start(self) -> None:
         """Open the links and the log, and start the tasks."""
         cfg = self.config
         loop_us = round(self.period_s * 1e6)
-        for name, kind, local, remote in (
+        for link_id, (name, kind, local, remote) in enumerate((
                 ("gcs", LinkKind.NORMAL, cfg.gcs_local, cfg.gcs_remote),
-                ("api", LinkKind.ONBOARD, cfg.api_local, cfg.api_remote)):
+                ("api", LinkKind.ONBOARD, cfg.api_local, cfg.api_remote))):
             link = UdpLink(name, cfg.system_id, cfg.component_id, self.on_gcs_message,
-                           local=local, remote=remote)
+                           local=local, remote=remote, signing=link_signing(cfg.signing, link_id))
             await link.open()
             self.ground.add(link, StreamTable(kind, loop_period_us=loop_us))
         for factory in cfg.extra_links:
             self.ground.add(*await factory(self))
         if cfg.log_dir is not None:
-            self.flight_log.open(cfg.log_dir, self.core.now_us,
-                                 self.services.parameters.all_values())
+            self.flight_log.open(cfg.log_dir, self.core.now_us, report=self.ground.statustext,
+                                 first=self.services.parameters.all_values())
         for text in self.param_warnings:
             log.warning("params: %s", text)
         self._tasks = [asyncio.create_task(self.sim.run(self._stopping), name="sim"),
@@ -235,6 +236,8 @@ class Autopilot:
             closing = g.link.close()
             if asyncio.iscoroutine(closing):
                 await closing
+        if self.config.signing is not None:
+            self.config.signing.close()  # the last timestamp, for the restart
         self.flight_log.close()
 
     async def wait_stopped(self) -> None:

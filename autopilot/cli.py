@@ -14,9 +14,11 @@ from airframe.vehicle import VehicleError, load_vehicle
 from autopilot.app import Autopilot, AutopilotConfig
 from autopilot.gain_params import paper_gains_with
 from autopilot.law import GainError
+from autopilot.params import ParamStore
 from autopilot.zenoh_link import add_autopilot_options, describe_links, links_from_args
 from mavlink_dialect.cliargs import CliParser, finite_float_arg, floats_arg, port_arg
 from mavlink_dialect.links import parse_endpoint, run
+from mavlink_dialect.signing import KeyFile
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -47,6 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log-dir", metavar="DIR", default="logs",
                    help="where the flight's .tlog is written (default ./logs)")
     p.add_argument("--no-log", action="store_true", help="do not write a flight log")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing: the key file (created, mode 0600, by SETUP_SIGNING "
+                   "if missing); with a key every frame is signed and unsigned ones dropped")
     p.add_argument("--log-level", default="WARNING",
                    choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     add_autopilot_options(p)
@@ -59,9 +64,11 @@ def config_from_args(args: argparse.Namespace) -> AutopilotConfig:
     if scheme != "tcp":
         raise ValueError(f"--sim must be a tcp: endpoint, got {args.sim!r}")
     gains = paper_gains_with(args.kappa, args.rho, args.gamma_max)
+    vehicle = load_vehicle(args.vehicle)
+    ParamStore.for_airframe(vehicle, gains=gains)  # the table's ranges (ValueError)
     host = args.host
     return AutopilotConfig(
-        vehicle=load_vehicle(args.vehicle), gains=gains, system_id=args.system_id,
+        vehicle=vehicle, gains=gains, system_id=args.system_id,
         sim=sim, lockstep=args.lockstep,
         gcs_local=(host, args.gcs_local_port),
         gcs_remote=None if args.no_gcs_remote else (host, args.gcs_port),
@@ -70,12 +77,20 @@ def config_from_args(args: argparse.Namespace) -> AutopilotConfig:
         params_file=Path(args.params) if args.params else None,
         log_dir=None if args.no_log else Path(args.log_dir),
         extra_links=links_from_args(args),
+        signing=KeyFile.load(args.signing_key) if args.signing_key else None,
     )
 
 
 def _port(remote: tuple[str, int] | None) -> str:
     """The remote port of a UDP link for the start-up line ("none": no default remote)."""
     return "none" if remote is None else str(remote[1])
+
+
+def _signing(config: AutopilotConfig) -> str:
+    """The signing part of the start-up line (empty without ``--signing-key``)."""
+    if config.signing is None:
+        return ""
+    return f", signing {'on' if config.signing.key else 'off (no key yet)'}"
 
 
 async def _serve(config: AutopilotConfig) -> None:
@@ -89,7 +104,8 @@ async def _serve(config: AutopilotConfig) -> None:
         print(f"autopilot: system {config.system_id}, sim tcp:{config.sim[0]}:{config.sim[1]}"
               f"{' (lockstep)' if config.lockstep else ''}, gcs udp {gcs.local[0]}:"
               f"{gcs.local[1]} -> {_port(config.gcs_remote)}, api udp {api.local[0]}:"
-              f"{api.local[1]} -> {_port(config.api_remote)}{describe_links(autopilot)}",
+              f"{api.local[1]} -> {_port(config.api_remote)}{describe_links(autopilot)}"
+              f"{_signing(config)}",
               flush=True)
         await autopilot.wait_stopped()
     finally:

@@ -3,10 +3,17 @@
 Every link (UDP as PX4: GCS and offboard API; any extra transport such as Zenoh) has its
 own :class:`~autopilot.streams.StreamTable` and its own sequence numbers.  A message sent
 on several links is built once and logged once (the first frame).
+
+A link fails alone: an exception of its transport (an OSError of a socket, a Zenoh session
+that died), whether it comes while a frame is queued or when the batch leaves after the
+control step, never reaches the caller (the control step); the first one of each link is
+said once (the process log and a STATUSTEXT, which the other links carry), and the link is
+still tried (a transport that recovers carries the messages again).
 """
 
 from __future__ import annotations
 
+import asyncio
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -15,7 +22,7 @@ from typing import Any
 from autopilot.flight_log import FlightLog
 from autopilot.streams import DISABLED, StreamTable
 from mavlink_dialect import mavlink
-from mavlink_dialect.links import Address, Link, UdpLink
+from mavlink_dialect.links import Address, BatchedLink, Link, UdpLink
 from mavlink_dialect.statustext import statustext_messages
 
 log = logging.getLogger("autopilot")
@@ -28,6 +35,8 @@ class GroundLink:
 
     link: Any
     streams: StreamTable
+    failure: str | None = None
+    """The first send failure of the link (said once), None while it never failed."""
 
 
 class GroundStations:
@@ -40,8 +49,31 @@ class GroundStations:
         self._statustext_id = 0
 
     def add(self, link: Any, streams: StreamTable) -> None:
-        """Serve one more link."""
-        self.links.append(GroundLink(link, streams))
+        """Serve one more link (a failure of its batches, sent later, is caught too)."""
+        g = GroundLink(link, streams)
+        self.links.append(g)
+        if isinstance(link, BatchedLink):
+            send_batch = link.send_batch
+
+            def guarded(frames: list[bytes]) -> None:
+                try:
+                    send_batch(frames)
+                except Exception as exc:  # the transport's failure, said once
+                    self.link_failed(g, exc)
+
+            link.send_batch = guarded  # type: ignore[method-assign]
+
+    def link_failed(self, g: GroundLink, exc: BaseException) -> None:
+        """Note a send failure of one link; the first one is said once, after this callback."""
+        if g.failure is not None:
+            return
+        name = getattr(g.link, "name", "?")
+        g.failure = f"link {name}: send failed ({type(exc).__name__}: {exc})"
+        text = g.failure + "; the other links go on"
+        try:
+            asyncio.get_running_loop().call_soon(self.statustext, _M.MAV_SEVERITY_ERROR, text)
+        except RuntimeError:  # no event loop (a test): say it now
+            self.statustext(_M.MAV_SEVERITY_ERROR, text)
 
     def table(self, link: Any) -> StreamTable | None:
         """The stream table of ``link`` (None for a link that is not ours)."""
@@ -60,19 +92,29 @@ class GroundStations:
         for g in self.links:
             if stream is not None and g.streams.interval_us(stream) == DISABLED:
                 continue
-            frame = g.link.encode(msg)  # each link its own sequence numbers
-            g.link.send_bytes(frame)
+            try:
+                frame = g.link.encode(msg)  # each link its own sequence numbers
+                g.link.send_bytes(frame)
+            except Exception as exc:  # this link fails alone
+                self.link_failed(g, exc)
+                continue
             if not logged:
                 self.flight_log.write(self._now_us(), frame)
                 logged = True
 
     def reply(self, msg: Any, link: Link, address: Address | None) -> None:
         """Send ``msg`` to one peer of one link, and log it."""
-        frame = link.encode(msg)
-        if isinstance(link, UdpLink) and address is not None:
-            link.send_frame_to(frame, address)
-        else:
-            link.send_bytes(frame)
+        try:
+            frame = link.encode(msg)
+            if isinstance(link, UdpLink) and address is not None:
+                link.send_frame_to(frame, address)
+            else:
+                link.send_bytes(frame)
+        except Exception as exc:  # this link fails alone
+            for g in self.links:
+                if g.link is link:
+                    self.link_failed(g, exc)
+            return
         self.flight_log.write(self._now_us(), frame)
 
     def statustext(self, severity: int, text: str, link: Link | None = None,
@@ -102,8 +144,12 @@ class GroundStations:
                 msg = built[msg_id]
                 if msg is None:
                     continue
-                frame = g.link.encode(msg)  # each link its own sequence numbers
-                g.link.send_bytes(frame)
+                try:
+                    frame = g.link.encode(msg)  # each link its own sequence numbers
+                    g.link.send_bytes(frame)
+                except Exception as exc:  # this link fails alone
+                    self.link_failed(g, exc)
+                    continue
                 if msg_id not in logged:
                     self.flight_log.write(now_us, frame)
                     logged.add(msg_id)

@@ -4,12 +4,20 @@ PX4's names where PX4 has the parameter (``MPC_THR_HOVER``, ``COM_OF_LOSS_T``,
 ``MAV_SYS_ID``, ``SYS_AUTOSTART``); ``ATT_*`` for the law's gains (see
 :mod:`autopilot.gain_params`) and ``SIM_TWIST_*`` for the simulator disturbance.  The
 rules that use the table are :class:`autopilot.params.ParamStore`'s.
+
+Every range has a physical reason (``ParamDef.reason``).  The bounds that depend on the
+airframe come from :class:`airframe.capability.Capability` (the deliverable torque, the
+maximum thrust, the gyro range); without one (a store built for tests or tools) the wide
+generic bounds :data:`GENERIC_TORQUE_NM` and :data:`GENERIC_RATE_RAD_S` stand in.  Rules
+across parameters (Theorem 1 and the floor of ``ATT_KAPPA``) are in
+:mod:`autopilot.params`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from airframe.capability import DISTURBANCE_MULTIPLE, MAX_DISTURBANCE_S, Capability
 from autopilot.law import Gains
 from mavlink_dialect.params_wire import PARAM_ID_LEN, Number, ParamType
 
@@ -28,6 +36,7 @@ class ParamDef:
         max: largest accepted value (inclusive), None for no bound.
         read_only: only a set to the current value is accepted.
         reboot_required: the new value takes effect at the next start.
+        reason: the physical reason for ``[min, max]``.
 
     """
 
@@ -40,6 +49,7 @@ class ParamDef:
     max: Number | None = None
     read_only: bool = False
     reboot_required: bool = False
+    reason: str = ""
 
     def __post_init__(self) -> None:
         """Check the name and the type."""
@@ -50,10 +60,24 @@ class ParamDef:
 
 PX4_GENERIC_QUADROTOR = 4001
 
+RHO_MIN_RAD_S = 0.1
+"""Floor of ``ATT_RHO_*`` (rad/s): ten times the 3DM-G's rate noise (0.6 deg/s = 0.0105
+rad/s, 1-sigma).  With rho_i near the noise the rate term kappa omega_i / rho_i is noise
+at the size of kappa (torque chatter at the bound), and the vehicle may not turn faster
+than rho_i (Corollary 1): 90 deg would take 16 s."""
+GMAX_MIN_FRACTION = 0.01
+"""Floor of ``ATT_GMAX_*`` as a fraction of the airframe's deliverable torque: 1 % is
+about the torque of a 1 % rotor-speed mismatch at hover (5 mN m in roll for the paper's
+vehicle); a smaller bound could not even hold a trimmed vehicle level."""
+GENERIC_TORQUE_NM = 10.0
+"""Torque bound (N m) of ``ATT_GMAX_*`` and ``SIM_TWIST_*`` when no airframe is given."""
+GENERIC_RATE_RAD_S = 50.0
+"""Ceiling (rad/s) of ``ATT_RHO_*`` when no airframe is given."""
+
 
 def default_params(
     *, hover_thrust: float, gains: Gains | None = None, sign_selection: bool = True,
-    system_id: int = 1,
+    system_id: int = 1, capability: Capability | None = None,
 ) -> tuple[ParamDef, ...]:
     """The parameter table in index order, with the defaults that depend on the vehicle.
 
@@ -63,45 +87,68 @@ def default_params(
         gains: default gains of the law (``Gains.paper()`` when None).
         sign_selection: default of ``ATT_SIGN_SEL`` (True: law (26)/(28); False: eq. (11)).
         system_id: default of ``MAV_SYS_ID``.
+        capability: the airframe's capability, for the bounds of ``ATT_RHO_*``,
+            ``ATT_GMAX_*`` and ``SIM_TWIST_*`` (generic wide bounds when None).
 
     """
     g = Gains.paper() if gains is None else gains
     r, m = g.rho_rad_s, g.gamma_max_nm
     real, i32 = ParamType.REAL32, ParamType.INT32
+    if capability is None:
+        torque = (GENERIC_TORQUE_NM,) * 3
+        gmax_lo: tuple[float, ...] = (0.0,) * 3
+        twist = torque
+        rho_hi = (GENERIC_RATE_RAD_S,) * 3
+        src = "no airframe given: generic bound"
+    else:
+        torque = capability.torque_nm
+        gmax_lo = tuple(GMAX_MIN_FRACTION * t for t in torque)
+        twist = capability.disturbance_torque_nm
+        rho_hi = capability.rate_range_rad_s
+        src = "the airframe"
+    gmax_reason = (f"at least {GMAX_MIN_FRACTION:.0%} of the deliverable torque (a 1 % "
+                   "rotor-speed mismatch at hover), at most the torque the rotors deliver at "
+                   f"full speed, eq. (43) ({src}): a larger bound is clipped by the mixer")
+    rho_reason = (f"at least {RHO_MIN_RAD_S} rad/s (ten times the AHRS rate noise), at most "
+                  f"the gyro range omega_bar_i ({src}): Corollary 2 needs rho_i < omega_bar_i")
+    twist_reason = (f"at most {DISTURBANCE_MULTIPLE:g} x the deliverable torque of the axis "
+                    f"({src}): enough to show saturation, beyond it no physical test")
+    axes = ("X", "Y", "Z")
+    names = ("roll", "pitch", "yaw")
     return (
         ParamDef("ATT_KAPPA", real, g.kappa,
                  "kappa of eq. (11); Theorem 1: 0 < kappa <= min(ATT_GMAX_*)/2", "N m",
-                 0.0, 10.0),
-        ParamDef("ATT_RHO_X", real, r[0], "rho_1 of eq. (11): roll slew-rate limit "
-                 "(Corollary 1)", "rad/s", 0.0, 50.0),
-        ParamDef("ATT_RHO_Y", real, r[1], "rho_2 of eq. (11): pitch slew-rate limit "
-                 "(Corollary 1)", "rad/s", 0.0, 50.0),
-        ParamDef("ATT_RHO_Z", real, r[2], "rho_3 of eq. (11): yaw slew-rate limit "
-                 "(Corollary 1)", "rad/s", 0.0, 50.0),
-        ParamDef("ATT_GMAX_X", real, m[0], "roll torque bound Gamma_bar_1, eq. (43)", "N m",
-                 0.0, 10.0),
-        ParamDef("ATT_GMAX_Y", real, m[1], "pitch torque bound Gamma_bar_2, eq. (43)", "N m",
-                 0.0, 10.0),
-        ParamDef("ATT_GMAX_Z", real, m[2], "yaw torque bound Gamma_bar_3, eq. (43)", "N m",
-                 0.0, 10.0),
+                 0.0, min(torque) / 2.0,
+                 reason="Theorem 1's maximum min(ATT_GMAX_*)/2; at least 1 % of it "
+                        "(autopilot.params.KAPPA_MIN_FRACTION): below, the law is off"),
+        *(ParamDef(f"ATT_RHO_{a}", real, r[i], f"rho_{i + 1} of eq. (11): {n} slew-rate "
+                   "limit (Corollary 1)", "rad/s", RHO_MIN_RAD_S, rho_hi[i],
+                   reason=rho_reason)
+          for i, (a, n) in enumerate(zip(axes, names, strict=True))),
+        *(ParamDef(f"ATT_GMAX_{a}", real, m[i], f"{n} torque bound Gamma_bar_{i + 1}, "
+                   "eq. (43)", "N m", gmax_lo[i], torque[i], reason=gmax_reason)
+          for i, (a, n) in enumerate(zip(axes, names, strict=True))),
         ParamDef("ATT_SIGN_SEL", i32, 1 if sign_selection else 0,
-                 "1: sign-selecting law (26)/(28), shorter rotation; 0: eq. (11)", "", 0, 1),
+                 "1: sign-selecting law (26)/(28), shorter rotation; 0: eq. (11)", "", 0, 1,
+                 reason="a choice between two laws"),
         ParamDef("COM_OF_LOSS_T", real, 0.5,
                  "offboard setpoint loss timeout: OFFBOARD falls back to STABILIZED", "s",
-                 0.01, 60.0),
+                 0.01, 60.0,
+                 reason="PX4's range: from about one control period to a minute"),
         ParamDef("MPC_THR_HOVER", real, hover_thrust,
-                 "hover thrust, normalised (0..1 of the maximum)", "", 0.0, 1.0),
+                 "hover thrust, normalised (0..1 of the maximum)", "", 0.0, 1.0,
+                 reason="a fraction of the maximum thrust"),
         ParamDef("MAV_SYS_ID", i32, system_id, "MAVLink system id (takes effect at restart)",
-                 "", 1, 250, reboot_required=True),
+                 "", 1, 250, reboot_required=True,
+                 reason="MAVLink: 0 is broadcast, 251..255 are ground stations'"),
         ParamDef("SYS_AUTOSTART", i32, PX4_GENERIC_QUADROTOR,
                  "airframe id: PX4's generic quadrotor (read-only)", "", 0, 9_999_999,
-                 read_only=True),
-        ParamDef("SIM_TWIST_X", real, 0.0, "simulator disturbance torque, body x (FRD)",
-                 "N m", -10.0, 10.0),
-        ParamDef("SIM_TWIST_Y", real, 0.0, "simulator disturbance torque, body y (FRD)",
-                 "N m", -10.0, 10.0),
-        ParamDef("SIM_TWIST_Z", real, 0.0, "simulator disturbance torque, body z (FRD)",
-                 "N m", -10.0, 10.0),
+                 read_only=True, reason="PX4's airframe ids"),
+        *(ParamDef(f"SIM_TWIST_{a}", real, 0.0, f"simulator disturbance torque, body "
+                   f"{a.lower()} (FRD)", "N m", -twist[i], twist[i], reason=twist_reason)
+          for i, a in enumerate(axes)),
         ParamDef("SIM_TWIST_TIME", i32, 0, "duration of the SIM_TWIST_* torque (0: none)",
-                 "ms", 0, 3_600_000),
+                 "ms", 0, round(MAX_DISTURBANCE_S * 1000.0),
+                 reason="at most airframe.capability.MAX_DISTURBANCE_S, longer than a small "
+                        "quadrotor's endurance"),
     )

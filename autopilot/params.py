@@ -14,7 +14,9 @@ Wire encoding: :mod:`mavlink_dialect.params_wire`.
 
 Theorem 1: a set of the ``ATT_*`` gains that breaks ``0 < kappa <= min(gamma_max)/2``,
 ``rho_i > 0`` or ``gamma_max_i > 0`` is refused; the check is :class:`autopilot.law.Gains`
-itself, and its :class:`~autopilot.law.GainError` message is the reason.
+itself, and its :class:`~autopilot.law.GainError` message is the reason.  Next to it, the
+floor of kappa: ``kappa >= KAPPA_MIN_FRACTION * min(gamma_max)/2`` (:data:`KAPPA_MIN_FRACTION`
+says why).
 
 Persistence: :meth:`ParamStore.save` writes the values that differ from the defaults to
 the params file (:mod:`autopilot.params_file`); :meth:`ParamStore.load` applies such a
@@ -30,6 +32,8 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
+from airframe.capability import Capability
+from airframe.vehicle import Vehicle
 from autopilot import params_file
 from autopilot.gain_params import ATT_GAIN_NAMES, gains_from
 from autopilot.law import GainError, Gains
@@ -47,6 +51,25 @@ from mavlink_dialect.params_wire import (
 )
 
 ChangeListener = Callable[[str, Number], None]
+
+KAPPA_MIN_FRACTION = 0.01
+"""Floor of kappa as a fraction of Theorem 1's maximum ``min(gamma_max)/2``.
+
+By eq. (11)/(26) the torque that corrects an attitude error of angle theta about axis i
+(at rest) is ``kappa sin(theta/2)``.  At kappa = 1 % of the maximum (0.75 mN m with the
+paper's gains) a 90 deg error gives 0.53 mN m, the roll torque of a 0.1 % rotor-speed
+mismatch at hover (d b 2 s ds with s = 199 rad/s) and an angular acceleration of
+0.064 rad/s^2 (J = 8.28e-3 kg m^2): 7 s to correct 90 deg.  Below it the law is off in
+practice (``ATT_KAPPA = 1e-45`` let a 0.05 N m push tumble the vehicle).  Compared with a
+relative slack of float32's resolution, so the floor itself is accepted."""
+
+MAX_LOAD_WARNINGS = 10
+"""At most this many warning lines for one params file (the rest are counted)."""
+
+
+def kappa_floor_nm(gamma_max_nm: Sequence[float]) -> float:
+    """Smallest kappa accepted (N m): :data:`KAPPA_MIN_FRACTION` of ``min(gamma_max)/2``."""
+    return KAPPA_MIN_FRACTION * min(gamma_max_nm) / 2.0
 
 
 # ----------------------------------------------------------------------------- the store
@@ -107,10 +130,20 @@ class ParamStore:
 
     @classmethod
     def for_vehicle(cls, *, hover_thrust: float, gains: Gains | None = None,
-                    sign_selection: bool = True, system_id: int = 1) -> ParamStore:
+                    sign_selection: bool = True, system_id: int = 1,
+                    capability: Capability | None = None) -> ParamStore:
         """A store over :func:`default_params` (same arguments)."""
         return cls(default_params(hover_thrust=hover_thrust, gains=gains,
-                                  sign_selection=sign_selection, system_id=system_id))
+                                  sign_selection=sign_selection, system_id=system_id,
+                                  capability=capability))
+
+    @classmethod
+    def for_airframe(cls, vehicle: Vehicle, *, gains: Gains | None = None,
+                     system_id: int = 1) -> ParamStore:
+        """The store of ``vehicle``: its hover thrust and its :class:`Capability` bounds."""
+        hover = min(1.0, vehicle.hover_thrust_n / vehicle.geometry.max_thrust_n)
+        return cls.for_vehicle(hover_thrust=hover, gains=gains, system_id=system_id,
+                               capability=Capability.of(vehicle))
 
     # ------------------------------------------------------------------ reading
     @property
@@ -280,11 +313,17 @@ class ParamStore:
         return None
 
     def _theorem1_reason(self, candidate: Mapping[str, Number]) -> str | None:
-        """The GainError message for the gains with ``candidate`` applied, or None."""
+        """Why the gains with ``candidate`` applied are refused (Theorem 1, kappa's floor)."""
         try:
-            gains_from(lambda name: candidate.get(name, self.value(name)))
+            g = gains_from(lambda name: candidate.get(name, self.value(name)))
         except GainError as exc:
             return str(exc)
+        floor = kappa_floor_nm(g.gamma_max_nm)
+        if g.kappa < floor * (1.0 - 2.0**-22):
+            return (f"kappa {g.kappa:g} N m is below {floor:g} N m, "
+                    f"{KAPPA_MIN_FRACTION:.0%} of Theorem 1's maximum min(ATT_GMAX_*)/2 = "
+                    f"{min(g.gamma_max_nm) / 2.0:g} N m: the law would be off (a 90 deg "
+                    f"error would give {g.kappa * math.sqrt(0.5):.2g} N m)")
         return None
 
     # ------------------------------------------------------------------ persistence
@@ -319,7 +358,12 @@ class ParamStore:
                 warnings.append(f"{target}: unknown parameter {name!r} ignored")
         for name, result in self.set_many(known).items():
             if not result.accepted:
-                warnings.append(f"{target}: {name} = {data[name]!r} ignored: {result.reason}")
+                value = repr(data[name])
+                value = value if len(value) <= 40 else value[:37] + "..."
+                warnings.append(f"{target}: {name} = {value} ignored: {result.reason}")
+        if len(warnings) > MAX_LOAD_WARNINGS:
+            more = len(warnings) - MAX_LOAD_WARNINGS + 1
+            warnings[MAX_LOAD_WARNINGS - 1:] = [f"{target}: {more} more entries ignored"]
         return warnings
 
 

@@ -2,7 +2,13 @@
 
 :class:`LoopTiming` records the time of each control step and keeps the count, mean,
 min, max and RMS error of the period against its nominal value, and the number of late
-loops (period above 1.2 nominal).  A bounded window of recent periods gives percentiles.
+loops (period above 1.2 nominal), and the watchdog trips (stalls of the samples).  A
+bounded window of recent periods gives percentiles.
+
+Nothing resets them: they cover the whole process, so a stall shows as one late period (the
+period across it) and a watchdog trip.  Only a clock that restarts (a new simulator in
+lockstep starts its time from 0) skips the one period across the restart
+(:meth:`LoopTiming.skip_period`); a period that would be negative is skipped as well.
 """
 
 from __future__ import annotations
@@ -22,6 +28,8 @@ class LoopTiming:
     window: int = 20_000
     count: int = 0
     late_count: int = 0
+    watchdog_trips: int = 0
+    """Times the watchdog found the samples missing (counted by the process)."""
     min_s: float = math.inf
     max_s: float = 0.0
     _sum_s: float = 0.0
@@ -32,7 +40,7 @@ class LoopTiming:
     def record(self, t_us: int) -> float | None:
         """Note a loop start at ``t_us``; returns the period since the last one (s)."""
         last, self._last_us = self._last_us, t_us
-        if last is None:
+        if last is None or t_us < last:  # the first loop, or the clock went back
             return None
         period = (t_us - last) * 1e-6
         self.count += 1
@@ -48,8 +56,11 @@ class LoopTiming:
             self._recent.popleft()
         return period
 
-    def restart(self) -> None:
-        """Forget the last loop start (after a pause, so the gap is not counted)."""
+    def skip_period(self) -> None:
+        """Do not count the period up to the next loop start (the clock restarts).
+
+        The statistics are kept; a stall of the loop is a period like any other.
+        """
         self._last_us = None
 
     @property
@@ -81,4 +92,5 @@ class LoopTiming:
             "rms_error_s": self.rms_error_s,
             "p99_error_s": self.error_percentile_s(99.0),
             "late_count": self.late_count,
+            "watchdog_trips": self.watchdog_trips,
         }

@@ -2,13 +2,17 @@
 
 - The connection is retried every :data:`SIM_RETRY_S` until the simulator is there, and
   again after it closes.  A new connection restarts the lockstep clock (a new simulator
-  may start its time from 0), the loop timing and the stream schedules.
+  may start its time from 0) and the stream schedules; the loop timing skips the one
+  period across it (in lockstep; in real time that period is counted, as any stall).
 - HIL_STATE_QUATERNION (the ground truth) gives the simulated time of the sample that
   follows it, the truth for telemetry on request, and the home position (the first one).
 - ATTITUDE_QUATERNION is the AHRS sample: it runs one control step (``on_sample``).  Its
   simulated time is the preceding HIL_STATE_QUATERNION's when that is for this sample,
   else its own ``time_boot_ms``.
 - A STATUSTEXT of the simulator is forwarded to the ground stations.
+- A simulator that refuses us (it already serves an autopilot: its STATUSTEXT, then the
+  close) is said once (logged, and its STATUSTEXT forwarded) and retried every
+  :data:`SIM_REFUSED_RETRY_S`, silently, until it accepts.
 Every message is logged once the clock has its time.
 """
 
@@ -25,10 +29,15 @@ from autopilot.flight_log import FlightLog
 from autopilot.ground_stations import GroundStations
 from autopilot.state import Sample
 from mavlink_dialect import mavlink
+from mavlink_dialect.fields import text_of
 from mavlink_dialect.links import Address, Link, TcpLink
 
 log = logging.getLogger("autopilot")
 SIM_RETRY_S = 0.2
+#: After the simulator refused us (it serves another autopilot), retry this much slower (s).
+SIM_REFUSED_RETRY_S = 2.0
+#: The simulator's STATUSTEXT on a refused connection (sitl.server.REFUSED_TEXT).
+SIM_REFUSED_TEXT = "already serving an autopilot"
 
 
 class SimSession:
@@ -43,6 +52,8 @@ class SimSession:
         self.on_sample = on_sample
         self.link: TcpLink | None = None
         self._sim_time_us = 0
+        self._refused_now = False  # this connection was refused by the simulator
+        self._refusals = 0  # consecutive refused connections (said once, at the first)
 
     def send(self, msg: Any) -> bool:
         """Send a message to the simulator and log it; False when it is not connected."""
@@ -88,6 +99,14 @@ class SimSession:
             await link.wait_closed()
             self.link = None
             core.state.sim_connected = False
+            if self._refused_now:
+                self._refusals += 1
+                if self._refusals == 1:
+                    log.error("simulator tcp:%s:%d refused this autopilot: it already serves "
+                              "one; retrying every %g s", host, port, SIM_REFUSED_RETRY_S)
+                await asyncio.sleep(SIM_REFUSED_RETRY_S)
+                continue
+            self._refusals = 0
             log.warning("simulator connection closed")
             await asyncio.sleep(SIM_RETRY_S)
 
@@ -99,9 +118,10 @@ class SimSession:
     def _connected(self, link: TcpLink) -> None:
         core = self.core
         self.link = link
+        self._refused_now = False
         core.state.sim_connected = True
-        core.timing.restart()
-        if isinstance(core.clock, SampleClock):
+        if isinstance(core.clock, SampleClock):  # its time may start again from 0
+            core.timing.skip_period()
             core.clock.reset()
             core.state.last_setpoint_us = None
             self._sim_time_us = 0
@@ -140,4 +160,8 @@ class SimSession:
         else:
             self.flight_log.write(core.now_us, msg.get_msgbuf())
             if kind == "STATUSTEXT":
+                if SIM_REFUSED_TEXT in text_of(msg.text):
+                    self._refused_now = True
+                    if self._refusals:
+                        return  # the ground stations were told at the first refusal
                 self.ground.broadcast(msg, mavlink.MAVLINK_MSG_ID_STATUSTEXT)

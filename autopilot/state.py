@@ -53,6 +53,8 @@ class VehicleState:
     """lat, lon (degE7), alt (mm) of the first ground truth."""
     load: float = 0.0
     """CPU time of the last step over the control period."""
+    logging: bool | None = None
+    """The flight log: None without one, True while it writes, False once it failed."""
 
     @property
     def has_sample(self) -> bool:

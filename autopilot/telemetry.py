@@ -83,12 +83,19 @@ def attitude_target(time_boot_ms: int, q_ref: Sequence[float], thrust: float) ->
                                               thrust)
 
 
-def sys_status(*, load: float, ahrs_healthy: bool) -> Any:
-    """SYS_STATUS with the loop load (fraction of the period spent computing)."""
+def sys_status(*, load: float, ahrs_healthy: bool, logging: bool | None = None) -> Any:
+    """SYS_STATUS with the loop load (fraction of the period spent computing).
+
+    ``logging``: the flight log (MAV_SYS_STATUS_LOGGING, as PX4): None without one (bit
+    absent), True while it writes, False once it failed (present, enabled, not healthy).
+    """
     health = SENSORS if ahrs_healthy else SENSORS & ~(_M.MAV_SYS_STATUS_AHRS
                                                       | _M.MAV_SYS_STATUS_SENSOR_3D_GYRO)
+    present = SENSORS if logging is None else SENSORS | _M.MAV_SYS_STATUS_LOGGING
+    if logging:
+        health |= _M.MAV_SYS_STATUS_LOGGING
     per_mille = max(0, min(1000, round(load * 1000.0))) if math.isfinite(load) else 0
-    return _M.MAVLink_sys_status_message(SENSORS, SENSORS, health, per_mille, 65535, -1, -1,
+    return _M.MAVLink_sys_status_message(present, present, health, per_mille, 65535, -1, -1,
                                          0, 0, 0, 0, 0, 0)
 
 

@@ -43,7 +43,8 @@ def build(core: FlightCore, msg_id: int) -> Any:
     if msg_id == _M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS:
         return controller_status(core) if st.last_output else None
     if msg_id == _M.MAVLINK_MSG_ID_SYS_STATUS:
-        return tm.sys_status(load=st.load, ahrs_healthy=not st.fault_watchdog and st.has_sample)
+        return tm.sys_status(load=st.load, ahrs_healthy=not st.fault_watchdog and st.has_sample,
+                             logging=st.logging)
     if msg_id == _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
         alt = None if st.truth is None or st.home is None \
             else height_above_home_m(st.truth.alt)
@@ -85,7 +86,7 @@ def controller_status(core: FlightCore) -> Any:
         core.now_us, [0.0 if math.isnan(d) else d for d in demand], list(out.law.gamma_nm),
         saturated, fault, gains.kappa, w if math.isfinite(w) else 0.0, _finite(t.mean_s),
         _finite(t.min_s) if t.count else 0.0, t.max_s, _finite(t.rms_error_s), t.late_count,
-        t.count)
+        t.count, t.watchdog_trips)
 
 
 def _finite(value: float) -> float:

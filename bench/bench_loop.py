@@ -128,6 +128,7 @@ async def realtime(seconds: float) -> dict[str, float]:
             "ap_mean_ms": status.period_mean_s * 1e3, "ap_min_ms": status.period_min_s * 1e3,
             "ap_max_ms": status.period_max_s * 1e3, "ap_rms_ms": status.period_rms_s * 1e3,
             "ap_late": status.late_count, "ap_loops": status.loop_count,
+            "ap_watchdog_trips": status.watchdog_trips,
             "ap_rate_hz": (status.loop_count - first[0].loop_count) / span_s,
             "rtf": (sim1 - sim0) / (wall1 - wall0)}
 
@@ -236,7 +237,8 @@ def main() -> None:
               f"autopilot perf: mean {r['ap_mean_ms']:.3f} ms, min {r['ap_min_ms']:.3f} ms, "
               f"max {r['ap_max_ms']:.3f} ms, rms err {r['ap_rms_ms']:.3f} ms, late "
               f"{r['ap_late']} of {r['ap_loops']} loops "
-              f"({100.0 * r['ap_late'] / max(1, r['ap_loops']):.1f} %), loop rate "
+              f"({100.0 * r['ap_late'] / max(1, r['ap_loops']):.1f} %), watchdog trips "
+              f"{r['ap_watchdog_trips']}, loop rate "
               f"{r['ap_rate_hz']:.2f} Hz (nominal 76); real-time factor {r['rtf']:.3f}")
     if args.watchdog > 0:
         d = asyncio.run(watchdog(args.watchdog))

@@ -2,7 +2,8 @@
 
 Each command lives in its own module: ``fly`` (:mod:`gcs.fly`), ``watch``, ``attitude`` and
 ``track`` (:mod:`gcs.setpoint_tools`), ``disturb``, ``param`` (:mod:`gcs.param_tool`),
-``arm``, ``disarm`` and ``mode`` (:mod:`gcs.command_tools`), ``record`` (:mod:`gcs.record`,
+``arm``, ``disarm`` and ``mode`` (:mod:`gcs.command_tools`), ``signing``
+(:mod:`gcs.signing_tool`), ``record`` (:mod:`gcs.record`,
 with ``--zenoh`` :mod:`gcs.fleet_record`), ``bridge``, ``router``, ``replay`` and
 ``check-replay`` (:mod:`gcs.replay`), ``plot``.  Exit codes: see :mod:`gcs.shell`.
 """
@@ -21,10 +22,10 @@ from typing import Any
 
 from airframe.vehicle import VehicleError, load_vehicle
 from autopilot.law import GainError
-from gcs import bridge, fleet_record, record, router
+from gcs import bridge, fleet_record, record, router, signing_tool
 from gcs.client import GcsClient, LinkTimeout
 from gcs.command_tools import cmd_arm, cmd_mode, mode_arg
-from gcs.connection import add_link_options
+from gcs.connection import add_link_options, add_signing_option, signing_keys
 from gcs.disturb import cmd_disturb
 from gcs.fly import FlightError, fly, simulator_args
 from gcs.param_tool import cmd_param
@@ -43,7 +44,7 @@ from mavlink_dialect.links import parse_endpoint, run
 from mavlink_dialect.tlog import TlogError
 from sitl.cli import add_run_options, gains_from_args, scenario_from_args, write_outputs
 from sitl.metrics import summarize
-from sitl.processes import ChildError
+from sitl.processes import ChildError, Stopped, stop_on_signals
 from sitl.stack import Stack
 
 
@@ -76,7 +77,7 @@ async def _fly(args: argparse.Namespace) -> int:
     recorder = None
     if args.connect:
         _, local = parse_endpoint(args.connect)
-        client = await GcsClient(local).open()
+        client = await GcsClient(local, signing=signing_keys(args)).open()
         stack = None
         if args.tlog:  # no access to the autopilot's log: keep what this station receives
             from mavlink_dialect.tlog import TlogWriter
@@ -85,8 +86,10 @@ async def _fly(args: argparse.Namespace) -> int:
             client.subscribe("*", lambda m: recorder.write(time.time_ns() // 1000,
                                                            m.get_msgbuf()))
     else:
-        client = await GcsClient(("127.0.0.1", 0)).open()
+        client = await GcsClient(("127.0.0.1", 0), signing=signing_keys(args)).open()
         sim_args, ap_args = _stack_args(args)
+        if args.signing_key:  # the stack's autopilot signs with the same key
+            ap_args += ["--signing-key", args.signing_key]
         stack = Stack(gcs_port=client.local[1], lockstep=lockstep, sim_args=sim_args,
                       autopilot_args=ap_args, log_dir=log_dir)
     try:
@@ -160,7 +163,8 @@ def _add_fly(sub: Any) -> None:
     fly_p.add_argument("--tlog", metavar="PATH",
                        help="write the autopilot's flight log (.tlog) here; with --connect, "
                        "the telemetry this ground station received")
-    fly_p.set_defaults(func=_fly)
+    add_signing_option(fly_p)
+    fly_p.set_defaults(func=lambda args: stop_on_signals(_fly(args)))  # children stopped
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -252,6 +256,7 @@ def build_parser() -> argparse.ArgumentParser:
     fleet_record.add_options(p)  # record --zenoh --out-dir DIR: a Zenoh fleet
     p.set_defaults(func=record.cmd_record)
 
+    signing_tool.add_parser(sub, add_link_options)  # gcs signing setup|remove
     bridge.add_parser(sub)  # a Zenoh fleet as one MAVLink UDP link
     router.add_parser(sub)  # a Zenoh router
 
@@ -288,6 +293,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"gcs {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Stopped as exc:  # SIGTERM, SIGHUP or SIGINT, after its children were stopped
+        print(f"gcs {args.command}: {exc}", file=sys.stderr)
+        return exc.exit_code
     except (GainError, VehicleError, UsageError, ValueError) as exc:
         print(f"gcs {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -2,13 +2,16 @@
 
 The client listens where a ground station listens (PX4's GCS port 14550 by default) and
 talks to the first vehicle that sends it a HEARTBEAT, as QGroundControl does.  Messages
-are delivered to subscribers as they arrive (``subscribe``), never polled.
+are delivered to subscribers as they arrive (``subscribe``), never polled.  With a signing
+key file (``signing=``) every frame sent is signed, on a link id of its own (random, so
+that two tools at once are two streams), and unsigned frames received are dropped.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import secrets
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
@@ -21,6 +24,7 @@ from mavlink_dialect.constants import (
     GCS_SYSTEM_ID,
 )
 from mavlink_dialect.links import Address, Link, UdpLink
+from mavlink_dialect.signing import KeyFile, LinkSigning
 
 
 class LinkTimeout(TimeoutError):
@@ -32,14 +36,17 @@ class GcsClient:
 
     def __init__(self, local: Address = ("127.0.0.1", 14550), *,
                  remote: Address | None = None, system_id: int = GCS_SYSTEM_ID,
-                 component_id: int = GCS_COMPONENT_ID) -> None:
+                 component_id: int = GCS_COMPONENT_ID, signing: KeyFile | None = None) -> None:
+        self.keys = signing
         self.link = UdpLink("gcs", system_id, component_id, self._on_message, local=local,
-                            remote=remote)
+                            remote=remote, signing=None if signing is None else
+                            LinkSigning(signing, 1 + secrets.randbelow(255)))
         self.vehicle: Address | None = remote
         self.target_system = 1
         self.target_component = AUTOPILOT_COMPONENT_ID
         self._subscribers: dict[str, list[Callable[[Any], None]]] = defaultdict(list)
         self._heartbeat = asyncio.Event()
+        self.unsigned_to_signing = False
 
     async def open(self) -> GcsClient:
         """Bind the local port."""
@@ -47,8 +54,10 @@ class GcsClient:
         return self
 
     def close(self) -> None:
-        """Close the socket."""
+        """Close the socket (and write the signing timestamp)."""
         self.link.close()
+        if self.keys is not None:
+            self.keys.close()
 
     @property
     def local(self) -> Address:
@@ -63,8 +72,20 @@ class GcsClient:
             self.link.remote = address
             self.target_system = msg.get_srcSystem()
             self._heartbeat.set()
+            self._note_signing(msg)
         for fn in (*self._subscribers.get(kind, ()), *self._subscribers.get("*", ())):
             fn(msg)
+
+    def _note_signing(self, heartbeat: Any) -> None:
+        """Remember that the vehicle signs while we do not (it then drops what we send)."""
+        buf = heartbeat.get_msgbuf()
+        self.unsigned_to_signing = self.keys is None and buf[0] == 0xFD and bool(buf[2] & 1)
+
+    def silence_hint(self) -> str:
+        """Why the vehicle may not answer, when we know (empty otherwise)."""
+        if self.unsigned_to_signing:
+            return " (the vehicle signs its frames: give --signing-key FILE)"
+        return ""
 
     def subscribe(
         self, kinds: str | Iterable[str], fn: Callable[[Any], None]
@@ -126,7 +147,8 @@ class GcsClient:
             except LinkTimeout:
                 continue
             return int(ack.result)
-        raise LinkTimeout(f"no COMMAND_ACK for command {command} after {retries} tries")
+        raise LinkTimeout(f"no COMMAND_ACK for command {command} after {retries} tries"
+                          f"{self.silence_hint()}")
 
     async def arm(self, arm: bool = True, *, force: bool = False) -> int:
         """ARM_DISARM (400); returns the ACK result."""

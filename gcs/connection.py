@@ -3,7 +3,9 @@
 Every command listens where a ground station listens (``--connect udp:HOST:PORT``, default
 ``udp:127.0.0.1:14550``, QGroundControl's port), takes as its vehicle the first system that
 sends a HEARTBEAT from the autopilot component (``--system-id`` to pick one), and from then
-on sends a ground-station HEARTBEAT every second, as QGroundControl does.
+on sends a ground-station HEARTBEAT every second, as QGroundControl does.  With
+``--signing-key FILE`` every frame it sends is signed with that key and every unsigned or
+badly signed frame it receives is dropped (:mod:`mavlink_dialect.signing`).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from mavlink_dialect import mavlink
 from mavlink_dialect.cliargs import UsageError, positive_float_arg
 from mavlink_dialect.constants import AUTOPILOT_COMPONENT_ID
 from mavlink_dialect.links import Address, Link, parse_endpoint
+from mavlink_dialect.signing import KeyFile
 
 DEFAULT_CONNECT = "udp:127.0.0.1:14550"
 DEFAULT_TIMEOUT_S = 10.0
@@ -36,12 +39,13 @@ class VehicleClient(GcsClient):
     """
 
     def __init__(self, local: Address, *, want_system: int | None = None,
-                 tap: Callable[[Any], None] | None = None) -> None:
+                 tap: Callable[[Any], None] | None = None,
+                 signing: KeyFile | None = None) -> None:
         self.want_system = want_system
         self.tap = tap
         self.selected = False
         self._beat: asyncio.Task[None] | None = None
-        super().__init__(local)
+        super().__init__(local, signing=signing)
 
     def _on_message(self, msg: Any, link: Link, address: Address | None) -> None:
         if self.tap is not None:
@@ -57,6 +61,7 @@ class VehicleClient(GcsClient):
                 self.link.remote = address
                 self.target_system = source
                 self._heartbeat.set()
+                self._note_signing(msg)
                 self._beat = asyncio.get_running_loop().create_task(self._heartbeats())
         elif source != self.target_system:
             return
@@ -79,7 +84,7 @@ class VehicleClient(GcsClient):
 
 
 def add_link_options(p: argparse.ArgumentParser) -> None:
-    """``--connect``, ``--system-id`` and ``--timeout``."""
+    """``--connect``, ``--system-id``, ``--timeout`` and ``--signing-key``."""
     p.add_argument("--connect", metavar="URL", default=DEFAULT_CONNECT,
                    help=f"where to listen for the vehicle (default {DEFAULT_CONNECT})")
     p.add_argument("--system-id", type=int, choices=range(1, 256), metavar="1..255",
@@ -87,6 +92,20 @@ def add_link_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=positive_float_arg, default=DEFAULT_TIMEOUT_S,
                    metavar="S", help=f"wait this long for the vehicle (default "
                    f"{DEFAULT_TIMEOUT_S:g} s)")
+    add_signing_option(p)
+
+
+def add_signing_option(p: argparse.ArgumentParser) -> None:
+    """``--signing-key FILE``."""
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="sign every frame with the MAVLink 2 key in FILE and drop unsigned "
+                   "ones (the vehicle's key: see gcs signing setup)")
+
+
+def signing_keys(args: argparse.Namespace) -> KeyFile | None:
+    """The key file of ``--signing-key`` (SigningError if it has no key), or None."""
+    path = getattr(args, "signing_key", None)
+    return None if path is None else KeyFile.load(path, must_exist=True)
 
 
 def udp_address(url: str, option: str) -> Address:
@@ -107,7 +126,8 @@ async def vehicle_link(args: argparse.Namespace, *,
                        tap: Callable[[Any], None] | None = None) -> AsyncIterator[VehicleClient]:
     """Open the link of ``--connect`` and wait for the vehicle's HEARTBEAT."""
     local = listen_address(args.connect)
-    client = VehicleClient(local, want_system=args.system_id, tap=tap)
+    client = VehicleClient(local, want_system=args.system_id, tap=tap,
+                           signing=signing_keys(args))
     try:
         await client.open()
     except OSError as exc:
@@ -118,7 +138,28 @@ async def vehicle_link(args: argparse.Namespace, *,
             await client.wait_heartbeat(args.timeout)
         except LinkTimeout as exc:
             which = f"system {args.system_id}" if args.system_id else "vehicle"
-            raise ToolError(str(exc).replace("vehicle", which, 1)) from None
-        yield client
+            raise ToolError(str(exc).replace("vehicle", which, 1) + _signing_hint(client)) \
+                from None
+        try:
+            yield client
+        except (LinkTimeout, ToolError) as exc:  # unanswered: say why when we know
+            hint = client.silence_hint()
+            if not hint or hint in str(exc):
+                raise
+            raise ToolError(f"{exc}{hint}") from None
     finally:
         client.close()
+
+
+def _signing_hint(client: GcsClient) -> str:
+    """Why no heartbeat got through when it is a matter of keys (empty otherwise)."""
+    signing = client.link.signing
+    if signing is None:
+        return ""
+    dropped = signing.dropped
+    if dropped["unsigned"]:
+        return f" ({dropped['unsigned']} unsigned frames dropped: the vehicle does not sign)"
+    if dropped["bad_signature"]:
+        return (f" ({dropped['bad_signature']} frames signed with another key dropped: "
+                "not the vehicle's key)")
+    return ""

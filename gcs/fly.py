@@ -179,8 +179,9 @@ async def fly(
     stall_s = 5.0 if lockstep else 2.0
     while rec.latest_us < end_us:
         rec.new_row.clear()
-        try:
-            await asyncio.wait_for(rec.new_row.wait(), stall_s)
+        try:  # not wait_for: Python 3.11's loses a cancel (SIGTERM) when the row came too
+            async with asyncio.timeout(stall_s):
+                await rec.new_row.wait()
         except TimeoutError:
             raise FlightError(f"telemetry stopped at t={rec.latest_us * 1e-6:.3f} s") from None
         if rec.fell_back:

@@ -59,6 +59,7 @@ class WatchState:
     period_rms_s: float | None = None
     late_count: int | None = None
     loop_count: int | None = None
+    watchdog_trips: int | None = None
     motors: tuple[float, ...] | None = None
     load: float | None = None
     texts: deque[tuple[int, str]] = field(default_factory=lambda: deque(maxlen=TEXTS_KEPT))
@@ -85,6 +86,7 @@ class WatchState:
             self.period_mean_s, self.period_min_s = msg.period_mean_s, msg.period_min_s
             self.period_max_s, self.period_rms_s = msg.period_max_s, msg.period_rms_s
             self.late_count, self.loop_count = int(msg.late_count), int(msg.loop_count)
+            self.watchdog_trips = int(getattr(msg, "watchdog_trips", 0))
         elif kind == "ACTUATOR_OUTPUT_STATUS":
             self.motors = tuple(msg.actuator[:max(0, min(int(msg.active), 32))])
         elif kind == "SYS_STATUS":
@@ -142,7 +144,7 @@ def render(state: WatchState) -> RenderableType:
 
     loop = Table(title="control loop", title_justify="left")
     for col in ("mean (ms)", "min (ms)", "max (ms)", "rms err (ms)", "late", "loops",
-                "kappa", "W"):
+                "watchdog", "kappa", "W"):
         loop.add_column(col, justify="right")
 
     def ms(v: float | None) -> str:
@@ -150,7 +152,8 @@ def render(state: WatchState) -> RenderableType:
 
     loop.add_row(ms(state.period_mean_s), ms(state.period_min_s), ms(state.period_max_s),
                  ms(state.period_rms_s), _num(state.late_count, "d"),
-                 _num(state.loop_count, "d"), _num(state.kappa, ".4g"),
+                 _num(state.loop_count, "d"), _num(state.watchdog_trips, "d"),
+                 _num(state.kappa, ".4g"),
                  _num(state.lyapunov_w, ".4g"))
     faults = []
     if state.fault & 1:

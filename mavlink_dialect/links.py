@@ -4,6 +4,11 @@ Frames are parsed with pymavlink's parser of our dialect (``parse_buffer``), nev
 polling: the sockets are asyncio transports and every decoded message is handed to the
 caller as it arrives.  Each link owns one ``MAVLink`` object for its sequence numbers and
 one parser per peer stream.
+
+With a :class:`~mavlink_dialect.signing.LinkSigning` (``signing=``), every frame sent is
+signed and every frame received is checked (:mod:`mavlink_dialect.signing`): unsigned,
+badly signed and replayed frames are dropped and counted in ``link.dropped``.  Without
+one, frames are encoded and parsed exactly as before.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from collections.abc import Callable, Coroutine
 from typing import Any, TypeVar
 
 from mavlink_dialect import mavlink
+from mavlink_dialect.signing import DROP, LIVENESS, LinkSigning
 
 log = logging.getLogger("mavlink_dialect.links")
 T = TypeVar("T")
@@ -32,6 +38,15 @@ PEER_TIMEOUT_S = 10.0
 RECEIVE_BUFFER_BYTES = 1 << 20
 #: Frames are gathered into datagrams of at most this size (below a 1500-byte MTU).
 DATAGRAM_MAX_BYTES = 1400
+#: A received datagram longer than this (bytes) is dropped unparsed (a flood of big
+#: datagrams costs a length check each); frames of other stations fit many times over.
+MAX_RECEIVED_DATAGRAM_BYTES = 4096
+#: Frames delivered per datagram at most (the rest are dropped and counted).
+MAX_FRAMES_PER_DATAGRAM = 128
+#: Garbage (bytes that are no valid frame) a UDP link parses per second from senders that
+#: are not peers; beyond it their datagrams are dropped unparsed until the next second
+#: (parsing garbage costs about 0.25 us a byte: this bounds it near 1% of one core).
+GARBAGE_BUDGET_BYTES_PER_S = 32768
 
 
 def encode_frame(codec: Any, msg: Any) -> bytes:
@@ -53,14 +68,21 @@ class Link:
 
     name: str
 
-    def __init__(self, name: str, system_id: int, component_id: int) -> None:
+    def __init__(self, name: str, system_id: int, component_id: int,
+                 signing: LinkSigning | None = None) -> None:
         self.name = name
         self.codec = make_codec(system_id, component_id)
+        self.signing = signing
         self.sent = 0
         self.received = 0
+        self.dropped = {"bad_data": 0, "oversize": 0, "throttled": 0, "too_many": 0}
+        """Frames or datagrams dropped by the link, by reason (signing: ``signing.dropped``)."""
 
     def encode(self, msg: Any) -> bytes:
-        """The MAVLink 2 frame of ``msg`` with this link's next sequence number."""
+        """The MAVLink 2 frame of ``msg``, next sequence number (signed with a key)."""
+        signing = self.signing
+        if signing is not None and signing.keys.key is not None:
+            return signing.encode(self.codec, msg)
         return encode_frame(self.codec, msg)
 
     def send(self, msg: Any) -> None:
@@ -93,8 +115,9 @@ class BatchedLink(Link):
     #: Bytes a batch may hold before it is sent early (no limit unless a subclass sets one).
     max_batch_bytes: int = sys.maxsize
 
-    def __init__(self, name: str, system_id: int, component_id: int) -> None:
-        super().__init__(name, system_id, component_id)
+    def __init__(self, name: str, system_id: int, component_id: int,
+                 signing: LinkSigning | None = None) -> None:
+        super().__init__(name, system_id, component_id, signing)
         self._pending: list[bytes] = []
         self._pending_bytes = 0
         self._flush_handle: asyncio.Handle | None = None
@@ -138,8 +161,9 @@ class TcpLink(Link, asyncio.Protocol):
         self, name: str, system_id: int, component_id: int, on_message: MessageHandler,
         on_close: Callable[[TcpLink], None] | None = None,
         on_open: Callable[[TcpLink], None] | None = None,
+        signing: LinkSigning | None = None,
     ) -> None:
-        super().__init__(name, system_id, component_id)
+        super().__init__(name, system_id, component_id, signing)
         self._on_message = on_message
         self._on_close = on_close
         self._on_open = on_open
@@ -158,8 +182,12 @@ class TcpLink(Link, asyncio.Protocol):
 
     def data_received(self, data: bytes) -> None:
         """Parse and dispatch every complete frame."""
+        signing = self.signing
         for msg in self._parser.parse_buffer(data) or ():
             if msg.get_type() == "BAD_DATA":
+                self.dropped["bad_data"] += 1
+                continue
+            if signing is not None and signing.check(msg) == DROP:
                 continue
             self.received += 1
             try:
@@ -225,20 +253,26 @@ class _UdpProtocol(asyncio.DatagramProtocol):
 class UdpLink(BatchedLink):
     """MAVLink over UDP as PX4 does it: a local port, a default remote, and every peer heard.
 
-    Messages go to the default remote (if any) and to every address that sent us
-    something in the last :data:`PEER_TIMEOUT_S` seconds, so several ground stations can
-    share one link and a ground station on another port is answered where it listens.
-    Frames sent within one event-loop callback go out together in one datagram per peer
-    (a :class:`BatchedLink`), up to :data:`DATAGRAM_MAX_BYTES`.
+    Messages go to the default remote (if any) and to every peer heard in the last
+    :data:`PEER_TIMEOUT_S` seconds, so several ground stations can share one link and a
+    ground station on another port is answered where it listens.  A sender becomes a peer
+    by a HEARTBEAT that passed the CRC (and the signature check, when signing); until then
+    it gets only the direct answers to what it sends (:meth:`send_frame_to`), never the
+    streams.  Frames sent within one event-loop callback go out together in one datagram
+    per peer (a :class:`BatchedLink`), up to :data:`DATAGRAM_MAX_BYTES`.
+
+    Received work is bounded: datagrams above :data:`MAX_RECEIVED_DATAGRAM_BYTES` are
+    dropped unparsed, at most :data:`MAX_FRAMES_PER_DATAGRAM` frames of one are delivered,
+    and non-peers' garbage is parsed up to :data:`GARBAGE_BUDGET_BYTES_PER_S`.
     """
 
     max_batch_bytes = DATAGRAM_MAX_BYTES
 
     def __init__(
         self, name: str, system_id: int, component_id: int, on_message: MessageHandler,
-        *, local: Address, remote: Address | None = None,
+        *, local: Address, remote: Address | None = None, signing: LinkSigning | None = None,
     ) -> None:
-        super().__init__(name, system_id, component_id)
+        super().__init__(name, system_id, component_id, signing)
         self.local = local
         self.remote = remote
         self._on_message = on_message
@@ -247,6 +281,8 @@ class UdpLink(BatchedLink):
         self._transport: asyncio.DatagramTransport | None = None
         self._system_id = system_id
         self._component_id = component_id
+        self._garbage_window_s = 0.0
+        self._garbage_bytes = 0
 
     async def open(self) -> UdpLink:
         """Bind the local port."""
@@ -263,18 +299,53 @@ class UdpLink(BatchedLink):
         return self
 
     def _datagram(self, data: bytes, addr: Address) -> None:
+        dropped = self.dropped
+        if len(data) > MAX_RECEIVED_DATAGRAM_BYTES:
+            dropped["oversize"] += 1
+            return
+        peer = addr in self._seen or addr == self.remote
+        if not peer and self._garbage_bytes > GARBAGE_BUDGET_BYTES_PER_S:
+            now = time.monotonic()
+            if now - self._garbage_window_s < 1.0:
+                dropped["throttled"] += 1
+                return
+            self._garbage_window_s, self._garbage_bytes = now, 0
         parser = self._parsers.get(addr)
         if parser is None:
             parser = self._parsers[addr] = make_codec(self._system_id, self._component_id)
-        for msg in parser.parse_buffer(data) or ():
-            if msg.get_type() == "BAD_DATA":
+        msgs = parser.parse_buffer(data)
+        if not msgs:
+            return
+        if len(msgs) > MAX_FRAMES_PER_DATAGRAM:
+            dropped["too_many"] += len(msgs) - MAX_FRAMES_PER_DATAGRAM
+            del msgs[MAX_FRAMES_PER_DATAGRAM:]
+        signing = self.signing
+        for msg in msgs:
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
+                dropped["bad_data"] += 1
+                if not peer:
+                    self._count_garbage(len(msg.get_msgbuf()))
                 continue
-            self._seen[addr] = time.monotonic()  # a peer once it sent a valid frame
+            verdict = 0 if signing is None else signing.check(msg)
+            if verdict == DROP:
+                continue
+            if verdict != LIVENESS and (peer or kind == "HEARTBEAT") \
+                    and msg.get_msgId() >= 0:  # a CRC-checked frame (not UNKNOWN_*)
+                self._seen[addr] = time.monotonic()
+                peer = True
             self.received += 1
             try:
                 self._on_message(msg, self, addr)
             except Exception:  # a bad handler must not close the socket
-                log.exception("handler failed on %s from %s", msg.get_type(), addr)
+                log.exception("handler failed on %s from %s", kind, addr)
+
+    def _count_garbage(self, n: int) -> None:
+        """Add ``n`` bytes to this second's garbage (from senders that are not peers)."""
+        now = time.monotonic()
+        if now - self._garbage_window_s >= 1.0:
+            self._garbage_window_s, self._garbage_bytes = now, 0
+        self._garbage_bytes += n
 
     def peers(self) -> list[Address]:
         """Where messages go: the default remote and every peer heard recently."""

@@ -14,6 +14,12 @@ pymavlink's ``mavutil.mavlink_connection(path)`` and ``mavlogdump.py`` read thes
 ``file.flush()`` (one syscall) only when ``flush_interval_s`` has passed on its clock since
 the last flush, so that a process killed with SIGKILL loses at most that much of its log.
 
+:class:`SpooledTlogWriter` is for a loop that must never wait for the disk or fail with it (the
+autopilot's flight log): ``write`` only appends to a bounded in-memory queue and never raises;
+a thread of its own writes the queue to the file every ``flush_interval_s``.  A full queue
+drops records (counted); the first failed write (a full disk, EIO) stops the logging, and
+is reported once to ``on_event``.
+
 :func:`read_tlog` reads a file, skipping damage (a truncated last record, garbage, a bad
 CRC) with a one-line warning naming the byte offset, and resynchronises on the next
 plausible record: a timestamp followed by a frame of a known message whose CRC checks.
@@ -22,7 +28,9 @@ plausible record: a timestamp followed by a frame of a known message whose CRC c
 from __future__ import annotations
 
 import struct
+import threading
 import time
+from collections import deque
 from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
 from types import TracebackType
@@ -133,6 +141,147 @@ class TlogWriter:
 
 def _closed_write(data: bytes) -> int:
     raise ValueError("write to a closed TlogWriter")
+
+
+SPOOL_CAPACITY_BYTES = 4 << 20
+"""Bytes the spool may hold waiting for the disk (several seconds of a lockstep log)."""
+
+
+_U64 = (1 << 64) - 1
+
+
+class SpooledTlogWriter:
+    """A ``.tlog`` written by a thread of its own; :meth:`write` never blocks nor raises.
+
+    The caller's thread only appends records to a queue bounded by ``capacity_bytes``; the
+    writer thread hands them to the OS every ``flush_interval_s`` (so a process killed with
+    SIGKILL loses about that much).  Records that do not fit are dropped and counted in
+    :attr:`dropped`, as are records that are not one MAVLink frame (:attr:`invalid`).  The
+    first OSError of the file (ENOSPC, EIO, ...) stops the logging for good: :attr:`error`
+    keeps it, and ``on_event(text, True)`` is called once with a one-line text, from the
+    writer thread; ``on_event(text, False)`` once at the first record dropped for want of
+    room (the logging goes on).
+    ``file``: an open binary file to write to instead of opening ``path`` (mode ``wb``,
+    parents created); opening it may raise OSError.
+    """
+
+    def __init__(self, path: str | Path, *, flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
+                 capacity_bytes: int = SPOOL_CAPACITY_BYTES,
+                 on_event: Callable[[str, bool], None] | None = None,
+                 file: IO[bytes] | None = None) -> None:
+        if not flush_interval_s > 0.0:
+            raise ValueError(f"flush_interval_s must be > 0, got {flush_interval_s!r}")
+        self.path = Path(path)
+        if file is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            file = open(self.path, "wb", buffering=0)  # noqa: SIM115
+        self._file: IO[bytes] = file
+        self.flush_interval_s = float(flush_interval_s)
+        self.capacity_bytes = int(capacity_bytes)
+        self._on_event = on_event if on_event is not None else (lambda text, stopped: None)
+        self._queue: deque[bytes] = deque()
+        self._in_bytes = 0  # written by the caller's thread only
+        self._out_bytes = 0  # written by the writer thread only
+        self.records = 0
+        self.dropped = 0
+        self.invalid = 0
+        self.written_bytes = 0
+        self.error: OSError | None = None
+        self._stopped = False  # no more records accepted (failed or closed)
+        self._closing = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"tlog {self.path.name}",
+                                        daemon=True)
+        self._thread.start()
+
+    @property
+    def failed(self) -> bool:
+        """True once a write of the file failed (the logging has stopped)."""
+        return self.error is not None
+
+    def write(self, t_us: int, frame: bytes) -> None:
+        """Queue one record: ``t_us`` (us, 0..2**64-1) and exactly one MAVLink ``frame``."""
+        if self._stopped:
+            self.dropped += 1
+            return
+        size = len(frame)  # _is_one_frame() inlined: this is called for every frame
+        if size < MIN_FRAME_LEN or size != (
+                V2_OVERHEAD + frame[1] + (SIGNATURE_LEN if frame[2] & IFLAG_SIGNED else 0)
+                if frame[0] == MAGIC_V2 else
+                V1_OVERHEAD + frame[1] if frame[0] == MAGIC_V1 else -1):
+            self.invalid += 1
+            return
+        size += TIMESTAMP_LEN
+        if self._in_bytes - self._out_bytes + size > self.capacity_bytes:
+            self.dropped += 1
+            return
+        self._queue.append(_pack_timestamp(t_us & _U64) + frame)
+        self._in_bytes += size
+        self.records += 1
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Write what is queued, stop the thread and close the file (idempotent).
+
+        Waits at most ``timeout_s`` for the thread (a hung disk keeps it, a daemon).
+        """
+        self._stopped = True
+        if not self._closing.is_set():
+            self._closing.set()
+            self._thread.join(timeout_s)
+
+    @property
+    def closed(self) -> bool:
+        """True after :meth:`close`."""
+        return self._closing.is_set()
+
+    def _run(self) -> None:
+        reported_drops = False
+        while True:
+            closing = self._closing.wait(self.flush_interval_s)
+            if self.error is None:
+                self._drain()
+            if not reported_drops and self.dropped and self.error is None:
+                reported_drops = True
+                self._event(f"log: writing too slow, records dropped ({self.dropped} so far)",
+                            stopped=False)
+            if closing:
+                break
+        try:
+            self._file.close()
+        except OSError as exc:
+            if self.error is None:
+                self._fail(exc)
+
+    def _drain(self) -> None:
+        queue = self._queue
+        n = len(queue)
+        if not n:
+            return
+        data = b"".join([queue.popleft() for _ in range(n)])
+        try:
+            view = memoryview(data)
+            while view:
+                k = self._file.write(view)
+                if not k:  # a raw file that wrote nothing: no progress is possible
+                    raise OSError(f"short write ({len(view)} bytes left)")
+                view = view[k:]
+            self._file.flush()
+        except OSError as exc:
+            self._fail(exc)
+            return
+        self.written_bytes += len(data)
+        self._out_bytes += len(data)
+
+    def _fail(self, exc: OSError) -> None:
+        self.error = exc
+        self._stopped = True
+        self._queue.clear()
+        self._event(f"log: write failed ({exc.strerror or exc}): logging stopped", stopped=True)
+
+    def _event(self, text: str, *, stopped: bool) -> None:
+        try:
+            self._on_event(text, stopped)
+        except Exception:  # a reporter failing must not kill the writer
+            pass
 
 
 class TlogRecord(NamedTuple):

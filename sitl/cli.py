@@ -132,6 +132,9 @@ def add_serve_options(p: argparse.ArgumentParser) -> None:
                    help="do not hold the vehicle at its initial state until armed")
     p.add_argument("--duration", type=positive_float_arg, metavar="S",
                    help="stop after S simulated seconds (default: run until SIGINT/SIGTERM)")
+    p.add_argument("--takeover", action="store_true",
+                   help="a new autopilot connection replaces the current one (default: the "
+                   "first autopilot keeps the simulator, a second is refused)")
     p.add_argument("--spin-ms", type=nonnegative_float_arg, default=2.0, metavar="MS",
                    help="real time: spin on the clock for the last MS of each period, for "
                    "sub-millisecond pacing (default 2; 0 saves about 15 %% of a CPU)")
@@ -151,7 +154,8 @@ def run_serve(args: argparse.Namespace) -> int:
             seed=args.seed, noise=not args.no_noise, init_euler_deg=args.init_euler_deg,
             init_rates_deg_s=args.init_rates_deg_s, altitude_m=args.altitude_m,
             system_id=args.system_id, rate_range_deg_s=args.rate_range_deg_s,
-            hold=not args.no_hold, duration_s=args.duration, spin_s=args.spin_ms / 1000.0)
+            hold=not args.no_hold, duration_s=args.duration, spin_s=args.spin_ms / 1000.0,
+            takeover=args.takeover)
     except ConfigError as exc:
         raise UsageError(str(exc)) from None
     return serve(config, load_vehicle(args.vehicle))

@@ -12,7 +12,7 @@ the connect endpoints (or the default one), first.
 Processes (:mod:`sitl.processes`): every child is started with ``PR_SET_PDEATHSIG`` =
 SIGTERM (Linux), so that it is stopped even if this process is killed with SIGKILL:
 children are never orphaned.
-SIGINT or SIGTERM stops the autopilots, then the simulators, then the router (SIGTERM,
+SIGINT, SIGTERM or SIGHUP stops the autopilots, then the simulators, then the router (SIGTERM,
 then SIGKILL after 5 s each), and exits 0; a child that exits on its own stops the whole
 fleet with exit code 1 (its last output lines are printed).
 
@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
-import signal
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -38,7 +37,7 @@ from mavlink_dialect.zenoh.options import (
     options_from_args,
     zenoh_child_args,
 )
-from sitl.processes import Child, ChildError, spawn
+from sitl.processes import STOP_SIGNALS, Child, ChildError, spawn
 
 START_TIMEOUT_S = 60.0
 
@@ -184,11 +183,11 @@ async def _all(start: Callable[[FleetMember], Any], vehicles: Sequence[FleetMemb
 
 
 async def run_fleet(config: FleetConfig) -> int:
-    """Start the fleet, run until SIGINT/SIGTERM or a child's exit, stop it; exit code."""
+    """Start the fleet, run until SIGINT/SIGTERM/SIGHUP or a child's exit, stop it; exit code."""
     fleet = Fleet(config)
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in STOP_SIGNALS:
         loop.add_signal_handler(sig, stop.set)
     stopper = asyncio.ensure_future(stop.wait())
     code = 0
@@ -217,7 +216,7 @@ async def run_fleet(config: FleetConfig) -> int:
     finally:
         stopper.cancel()
         await fleet.stop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in STOP_SIGNALS:
             loop.remove_signal_handler(sig)
     fleet.say("stopped")
     return code

@@ -20,10 +20,13 @@ with :meth:`sitl.sim_core.ActuatorCommand.from_message`).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any
 
+from airframe.capability import Capability
+from airframe.vehicle import load_vehicle
 from autopilot.quaternion import ned_to_body
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import HOME_ALT_MM, HOME_LAT_DEG, HOME_LON_DEG
@@ -122,20 +125,30 @@ def attitude_quaternion(t_us: int, sample: AhrsSample) -> Any:
         (t_us // 1000) % 2**32, q0, q1, q2, q3, w1, w2, w3, [0.0, 0.0, 0.0, 0.0])
 
 
-def disturbance_from_message(msg: Any, now_s: float) -> Disturbance | str:
+def disturbance_from_message(msg: Any, now_s: float,
+                             capability: Capability | None = None) -> Disturbance | str:
     """The :class:`~sitl.disturbance.Disturbance` a ``BA_DISTURBANCE`` asks for, or why not.
 
-    ``start_time_usec = 0`` means ``now_s`` (s).
+    ``start_time_usec = 0`` means ``now_s`` (s).  Refused beyond the bounds of
+    ``capability`` (:meth:`airframe.capability.Capability.disturbance_reason`: at most
+    twice the deliverable torque per axis and the maximum thrust, at most 600 s); None
+    stands for the paper's vehicle.
     """
     torque = tuple(float(v) for v in msg.torque_nm)
     force = tuple(float(v) for v in msg.force_n)
     duration = float(msg.duration_s)
-    if not all(math.isfinite(v) for v in (duration, *torque, *force)):
-        return "non-finite value"
-    if duration < 0.0:
-        return f"duration {duration:g} s < 0"
+    if capability is None:
+        capability = _paper_capability()
+    reason = capability.disturbance_reason(torque, force, duration)
+    if reason is not None:
+        return reason
     if msg.frame not in (Frame.BODY, Frame.WORLD):
         return f"unknown frame {msg.frame}"
     start = msg.start_time_usec / 1e6 if msg.start_time_usec else now_s
     return Disturbance(start_s=start, duration_s=duration, torque_nm=torque,  # type: ignore[arg-type]
                        force_n=force, frame=Frame(msg.frame))  # type: ignore[arg-type]
+
+
+@functools.cache
+def _paper_capability() -> Capability:
+    return Capability.of(load_vehicle())

@@ -9,7 +9,14 @@ the start (so an early error message is kept); stdout is read line by line by
 :meth:`Child.stop` sends SIGTERM, waits :data:`STOP_TIMEOUT_S`, then SIGKILL.
 
 ``spawn(..., die_with_parent=True)`` starts the child with ``PR_SET_PDEATHSIG`` = SIGTERM
-(Linux): it is stopped even if this process is killed with SIGKILL, never orphaned.
+(Linux): it is stopped even if this process is killed with SIGKILL, never orphaned.  Linux
+sends that signal when the *thread* that forked the child ends, not the process: spawn from
+a thread that lives as long as the children (the main thread's event loop, or the loop
+thread of :class:`sitl.stack.StackThread`, which stops its children before it ends).
+
+:func:`stop_on_signals` runs a launcher's main coroutine so that SIGTERM, SIGHUP and SIGINT
+(:data:`STOP_SIGNALS`) cancel it: its ``finally`` blocks stop the children (SIGTERM, wait,
+SIGKILL), then :class:`Stopped` tells the command line which signal it was.
 """
 
 from __future__ import annotations
@@ -23,12 +30,74 @@ import signal
 import socket
 import sys
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Coroutine, Sequence
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 STOP_TIMEOUT_S = 5.0
+#: After a child exited, its pipes are read up to EOF for at most this long (s).
+DRAIN_TIMEOUT_S = 1.0
 START_TIMEOUT_S = 30.0
 PR_SET_PDEATHSIG = 1
+T = TypeVar("T")
+
+
+#: A stop signal's cancel is repeated this often while the launcher still runs (s): longer
+#: than stopping two children takes (2 x (STOP_TIMEOUT_S + DRAIN_TIMEOUT_S)).
+RECANCEL_S = 15.0
+#: The signals that stop a launcher cleanly (its children first).
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP, signal.SIGINT)
+
+
+class Stopped(Exception):  # noqa: N818 - a stop asked for, not an error
+    """The launcher was stopped by a signal, its children stopped first."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        name = signal.Signals(signum).name
+        super().__init__("interrupted" if signum == signal.SIGINT else f"stopped by {name}")
+
+    @property
+    def exit_code(self) -> int:
+        """128 + the signal number, as a shell reports a process killed by it."""
+        return 128 + self.signum
+
+
+async def stop_on_signals(main: Coroutine[Any, Any, T]) -> T:
+    """Run ``main``; the first of :data:`STOP_SIGNALS` cancels it, then raises :class:`Stopped`.
+
+    Later signals are ignored while ``main`` unwinds (its ``finally`` blocks stop the
+    children), so a second Ctrl-C does not cut that short.  A cancel lost on the way
+    (Python 3.11's ``asyncio.wait_for`` returns a result that came with it) is repeated
+    every :data:`RECANCEL_S`; if that cuts the stop short, the children still get SIGTERM
+    when this process exits (``die_with_parent``).
+    """
+    loop = asyncio.get_running_loop()
+    task = asyncio.ensure_future(main)
+    got: list[int] = []
+
+    def on_signal(signum: int) -> None:
+        if not got:
+            got.append(signum)
+            task.cancel()
+            loop.call_later(RECANCEL_S, recancel)
+
+    def recancel() -> None:  # a library swallowed the cancel (3.11's wait_for can)
+        if not task.done():
+            task.cancel()
+            loop.call_later(RECANCEL_S, recancel)
+
+    for sig in STOP_SIGNALS:
+        loop.add_signal_handler(sig, on_signal, sig)
+    try:
+        return await task
+    except asyncio.CancelledError:
+        if got and task.cancelled():
+            raise Stopped(got[0]) from None
+        raise
+    finally:
+        for sig in STOP_SIGNALS:
+            loop.remove_signal_handler(sig)
 
 
 class ChildError(RuntimeError):
@@ -49,6 +118,9 @@ class Child:
     name: str
     process: asyncio.subprocess.Process
     tail: deque[str] = field(default_factory=lambda: deque(maxlen=40))
+    tracebacks: int = 0
+    """Lines starting with 'Traceback' it printed so far (crash reports; the tail may not
+    keep them)."""
     _drains: list[asyncio.Task[None]] = field(default_factory=list)
 
     async def first_line(self, pattern: str, timeout_s: float = START_TIMEOUT_S) -> re.Match[str]:
@@ -68,7 +140,7 @@ class Child:
                     raise ChildError(f"{self.name} exited with code "
                                      f"{self.process.returncode}: {self.error_text()}")
                 line = raw.decode(errors="replace").rstrip()
-                self.tail.append(line)
+                self._take(line)
                 match = regex.search(line)
                 if match:
                     return match
@@ -96,7 +168,12 @@ class Child:
             raw = await stream.readline()
             if not raw:
                 return
-            self.tail.append(raw.decode(errors="replace").rstrip())
+            self._take(raw.decode(errors="replace").rstrip())
+
+    def _take(self, line: str) -> None:
+        self.tail.append(line)
+        if line.startswith("Traceback"):
+            self.tracebacks += 1
 
     def error_text(self) -> str:
         """The last lines the child printed, on one line."""
@@ -114,6 +191,9 @@ class Child:
                 with contextlib.suppress(ProcessLookupError):
                     proc.kill()
                 await proc.wait()
+        pending = [t for t in self._drains if not t.done()]
+        if pending:  # what it printed last is still in the pipes: read up to EOF, briefly
+            await asyncio.wait(pending, timeout=DRAIN_TIMEOUT_S)
         for task in self._drains:
             task.cancel()
         return proc.returncode

@@ -1,9 +1,16 @@
 """``sitl serve``: the simulated quadrotor as a MAVLink HIL peer over TCP, as PX4's SITL does.
 
-The autopilot connects to ``tcp:HOST:PORT`` (default 127.0.0.1:4560); one connection at a
-time, a new one replaces the old.  We send as system ``--system-id``, component
-:data:`~mavlink_dialect.constants.SIM_COMPONENT_ID` (25, ``MAV_COMP_ID_USER1``).  Each
-control period ``k`` (``T = vehicle.control_period_s``, 1/76 s) one write carries the
+The autopilot connects to ``tcp:HOST:PORT`` (default 127.0.0.1:4560).  One autopilot at a
+time, and the first one keeps the motors: a second connection is refused, with the
+STATUSTEXT ERROR :data:`REFUSED_TEXT` before the close, and one line on stderr (at most one
+per :data:`REFUSAL_LOG_INTERVAL_S`, with the count of those not printed).  A connection that
+arrives while the current one is closing (an autopilot killed and restarted) is given a
+moment, :data:`TAKEOVER_GRACE_S`, for that close to be seen, and then served.
+``--takeover``: a new connection replaces the current one (which is closed).
+
+We send as system ``--system-id``, component
+:data:`~mavlink_dialect.constants.SIM_COMPONENT_ID` (25, ``MAV_COMP_ID_USER1``).  Each control
+period ``k`` (``T = vehicle.control_period_s``, 1/76 s) one write carries the
 events and the ``HIL_STATE_QUATERNION`` and ``ATTITUDE_QUATERNION`` of sample ``k``
 (:mod:`sitl.hil_messages`); what the simulator does with ``HIL_ACTUATOR_CONTROLS`` and
 ``BA_DISTURBANCE``, the hold until armed and the ground are in :mod:`sitl.sim_core`.
@@ -26,6 +33,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import signal
 import sys
 import time
@@ -33,14 +41,22 @@ from collections.abc import Sequence
 from typing import Any, TextIO
 
 from airframe.vehicle import Vehicle
+from mavlink_dialect import mavlink
 from mavlink_dialect.constants import SIM_COMPONENT_ID
 from mavlink_dialect.links import Address, TcpLink, run
+from mavlink_dialect.statustext import statustext_messages
 from sitl.sim_core import ServeConfig, SimCore
 
 #: Real time: most periods run back to back on one late wake-up.
 MAX_BURST = 4
 #: Real time: a sample is dropped while this much is still unsent to the peer (bytes).
 WRITE_BUFFER_LIMIT_B = 1 << 20
+#: What a refused second connection is told (STATUSTEXT ERROR) before it is closed.
+REFUSED_TEXT = "sim: already serving an autopilot; refused"
+#: A new connection waits this long for the current one's close to be seen (s).
+TAKEOVER_GRACE_S = 0.05
+#: At most one 'refused' line on stderr per this interval (s).
+REFUSAL_LOG_INTERVAL_S = 1.0
 
 
 class Server:
@@ -52,6 +68,10 @@ class Server:
         self.log = log
         self.link: TcpLink | None = None
         self.connections = 0
+        self.refused = 0
+        self._refusals_unlogged = 0
+        self._refusal_logged_s = -math.inf
+        self._pending: set[asyncio.Task[None]] = set()
         self.dropped = 0
         self.late_ticks = 0
         self.slipped = 0
@@ -73,6 +93,8 @@ class Server:
             await self._stop.wait()
         finally:
             server.close()
+            for task in list(self._pending):
+                task.cancel()
             if ticker is not None:
                 ticker.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
@@ -87,7 +109,8 @@ class Server:
             await server.wait_closed()
         c, p = self.core, self.core.plant
         print(f"sitl serve: stopped at t={p.t_s:.3f} s after {p.k} periods: "
-              f"{self.connections} connections, {c.stale} stale commands, "
+              f"{self.connections} connections, {self.refused} refused, "
+              f"{c.stale} stale commands, "
               f"{self.late_ticks} late ticks, {self.slipped} periods slipped, "
               f"{self.dropped} samples dropped", file=self.log, flush=True)
         return self.exit_code
@@ -97,6 +120,45 @@ class Server:
                        self._on_link_message, self._on_link_closed, self._on_link_open)
 
     def _on_link_open(self, link: TcpLink) -> None:
+        if self.link is None or self.config.takeover:
+            self._serve(link)
+        else:  # decided once the current link's close, if on its way, has been seen
+            task = asyncio.get_running_loop().create_task(self._arbitrate(link))
+            self._pending.add(task)
+            task.add_done_callback(self._pending.discard)
+
+    async def _arbitrate(self, link: TcpLink) -> None:
+        """Serve ``link`` if the current connection has closed meanwhile, else refuse it."""
+        await asyncio.sleep(TAKEOVER_GRACE_S)
+        for _ in range(3):  # a close read in the last wake-up is delivered in the next ones
+            await asyncio.sleep(0)
+        if not link.connected:
+            return
+        if self.link is None or not self.link.connected:
+            self._serve(link)
+        else:
+            self._refuse(link)
+
+    def _refuse(self, link: TcpLink) -> None:
+        """Tell ``link`` it is refused, close it, and say so on stderr (rate-limited)."""
+        self.refused += 1
+        link.send_bytes(b"".join(link.encode(m) for m in statustext_messages(
+            mavlink.MAV_SEVERITY_ERROR, REFUSED_TEXT)))
+        link.close()
+        now = time.monotonic()
+        if now - self._refusal_logged_s < REFUSAL_LOG_INTERVAL_S:
+            self._refusals_unlogged += 1
+            return
+        more = f" ({self._refusals_unlogged} more refused since the last line)" \
+            if self._refusals_unlogged else ""
+        self._refusal_logged_s, self._refusals_unlogged = now, 0
+        current = self.link.peer if self.link is not None else None
+        print(f"sitl serve: refused the connection from {_address(link.peer)}: already "
+              f"serving an autopilot at {_address(current)} (--takeover allows replacing "
+              f"it){more}", file=self.log, flush=True)
+
+    def _serve(self, link: TcpLink) -> None:
+        """Make ``link`` the autopilot's connection (the current one is closed); send a sample."""
         old, self.link = self.link, link
         if old is not None:
             old.abort()
@@ -174,6 +236,10 @@ class Server:
                 n += 1
                 if self.core.done:
                     return
+
+
+def _address(peer: Address | None) -> str:
+    return "?" if peer is None else f"{peer[0]}:{peer[1]}"
 
 
 def serve(config: ServeConfig, vehicle: Vehicle) -> int:

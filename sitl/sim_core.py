@@ -36,6 +36,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any
 
+from airframe.capability import Capability
 from airframe.vehicle import Vehicle
 from mavlink_dialect import mavlink
 from mavlink_dialect.statustext import statustext_messages
@@ -84,6 +85,8 @@ class ServeConfig:
     duration_s: float | None = None
     spin_s: float = 0.002
     """Real time: the last part of each period (s) waited for by spinning on the clock."""
+    takeover: bool = False
+    """A new connection replaces the current autopilot's (default: it is refused)."""
 
     def __post_init__(self) -> None:
         """Reject values out of range with a one-line reason."""
@@ -158,6 +161,7 @@ class SimCore:
             ahrs = replace(ahrs, rate_range_deg_s=config.rate_range_deg_s)
         self.config = config
         self.vehicle = vehicle
+        self.capability = Capability.of(vehicle)
         self.plant = Plant(vehicle, model=Model.QUADROTOR, init_euler_deg=config.init_euler_deg,
                            init_rates_deg_s=config.init_rates_deg_s,
                            altitude_m=config.altitude_m, ahrs=ahrs, seed=config.seed,
@@ -200,7 +204,7 @@ class SimCore:
         """Take a ``BA_DISTURBANCE``; returns the STATUSTEXT answer (none if not for us)."""
         if msg.target_system not in (0, self.config.system_id):
             return []
-        d = disturbance_from_message(msg, self.plant.t_s)
+        d = disturbance_from_message(msg, self.plant.t_s, self.capability)
         if isinstance(d, str):
             return statustext_messages(_WARNING, f"sim: disturbance rejected: {d}")
         self.disturbances.append(d)

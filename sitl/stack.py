@@ -3,7 +3,12 @@
 Used by ``gcs fly`` and by the integration tests: the children are real processes
 talking over real sockets on 127.0.0.1.  Each child prints one line when it listens; the
 ports are read from it.  The children are :class:`sitl.processes.Child`:
-:meth:`Stack.stop` sends SIGTERM, waits, then kills.
+:meth:`Stack.stop` sends SIGTERM, waits, then kills.  Both are started with
+``PR_SET_PDEATHSIG`` (:func:`sitl.processes.spawn`): if this process dies, even by
+SIGKILL, they get SIGTERM.  Linux sends it when the thread that started them ends: for
+:class:`Stack` the thread running its event loop (``gcs fly``: the main thread); for
+:class:`StackThread` its loop thread, which ends only in :meth:`StackThread.close`, after
+the children are stopped, or with the whole process.
 """
 
 from __future__ import annotations
@@ -45,7 +50,7 @@ class Stack:
             lock = ["--lockstep"] if self.lockstep else []
             self.sim = await spawn("simulator", [
                 "-m", "sitl", "serve", "--host", self.host, "--port", "0",
-                "--system-id", str(self.system_id), *lock, *self.sim_args])
+                "--system-id", str(self.system_id), *lock, *self.sim_args], die_with_parent=True)
             match = await self.sim.first_line(r"listening on tcp:([\d.]+):(\d+)")
             self.sim_port = int(match.group(2))
             self.sim.start_draining()
@@ -58,7 +63,8 @@ class Stack:
                 "-m", "autopilot", "--sim", f"tcp:{self.host}:{self.sim_port}", "--host",
                 self.host, "--gcs-port", str(self.gcs_port), "--gcs-local-port", "0",
                 "--api-port", str(self.api_port), "--api-local-port", "0",
-                "--system-id", str(self.system_id), *lock, *logging, *self.autopilot_args])
+                "--system-id", str(self.system_id), *lock, *logging, *self.autopilot_args],
+                die_with_parent=True)
             await self.autopilot.first_line(r"^autopilot: system")
             self.autopilot.start_draining()
         except BaseException:

@@ -20,6 +20,7 @@ from autopilot.services.effects import Effect
 from autopilot.services.mode_requests import set_mode
 from autopilot.services.parameters import ParameterService
 from autopilot.services.setpoints import set_attitude_target
+from autopilot.services.signing import SigningService
 from autopilot.streams import StreamTable
 
 
@@ -35,6 +36,8 @@ class Services:
         on["PARAM_REQUEST_LIST"] = lambda m, s: self.parameters.request_list(m)
         on["PARAM_REQUEST_READ"] = lambda m, s: self.parameters.request_read(m)
         on["PARAM_SET"] = lambda m, s: self.parameters.set(m)
+        self.signing = SigningService(core, None)  # its key file: set by the process
+        on["SETUP_SIGNING"] = lambda m, s: self.signing.setup_signing(m)
         for name, service in (("SET_ATTITUDE_TARGET", set_attitude_target),
                               ("SET_MODE", set_mode),
                               ("MISSION_REQUEST_LIST", missions.request_list),

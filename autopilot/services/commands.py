@@ -11,7 +11,9 @@ AUTOPILOT_VERSION of REQUEST_AUTOPILOT_CAPABILITIES...), as PX4 does.
   now; COMPONENT_INFORMATION, COMPONENT_METADATA and AVAILABLE_MODES are UNSUPPORTED
   (QGroundControl asks for them; never ACCEPTED without the message).
 - SET_MESSAGE_INTERVAL / GET_MESSAGE_INTERVAL: the stream table of the link it came on.
-- BA_DISTURBANCE: a body-frame torque and force for a duration, forwarded to the simulator.
+- BA_DISTURBANCE: a body-frame torque and force for a duration, forwarded to the simulator;
+  DENIED with a STATUSTEXT beyond the bounds of :class:`airframe.capability.Capability`
+  (twice the vehicle's deliverable torque and maximum thrust, at most 600 s).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+from airframe.capability import Capability
 from autopilot import telemetry as tm
 from autopilot.core import FlightCore
 from autopilot.modes import FlightMode, from_do_set_mode
@@ -155,7 +158,11 @@ class CommandService:
                     after: list[Any]) -> int:
         """MAV_CMD_BA_DISTURBANCE: torque (N m) param1-3, force (N) 4-6, duration (s) 7."""
         values = [0.0 if math.isnan(v) else v for v in p]
-        if not all(math.isfinite(v) for v in values) or values[6] < 0.0:
+        reason = Capability.of(self.core.vehicle).disturbance_reason(
+            values[0:3], values[3:6], values[6])
+        if reason is not None:
+            effects.append(Text(_M.MAV_SEVERITY_WARNING, f"disturbance refused: {reason}",
+                                to_sender=True))
             return _M.MAV_RESULT_DENIED
         if not self.core.state.sim_connected:
             return _M.MAV_RESULT_TEMPORARILY_REJECTED

@@ -5,13 +5,16 @@
 - FILE_TRANSFER_PROTOCOL: no file system is offered: every request is NAKed with
   FILE_NOT_FOUND (MAVProxy then reads parameters with PARAM_*).
 - BA_DISTURBANCE from a ground station is forwarded to the simulator as it came, or
-  refused with a STATUSTEXT when none is connected.
+  refused with a STATUSTEXT when none is connected or when it is beyond the bounds of
+  :class:`airframe.capability.Capability` (non-finite, longer than 600 s, more than twice
+  the vehicle's deliverable torque or maximum thrust).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+from airframe.capability import Capability
 from autopilot.core import FlightCore
 from autopilot.services.effects import Effect, Reply, Text, ToSim
 from mavlink_dialect import mavlink
@@ -50,6 +53,12 @@ def disturbance(core: FlightCore, msg: Any) -> list[Effect]:
     """BA_DISTURBANCE for this vehicle, forwarded to the simulator."""
     if msg.target_system not in (0, core.system_id):
         return []
+    reason = Capability.of(core.vehicle).disturbance_reason(
+        [float(v) for v in msg.torque_nm], [float(v) for v in msg.force_n],
+        float(msg.duration_s))
+    if reason is not None:
+        return [Text(_M.MAV_SEVERITY_WARNING, f"disturbance refused: {reason}",
+                     to_sender=True)]
     if not core.state.sim_connected:
         return [Text(_M.MAV_SEVERITY_WARNING, "disturbance: no simulator connected",
                      to_sender=True)]

@@ -78,7 +78,7 @@
       <field type="uint8_t" name="frame" enum="BA_DISTURBANCE_FRAME">Frame of torque_nm and force_n.</field>
     </message>
     <message id="61001" name="BA_CONTROLLER_STATUS">
-      <description>Status of the bounded attitude controller, sent at the control loop rate or lower. Loop timing fields cover every loop since the autopilot started (the gap of a simulator reconnection or a watchdog fault excluded). Units not in the MAVLink unit list are given in the field descriptions. Private bounded_attitude dialect message; ids 61000-61099 are reserved for this dialect because no published MAVLink dialect range covers them (see the comment at the top of this file).</description>
+      <description>Status of the bounded attitude controller, sent at the control loop rate or lower. Loop timing fields and watchdog_trips cover every loop since the autopilot started: nothing resets them, and the period across a stall of the samples (a watchdog fault) counts as one period; only the period across a lockstep simulator reconnection (whose time restarts from 0) is not counted. Units not in the MAVLink unit list are given in the field descriptions. Private bounded_attitude dialect message; ids 61000-61099 are reserved for this dialect because no published MAVLink dialect range covers them (see the comment at the top of this file).</description>
       <field type="uint64_t" name="time_usec" units="us">Timestamp (time since autopilot start).</field>
       <field type="float[3]" name="gamma_unsat_nm">Control torque [x, y, z] (body FRD) output by the law before saturation, unit N.m.</field>
       <field type="float[3]" name="gamma_nm">Control torque [x, y, z] (body FRD) after saturation, as commanded, unit N.m.</field>
@@ -92,6 +92,8 @@
       <field type="float" name="period_rms_s" units="s">Root mean square of (period - nominal period), i.e. the RMS period error (jitter and bias) about the nominal period, not about the mean.</field>
       <field type="uint32_t" name="late_count">Number of loops whose period exceeded 1.2 nominal periods.</field>
       <field type="uint32_t" name="loop_count">Number of loops executed since the autopilot started.</field>
+      <extensions/>
+      <field type="uint32_t" name="watchdog_trips">Number of times the AHRS samples stopped for 3 control periods (the watchdog stopped the motors) since the autopilot started.</field>
     </message>
   </messages>
 </mavlink>

@@ -40,6 +40,7 @@ SAMPLES: dict[str, dict[str, object]] = {
         "period_rms_s": 0.000244140625,
         "late_count": 7,
         "loop_count": 4_000_000_000,
+        "watchdog_trips": 3_000_000_001,
     },
     "PROTOCOL_VERSION": {
         "version": 200,

@@ -770,13 +770,13 @@ def test_gcs_fly_start_failures_are_one_line() -> None:
     r = run_cli("gcs", "fly", "paper-stabilization", "--vehicle", "/nonexistent")
     assert r.returncode == 2, r.stderr
     assert "/nonexistent" in one_line_error(r)
-    # /dev/stdin is the vehicle file for gcs fly (its stdin), /dev/null for its children
-    # (they run with stdin=DEVNULL): the simulator refuses it and exits.
+    # /dev/stdin (a pipe here) is not a regular file: refused before any child starts, as
+    # the children would read another file there (they run with stdin=DEVNULL).
     r = run_cli("gcs", "fly", "paper-stabilization", "--vehicle", "/dev/stdin",
                 stdin_text=DEFAULT_VEHICLE_FILE.read_text())
-    assert r.returncode == 1, (r.returncode, r.stderr)
+    assert r.returncode == 2, (r.returncode, r.stderr)
     line = one_line_error(r)
-    assert line.startswith("gcs fly: error: simulator exited"), line
+    assert "/dev/stdin" in line and "regular file" in line, line
 
 
 @pytest.mark.timeout(60)

@@ -229,7 +229,7 @@ def test_lockstep_equals_in_process_simulation(sim: Callable[..., Sim]) -> None:
 
 @pytest.mark.timeout(60)
 def test_lockstep_stall_and_reconnect(sim: Callable[..., Sim]) -> None:
-    s = sim("--lockstep", "--no-hold")
+    s = sim("--lockstep", "--no-hold", "--takeover")  # replacing a live connection below
     peer = s.peer()
     for k in range(10):
         hil, _ = peer.sample()

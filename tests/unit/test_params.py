@@ -230,9 +230,11 @@ def test_gain_set_accepted_iff_theorem_1_and_range_hold(name: str, value: float)
     rho = [candidate[f"ATT_RHO_{axis}"] for axis in "XYZ"]
     gamma_max = [candidate[f"ATT_GMAX_{axis}"] for axis in "XYZ"]
     valid = min(rho) > 0.0 and min(gamma_max) > 0.0 and 0.0 < kappa <= min(gamma_max) / 2.0
+    # The documented floor of kappa: 1 % of Theorem 1's maximum (autopilot.params).
+    valid = valid and kappa >= 0.01 * min(gamma_max) / 2.0 * (1.0 - 2.0**-22)
     d = s.definition(name)
-    assert d is not None and d.max is not None
-    in_range = to_float32(value) <= to_float32(d.max)
+    assert d is not None and d.max is not None and d.min is not None
+    in_range = to_float32(d.min) <= to_float32(value) <= to_float32(d.max)
     r = s.set(name, value)
     assert r.accepted == (valid and in_range)
     if r.accepted:
