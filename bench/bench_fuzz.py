@@ -9,7 +9,9 @@ loops and watchdog trips during the fuzz (``BA_CONTROLLER_STATUS`` before and af
 fetched with MAV_CMD_REQUEST_MESSAGE; its counters are never reset), the largest loop
 period, the parameters changed (the whole list read before and after), the wall time.
 Figures depend on the machine's load: no test asserts them.  ``--autopilot-arg`` passes
-options to the autopilot (repeatable).
+options to the autopilot (repeatable).  ``--signing``: the vehicle and this ground
+station share a random MAVLink 2 signing key (the fuzz frames are not signed with it), and
+the state changes are reported too: parameters, mode and armed state (must all be 0).
 """
 
 from __future__ import annotations
@@ -19,14 +21,18 @@ import asyncio
 import json
 import multiprocessing
 import re
+import secrets
 import sys
+import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
 from gcs.client import GcsClient
 from gcs.param_tool import list_params
 from mavlink_dialect import mavlink
 from mavlink_dialect.fuzz import KINDS, WEIGHTS, FrameFuzzer, send_udp
+from mavlink_dialect.signing import KeyFile
 from sitl.stack import Stack
 
 
@@ -55,10 +61,26 @@ async def status(client: GcsClient) -> Any:
     raise RuntimeError("no BA_CONTROLLER_STATUS on request")
 
 
-async def run(args: argparse.Namespace) -> dict[str, Any]:
+def signing_keys(folder: Path) -> tuple[KeyFile, Path]:
+    """One random key in two key files: the ground station's, and the vehicle's path."""
+    key = secrets.token_bytes(32)
+    ours = KeyFile(folder / "gcs.key", key)
+    ours.save()
+    KeyFile(folder / "vehicle.key", key).save()
+    return ours, folder / "vehicle.key"
+
+
+async def run(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
     """Fly, fuzz, measure."""
-    client = await GcsClient(("127.0.0.1", 0)).open()
-    stack = Stack(gcs_port=client.local[1], lockstep=False, autopilot_args=args.autopilot_arg)
+    autopilot_args = list(args.autopilot_arg)
+    keys = None
+    if args.signing:
+        keys, vehicle_key = signing_keys(folder)
+        autopilot_args += ["--signing-key", str(vehicle_key)]
+    client = await GcsClient(("127.0.0.1", 0), signing=keys).open()
+    heartbeats: list[Any] = []
+    client.subscribe("HEARTBEAT", heartbeats.append)
+    stack = Stack(gcs_port=client.local[1], lockstep=False, autopilot_args=autopilot_args)
     try:
         await stack.start()
         await client.wait_heartbeat(20.0)
@@ -69,6 +91,8 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
                     if (m := re.search(r"gcs udp [\d.]+:(\d+)", line)))
         before = {p.name: p.value for p in await list_params(client)}
         s0 = await status(client)
+        await asyncio.sleep(1.5)  # a HEARTBEAT sent after the arming
+        hb0 = heartbeats[-1]
         queue: Any = multiprocessing.Queue()
         proc = multiprocessing.Process(target=fuzz_process, daemon=True,
                                        args=(port, args.count, args.seed, args.rate, args.kind,
@@ -81,6 +105,8 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
         crashes = sum(c.process.returncode is not None for c in (stack.autopilot, stack.sim))
         s1 = await status(client) if crashes == 0 else None
         after = {p.name: p.value for p in await list_params(client)} if crashes == 0 else {}
+        await asyncio.sleep(1.5)  # a fresh HEARTBEAT
+        hb1 = heartbeats[-1]
     finally:
         client.close()
         await stack.stop()
@@ -94,6 +120,11 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
         "watchdog_trips": None if s1 is None else s1.watchdog_trips - s0.watchdog_trips,
         "period_max_s": None if s1 is None else round(s1.period_max_s, 4),
         "parameters_changed": {n: [before.get(n), after.get(n)] for n in changed},
+        "mode_changed": (hb0.custom_mode, hb1.custom_mode) if hb0.custom_mode != hb1.custom_mode
+        else None,
+        "armed_changed": bool((hb0.base_mode ^ hb1.base_mode)
+                              & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
+        "signing": args.signing,
     }
 
 
@@ -107,9 +138,12 @@ def main() -> int:
                    help="only frames of this kind (repeatable; default: all kinds)")
     p.add_argument("--autopilot-arg", action="append", default=[], metavar="ARG",
                    help="extra autopilot option (repeatable)")
+    p.add_argument("--signing", action="store_true",
+                   help="vehicle and ground station sign with a shared random key")
     args = p.parse_args()
     t0 = time.perf_counter()
-    result = asyncio.run(run(args))
+    with tempfile.TemporaryDirectory() as folder:
+        result = asyncio.run(run(args, Path(folder)))
     result["total_wall_s"] = round(time.perf_counter() - t0, 1)
     print(json.dumps(result, indent=2))
     return 0 if result["crashes"] == 0 and result["tracebacks"] == 0 else 1

@@ -112,7 +112,9 @@ class KeyFile:
         """Read ``path`` (a missing file: no key yet, unless ``must_exist``)."""
         path = Path(path)
         try:
-            with open(path, "rb") as f:  # noqa: PTH123 (bounded read: any file type)
+            # O_NONBLOCK: opening a FIFO must not wait for a writer (refused just below).
+            fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+            with os.fdopen(fd, "rb") as f:
                 if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
                     raise SigningError(f"signing key {path}: not a regular file")
                 raw = f.read(4097)
