@@ -6,6 +6,7 @@ import asyncio
 import os
 import socket
 import stat
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -184,6 +185,22 @@ def test_bad_key_files_give_one_clear_error(tmp_path: Path, content: bytes) -> N
         KeyFile.load(tmp_path / "missing", must_exist=True)
     with pytest.raises(SigningError, match="signing key"):
         KeyFile.load(tmp_path)  # a directory
+
+
+def test_a_fifo_key_file_is_refused_without_waiting(tmp_path: Path) -> None:
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    result: list[BaseException] = []
+    reader = threading.Thread(target=lambda: result.append(
+        pytest.raises(SigningError, KeyFile.load, fifo).value), daemon=True)
+    reader.start()
+    reader.join(10.0)
+    if reader.is_alive():  # a regression would block here: free the reader, then fail
+        with open(fifo, "wb"):  # noqa: PTH123
+            pass
+        reader.join(10.0)
+        pytest.fail("KeyFile.load waited on a FIFO")
+    assert result and "not a regular file" in str(result[0])
 
 
 # ----------------------------------------------------------------- defect 9: cheap peers
