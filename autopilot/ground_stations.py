@@ -75,6 +75,16 @@ class GroundStations:
         except RuntimeError:  # no event loop (a test): say it now
             self.statustext(_M.MAV_SEVERITY_ERROR, text)
 
+    def _send(self, g: GroundLink, msg: Any) -> bytes | None:
+        """Encode and send ``msg`` on one link (its own sequence numbers); None if it failed."""
+        try:
+            frame: bytes = g.link.encode(msg)
+            g.link.send_bytes(frame)
+        except Exception as exc:  # this link fails alone
+            self.link_failed(g, exc)
+            return None
+        return frame
+
     def table(self, link: Any) -> StreamTable | None:
         """The stream table of ``link`` (None for a link that is not ours)."""
         for g in self.links:
@@ -92,13 +102,8 @@ class GroundStations:
         for g in self.links:
             if stream is not None and g.streams.interval_us(stream) == DISABLED:
                 continue
-            try:
-                frame = g.link.encode(msg)  # each link its own sequence numbers
-                g.link.send_bytes(frame)
-            except Exception as exc:  # this link fails alone
-                self.link_failed(g, exc)
-                continue
-            if not logged:
+            frame = self._send(g, msg)
+            if frame is not None and not logged:
                 self.flight_log.write(self._now_us(), frame)
                 logged = True
 
@@ -144,13 +149,8 @@ class GroundStations:
                 msg = built[msg_id]
                 if msg is None:
                     continue
-                try:
-                    frame = g.link.encode(msg)  # each link its own sequence numbers
-                    g.link.send_bytes(frame)
-                except Exception as exc:  # this link fails alone
-                    self.link_failed(g, exc)
-                    continue
-                if msg_id not in logged:
+                frame = self._send(g, msg)
+                if frame is not None and msg_id not in logged:
                     self.flight_log.write(now_us, frame)
                     logged.add(msg_id)
 

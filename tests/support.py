@@ -6,14 +6,18 @@ several integration and interop modules wrote for themselves.
 
 from __future__ import annotations
 
+import os
 import socket
 import subprocess
 import sys
+import threading
+from collections.abc import Callable
 from pathlib import Path
 
 from sitl.processes import free_udp_port
 
-__all__ = ["free_tcp_port", "free_udp_port", "one_line_error", "run_module", "stop_process"]
+__all__ = ["free_tcp_port", "free_udp_port", "one_line_error", "read_fifo", "run_module",
+           "stop_process"]
 
 CLI_TIMEOUT_S = 40.0
 
@@ -53,3 +57,30 @@ def stop_process(proc: subprocess.Popen[bytes] | subprocess.Popen[str],
         except subprocess.TimeoutExpired:
             proc.kill()
     return proc.wait(timeout_s)
+
+
+def read_fifo(fifo: Path, read: Callable[[Path], object],
+              deadline_s: float = 10.0) -> tuple[object, BaseException | None]:
+    """``read(fifo)`` in a thread: its result or its exception.
+
+    A reader that blocks (opening a FIFO waits for a writer) is freed after ``deadline_s``
+    by opening the FIFO for writing, and the test fails: a regression cannot hang the suite.
+    """
+    out: list[object] = []
+    errors: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            out.append(read(fifo))
+        except BaseException as exc:  # noqa: BLE001 - handed to the test thread
+            errors.append(exc)
+
+    reader = threading.Thread(target=run, daemon=True)
+    reader.start()
+    reader.join(deadline_s)
+    if reader.is_alive():
+        os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+        reader.join(deadline_s)
+        raise AssertionError(f"reading a FIFO blocked for {deadline_s} s")
+    return (out[0] if out else None), (errors[0] if errors else None)
+

@@ -6,11 +6,11 @@ import asyncio
 import os
 import socket
 import stat
-import threading
 from pathlib import Path
 from typing import Any
 
 import pytest
+from support import read_fifo
 
 from mavlink_dialect import mavlink as M
 from mavlink_dialect.links import UdpLink, encode_frame, make_codec
@@ -190,17 +190,8 @@ def test_bad_key_files_give_one_clear_error(tmp_path: Path, content: bytes) -> N
 def test_a_fifo_key_file_is_refused_without_waiting(tmp_path: Path) -> None:
     fifo = tmp_path / "fifo"
     os.mkfifo(fifo)
-    result: list[BaseException] = []
-    reader = threading.Thread(target=lambda: result.append(
-        pytest.raises(SigningError, KeyFile.load, fifo).value), daemon=True)
-    reader.start()
-    reader.join(10.0)
-    if reader.is_alive():  # a regression would block here: free the reader, then fail
-        with open(fifo, "wb"):  # noqa: PTH123
-            pass
-        reader.join(10.0)
-        pytest.fail("KeyFile.load waited on a FIFO")
-    assert result and "not a regular file" in str(result[0])
+    _, error = read_fifo(fifo, KeyFile.load)
+    assert isinstance(error, SigningError) and "not a regular file" in str(error)
 
 
 # ----------------------------------------------------------------- defect 9: cheap peers

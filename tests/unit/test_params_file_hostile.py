@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import json
 import os
-import threading
 from pathlib import Path
 
 import pytest
+from support import read_fifo
 
 from autopilot import params_file
 from autopilot.params import MAX_LOAD_WARNINGS, ParamStore
@@ -82,16 +82,9 @@ def test_not_a_regular_file_is_refused(tmp_path: Path) -> None:
 def test_a_fifo_neither_hangs_nor_is_read(tmp_path: Path) -> None:
     fifo = tmp_path / "params.json"
     os.mkfifo(fifo)
-    result: list[tuple[dict[str, object], list[str]]] = []
-    reader = threading.Thread(target=lambda: result.append(params_file.read(fifo)),
-                              daemon=True)
-    reader.start()
-    reader.join(DEADLINE_S)
-    if reader.is_alive():  # a regression: free the reader blocked in open() (EOF)
-        os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
-        reader.join(DEADLINE_S)
-        pytest.fail(f"reading a FIFO blocked for {DEADLINE_S} s")
-    ((data, warnings),) = result
+    result, error = read_fifo(fifo, params_file.read, DEADLINE_S)
+    assert error is None
+    data, warnings = result  # type: ignore[misc]
     assert data == {} and len(warnings) == 1 and "not a regular file" in warnings[0]
 
 

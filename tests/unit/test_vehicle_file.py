@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import os
 import re
-import threading
 from pathlib import Path
 
 import pytest
+from support import read_fifo
 
 from airframe.vehicle import DEFAULT_VEHICLE_FILE, VehicleError, load_vehicle
 
@@ -97,23 +97,8 @@ def test_not_a_regular_file(tmp_path: Path) -> None:
 def test_a_fifo_is_refused_without_blocking(tmp_path: Path) -> None:
     fifo = tmp_path / "vehicle.toml"
     os.mkfifo(fifo)
-    errors: list[BaseException] = []
-
-    def load() -> None:
-        try:
-            load_vehicle(fifo)
-        except BaseException as exc:  # noqa: BLE001 - handed to the test thread
-            errors.append(exc)
-
-    reader = threading.Thread(target=load, daemon=True)
-    reader.start()
-    reader.join(DEADLINE_S)
-    if reader.is_alive():  # a regression: free the reader blocked in open() (EOF)
-        os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
-        reader.join(DEADLINE_S)
-        pytest.fail(f"reading a FIFO blocked for {DEADLINE_S} s")
-    assert len(errors) == 1 and isinstance(errors[0], VehicleError)
-    assert "not a regular file" in str(errors[0])
+    _, error = read_fifo(fifo, load_vehicle, DEADLINE_S)
+    assert isinstance(error, VehicleError) and "not a regular file" in str(error)
 
 
 def test_the_papers_vehicle_and_edge_values_load(tmp_path: Path) -> None:
