@@ -16,7 +16,13 @@ from autopilot.gain_params import paper_gains_with
 from autopilot.law import GainError
 from autopilot.params import ParamStore
 from autopilot.zenoh_link import add_autopilot_options, describe_links, links_from_args
-from mavlink_dialect.cliargs import CliParser, finite_float_arg, floats_arg, port_arg
+from mavlink_dialect.cliargs import (
+    CliParser,
+    finite_float_arg,
+    floats_arg,
+    port_arg,
+    system_id_arg,
+)
 from mavlink_dialect.links import parse_endpoint, run
 from mavlink_dialect.signing import KeyFile
 
@@ -36,8 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="offboard API remote UDP port (14540)")
     p.add_argument("--api-local-port", type=port_arg, default=14580,
                    help="local UDP port of the API link (14580; 0 = any)")
-    p.add_argument("--system-id", type=int, default=None, choices=range(1, 256),
-                   metavar="1..255",
+    p.add_argument("--system-id", type=system_id_arg, default=None, metavar="1..255",
                    help="MAVLink system id (default: MAV_SYS_ID of --params, else 1)")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the paper's)")
     p.add_argument("--kappa", type=finite_float_arg, help="kappa (N m), Theorem 1")
@@ -53,7 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MAVLink 2 signing: the key file (created, mode 0600, by SETUP_SIGNING "
                    "if missing); with a key every frame is signed and unsigned ones dropped")
     p.add_argument("--log-level", default="WARNING",
-                   choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+                   choices=["DEBUG", "INFO", "WARNING", "ERROR"],
+                   help="least severe log messages shown on stderr (default WARNING)")
     add_autopilot_options(p)
     return p
 

@@ -1,6 +1,10 @@
 """The autopilot's flight log: every frame sent and received, in one ``.tlog`` per run.
 
-Records are stamped with the autopilot clock (simulated time in lockstep).  The file is
+Records are stamped in Unix time (us), as stock tools (``mavlogdump.py``, ``mavsummarize.py``)
+expect: the wall-clock time when the log opens, taken once, plus the autopilot clock's
+advance since then (simulated time in lockstep; in real time the monotonic clock, so the
+stamps never jump with a clock adjustment).  Differences of stamps are the autopilot's
+time, as before, which is all ``gcs check-replay`` and ``gcs plot`` use.  The file is
 ``<log_dir>/<UTC stamp>-sys<sysid>.tlog`` (``-2``, ``-3``... when that name exists); every
 parameter is logged at the start.  Without a log folder nothing is written.  What the
 process logs, per control step and in this order: the simulator's HIL_STATE_QUATERNION and
@@ -53,6 +57,8 @@ class FlightLog:
         self._report: Callable[[int, str], None] = _log_text
         self._write: Callable[[int, bytes], None] = _nothing
         self._loop: asyncio.AbstractEventLoop | None = None
+        self.offset_us = 0
+        """Unix time (us) of autopilot time 0: what is added to every stamp."""
 
     def open(self, log_dir: Path, t_us: int, first: Iterable[Any] = (), *,
              report: Callable[[int, str], None] | None = None) -> Path:
@@ -67,7 +73,9 @@ class FlightLog:
             self._report = report
         with contextlib.suppress(RuntimeError):
             self._loop = asyncio.get_running_loop()
-        stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+        wall_us = time.time_ns() // 1000
+        self.offset_us = wall_us - t_us
+        stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(wall_us * 1e-6))
         path = Path(log_dir) / f"{stamp}-sys{self.system_id}.tlog"
         n = 1
         while path.exists():
@@ -86,12 +94,12 @@ class FlightLog:
     def write(self, t_us: int, frame: bytes) -> None:
         """Log one frame as sent or received (never raises, never waits)."""
         if self.active:
-            self._write(t_us, frame)
+            self._write(t_us + self.offset_us, frame)
 
     def write_message(self, t_us: int, msg: Any) -> None:
         """Log a message that was not sent as such (encoded with the log's own sequence)."""
         if self.active:
-            self._write(t_us, encode_frame(self._codec, msg))
+            self._write(t_us + self.offset_us, encode_frame(self._codec, msg))
 
     def close(self) -> None:
         """Write what is queued and close the file."""

@@ -149,9 +149,13 @@ class GroundStations:
                 msg = built[msg_id]
                 if msg is None:
                     continue
-                frame = self._send(g, msg)
-                if frame is not None and msg_id not in logged:
-                    self.flight_log.write(now_us, frame)
+                written = False
+                for one in msg if isinstance(msg, list) else (msg,):  # a list: one per name
+                    frame = self._send(g, one)
+                    if frame is not None and msg_id not in logged:
+                        self.flight_log.write(now_us, frame)
+                        written = True
+                if written:
                     logged.add(msg_id)
 
     def restart_streams(self) -> None:

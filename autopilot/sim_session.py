@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import sys
 from collections.abc import Callable
 from typing import Any
 
@@ -38,6 +39,15 @@ SIM_RETRY_S = 0.2
 SIM_REFUSED_RETRY_S = 2.0
 #: The simulator's STATUSTEXT on a refused connection (sitl.server.REFUSED_TEXT).
 SIM_REFUSED_TEXT = "already serving an autopilot"
+
+
+def _status(text: str) -> bool:
+    """A status line on stderr (``autopilot: ...``); returns True (also when stderr is gone)."""
+    try:
+        print(f"autopilot: {text}", file=sys.stderr, flush=True)
+    except (OSError, ValueError):  # a closed stderr must not stop the session
+        pass
+    return True
 
 
 class SimSession:
@@ -85,6 +95,7 @@ class SimSession:
         host, port = self.address
         core = self.core
         loop = asyncio.get_running_loop()
+        waiting = False
         while not stopping.is_set():
             try:
                 # on_open: the simulator's first sample may arrive before this task resumes.
@@ -93,9 +104,13 @@ class SimSession:
                                     self._on_link_message, on_open=self._connected),
                     host, port)
             except OSError:
+                if not waiting:  # once per outage, on stderr whatever the log level
+                    waiting = _status(f"waiting for the simulator at tcp:{host}:{port}")
                 await asyncio.sleep(SIM_RETRY_S)
                 continue
-            log.info("connected to simulator tcp:%s:%d", host, port)
+            waiting = False
+            if not self._refusals:
+                _status(f"connected to the simulator at tcp:{host}:{port}")
             await link.wait_closed()
             self.link = None
             core.state.sim_connected = False
@@ -107,7 +122,7 @@ class SimSession:
                 await asyncio.sleep(SIM_REFUSED_RETRY_S)
                 continue
             self._refusals = 0
-            log.warning("simulator connection closed")
+            _status(f"lost the simulator at tcp:{host}:{port}")
             await asyncio.sleep(SIM_RETRY_S)
 
     def close(self) -> None:

@@ -17,6 +17,10 @@ Source: PX4-Autopilot ``src/modules/mavlink/mavlink_main.cpp``, ``Mavlink::task_
     SERVO_OUTPUT_RAW         1 Hz      10 Hz        PX4 (its SERVO_OUTPUT_RAW_0 stream)
     ACTUATOR_OUTPUT_STATUS   1 Hz      10 Hz        ours, as SERVO_OUTPUT_RAW (PX4: off)
     BA_CONTROLLER_STATUS     10 Hz     20 Hz        ours: the law's torques, Lyapunov W
+    NAMED_VALUE_FLOAT        1 Hz      10 Hz        PX4's debug-stream rates; W, saturation
+                                                    flags, fault bits, kappa (4 names each)
+    DEBUG_VECT               1 Hz      10 Hz        PX4's debug-stream rates; torques gamma
+                                                    and gamma_unsat (2 names each)
     HIL_STATE_QUATERNION     off       off          ours: SITL ground truth, on request
     TIMESYNC                 off       off          PX4 sends 10 Hz on onboard; we answer only
     SYSTEM_TIME              off       1 Hz         PX4
@@ -49,6 +53,11 @@ the tolerance of half a loop absorbs jitter, and because the schedule is phase-l
 does) the average rate is the requested one instead of being quantised to whole loops
 (10 Hz at 76 Hz would otherwise give 9.5 Hz).  After a stall of half an interval or more,
 or when time goes backwards, the schedule restarts from now instead of sending a burst.
+
+NAMED_VALUE_FLOAT and DEBUG_VECT carry BA_CONTROLLER_STATUS's contents under names
+(:data:`autopilot.telemetry.NAMED_VALUES`, :data:`autopilot.telemetry.DEBUG_VECTS`) for tools
+without our dialect (QGroundControl's MAVLink Inspector, MAVProxy's ``graph``,
+``mavlogdump.py``): each time the stream is due, every name goes out (one message each).
 """
 
 from __future__ import annotations
@@ -94,6 +103,8 @@ _DEFAULTS: tuple[tuple[int, float, float], ...] = (
     (_M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 1.0, 10.0),
     (_M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, 1.0, 10.0),
     (_M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS, 10.0, 20.0),
+    (_M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, 1.0, 10.0),
+    (_M.MAVLINK_MSG_ID_DEBUG_VECT, 1.0, 10.0),
     (_M.MAVLINK_MSG_ID_TIMESYNC, OFF, OFF),
     (_M.MAVLINK_MSG_ID_SYSTEM_TIME, OFF, 1.0),
     (_M.MAVLINK_MSG_ID_STATUSTEXT, 20.0, 20.0),

@@ -125,3 +125,26 @@ def servo_output_raw(time_usec: int, commands: Sequence[float]) -> Any:
     """SERVO_OUTPUT_RAW: the motor commands as PWM, 1000 us (off) to 2000 us (full)."""
     pwm = [round(1000 + 1000 * min(max(u, 0.0), 1.0)) for u in commands]
     return _M.MAVLink_servo_output_raw_message(time_usec % 2**32, 0, *pwm, 0, 0, 0, 0)
+
+
+NAMED_VALUES = ("BA_W", "BA_SAT", "BA_FAULT", "BA_KAPPA")
+"""NAMED_VALUE_FLOAT names of the law's scalars (all from BA_CONTROLLER_STATUS): Lyapunov
+W; the saturated axes (bit i: axis i, as a float); the fault bits; kappa in use."""
+DEBUG_VECTS = ("BA_GAMMA", "BA_GUNSAT")
+"""DEBUG_VECT names of the law's torques (x, y, z body FRD, N m): the commanded (saturated)
+torque gamma, and the law's demand before saturation."""
+
+
+def named_values(status: Any) -> list[Any]:
+    """NAMED_VALUE_FLOAT messages of a BA_CONTROLLER_STATUS, names :data:`NAMED_VALUES`."""
+    t_ms = (status.time_usec // 1000) % 2**32
+    values = (status.lyapunov_w, float(status.saturated), float(status.fault), status.kappa)
+    return [_M.MAVLink_named_value_float_message(t_ms, name.encode(), value)
+            for name, value in zip(NAMED_VALUES, values, strict=True)]
+
+
+def debug_vects(status: Any) -> list[Any]:
+    """DEBUG_VECT messages of a BA_CONTROLLER_STATUS, names :data:`DEBUG_VECTS`."""
+    return [_M.MAVLink_debug_vect_message(name.encode(), status.time_usec, *vector)
+            for name, vector in zip(DEBUG_VECTS, (status.gamma_nm, status.gamma_unsat_nm),
+                                    strict=True)]

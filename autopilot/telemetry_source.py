@@ -3,7 +3,10 @@
 :func:`build` gives the message for a MAVLink id from the vehicle's core, or None when it
 cannot be sent now (the attitude messages before the first AHRS sample, HOME_POSITION
 before the first ground truth, ids this vehicle does not send).  Used for the streams, for
-MAV_CMD_REQUEST_MESSAGE and for the flight log.
+MAV_CMD_REQUEST_MESSAGE and for the flight log.  For the ids of :data:`MULTI` it gives a
+list: NAMED_VALUE_FLOAT and DEBUG_VECT carry the law's internals under several names
+(:data:`~autopilot.telemetry.NAMED_VALUES`, :data:`~autopilot.telemetry.DEBUG_VECTS`), one
+message per name, all sent whenever the stream is due.
 """
 
 from __future__ import annotations
@@ -21,12 +24,18 @@ from mavlink_dialect.constants import height_above_home_m
 
 _M = mavlink
 NEEDS_SAMPLE = frozenset({_M.MAVLINK_MSG_ID_ATTITUDE, _M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
-                          _M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS})
+                          _M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS,
+                          _M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, _M.MAVLINK_MSG_ID_DEBUG_VECT})
 """Messages that report the AHRS sample: not sent (nor ACCEPTED on request) before one."""
+MULTI = frozenset({_M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, _M.MAVLINK_MSG_ID_DEBUG_VECT})
+"""Ids for which :func:`build` gives a list of messages (one per name)."""
 
 
 def build(core: FlightCore, msg_id: int) -> Any:
-    """The current value of telemetry message ``msg_id``, or None if it cannot be sent now."""
+    """The current value of telemetry message ``msg_id``, or None if it cannot be sent now.
+
+    A list of messages for the ids of :data:`MULTI`.
+    """
     now_ms = core.time_boot_ms
     st = core.state
     s = st.sample
@@ -42,6 +51,10 @@ def build(core: FlightCore, msg_id: int) -> Any:
         return tm.attitude_target(now_ms, st.q_ref, st.thrust)
     if msg_id == _M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS:
         return controller_status(core) if st.last_output else None
+    if msg_id == _M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
+        return tm.named_values(controller_status(core)) if st.last_output else None
+    if msg_id == _M.MAVLINK_MSG_ID_DEBUG_VECT:
+        return tm.debug_vects(controller_status(core)) if st.last_output else None
     if msg_id == _M.MAVLINK_MSG_ID_SYS_STATUS:
         return tm.sys_status(load=st.load, ahrs_healthy=not st.fault_watchdog and st.has_sample,
                              logging=st.logging)

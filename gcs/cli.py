@@ -5,7 +5,8 @@ Each command lives in its own module: ``fly`` (:mod:`gcs.fly`), ``watch``, ``att
 ``arm``, ``disarm`` and ``mode`` (:mod:`gcs.command_tools`), ``signing``
 (:mod:`gcs.signing_tool`), ``record`` (:mod:`gcs.record`,
 with ``--zenoh`` :mod:`gcs.fleet_record`), ``bridge``, ``router``, ``replay`` and
-``check-replay`` (:mod:`gcs.replay`), ``plot``.  Exit codes: see :mod:`gcs.shell`.
+``check-replay`` (:mod:`gcs.replay`), ``plot``, ``export`` (:mod:`gcs.export`).  Exit codes:
+see :mod:`gcs.shell`.
 """
 
 from __future__ import annotations
@@ -27,13 +28,14 @@ from gcs.client import GcsClient, LinkTimeout
 from gcs.command_tools import cmd_arm, cmd_mode, mode_arg
 from gcs.connection import add_link_options, add_signing_option, signing_keys
 from gcs.disturb import cmd_disturb
-from gcs.fly import FlightError, fly, simulator_args
+from gcs.fly import LOCKSTEP_OFFBOARD_TIMEOUT_S, FlightError, fly, simulator_args
 from gcs.param_tool import cmd_param
 from gcs.setpoint_tools import AXES, cmd_attitude, cmd_track
 from gcs.shell import ToolError
 from mavlink_dialect.cliargs import (
     CliParser,
     UsageError,
+    describe_subcommands,
     finite_float_arg,
     floats_arg,
     nonnegative_float_arg,
@@ -51,7 +53,7 @@ from sitl.stack import Stack
 def _stack_args(args: argparse.Namespace) -> tuple[list[str], list[str]]:
     """Command-line options passed on to the simulator and the autopilot children."""
     sim = simulator_args(scenario_from_args(args), seed=args.seed, noise=not args.no_noise)
-    if args.realtime and args.speed != 1.0:
+    if args.speed is not None and args.speed != 1.0:
         sim += ["--speed", repr(args.speed)]
     ap: list[str] = []
     gains = gains_from_args(args)
@@ -69,6 +71,8 @@ async def _fly(args: argparse.Namespace) -> int:
     if args.law != "bounded" or args.no_sign_selection:
         raise UsageError("gcs fly runs the autopilot's law, eq. (26)/(28): no --law or "
                          "--no-sign-selection")
+    if args.speed is not None and not args.realtime:
+        raise UsageError("--speed needs --realtime (lockstep runs as fast as possible)")
     vehicle = load_vehicle(args.vehicle)
     gains = gains_from_args(args)
     scenario = scenario_from_args(args)
@@ -97,7 +101,8 @@ async def _fly(args: argparse.Namespace) -> int:
             await stack.start()
         traj = await fly(client, scenario, vehicle, gains, seed=args.seed,
                          noise=not args.no_noise, lockstep=lockstep,
-                         offboard_timeout_s=5.0 if (lockstep and stack is not None) else None)
+                         offboard_timeout_s=LOCKSTEP_OFFBOARD_TIMEOUT_S
+                         if (lockstep and stack is not None) else None)
     finally:
         client.close()
         if recorder is not None:
@@ -155,8 +160,8 @@ def _add_fly(sub: Any) -> None:
     mode.add_argument("--lockstep", action="store_true", default=True,
                       help="simulator and autopilot in lockstep, as fast as possible (default)")
     mode.add_argument("--realtime", action="store_true", help="paced by the wall clock")
-    fly_p.add_argument("--speed", type=positive_float_arg, default=1.0,
-                       help="real-time speed factor (with --realtime)")
+    fly_p.add_argument("--speed", type=positive_float_arg, metavar="X",
+                       help="real-time speed factor (with --realtime only; default 1)")
     fly_p.add_argument("--connect", metavar="URL",
                        help="listen here for an already running stack (e.g. udp:127.0.0.1:14550)"
                        " instead of starting one")
@@ -165,6 +170,33 @@ def _add_fly(sub: Any) -> None:
                        "the telemetry this ground station received")
     add_signing_option(fly_p)
     fly_p.set_defaults(func=lambda args: stop_on_signals(_fly(args)))  # children stopped
+
+
+#: One example per subcommand (``gcs COMMAND --help``), the nested ones as "param set".
+EXAMPLES = {
+    "fly": "python -m gcs fly paper-stabilization --tlog flight.tlog --json summary.json",
+    "watch": "python -m gcs watch --connect udp:127.0.0.1:14550 --once",
+    "attitude": "python -m gcs attitude --roll 10 --pitch -5 --thrust 0.5 --offboard",
+    "track": "python -m gcs track --axis roll --amplitude 20 --period 4 --offboard",
+    "disturb": "python -m gcs disturb --torque 0.2,0,0 --duration 0.5",
+    "param": "python -m gcs param set ATT_KAPPA 0.1",
+    "param list": "python -m gcs param list",
+    "param get": "python -m gcs param get ATT_KAPPA",
+    "param set": "python -m gcs param set ATT_KAPPA 0.1",
+    "arm": "python -m gcs arm",
+    "disarm": "python -m gcs disarm --force",
+    "mode": "python -m gcs mode offboard",
+    "record": "python -m gcs record flight.tlog --duration 60",
+    "signing": "python -m gcs signing setup --key-file vehicle.key",
+    "signing setup": "python -m gcs signing setup --key-file vehicle.key",
+    "signing remove": "python -m gcs signing remove --signing-key vehicle.key",
+    "bridge": "python -m gcs bridge --remote udp:127.0.0.1:14550",
+    "router": "python -m gcs router --listen tcp/127.0.0.1:7447",
+    "replay": "python -m gcs replay flight.tlog --to udp:127.0.0.1:14550 --speed 2",
+    "check-replay": "python -m gcs check-replay flight.tlog",
+    "plot": "python -m gcs plot flight.tlog -o flight.png",
+    "export": "python -m gcs export flight.tlog --out flight-csv",
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -192,7 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("track", help="stream a sine or step reference on one axis")
     add_link_options(p)
-    p.add_argument("--axis", choices=AXES, required=True)
+    p.add_argument("--axis", choices=AXES, required=True,
+                   help="the axis the reference moves on (ZYX Euler angle)")
     p.add_argument("--offset", type=finite_float_arg, default=0.0, metavar="DEG",
                    help="offset (deg, default 0)")
     p.add_argument("--amplitude", type=finite_float_arg, required=True, metavar="DEG",
@@ -226,11 +259,12 @@ def build_parser() -> argparse.ArgumentParser:
     a = actions.add_parser("list", help="every parameter (PARAM_REQUEST_LIST)")
     add_link_options(a)
     a = actions.add_parser("get", help="one parameter (PARAM_REQUEST_READ)")
-    a.add_argument("name", metavar="NAME")
+    a.add_argument("name", metavar="NAME", help="parameter name, e.g. ATT_KAPPA")
     add_link_options(a)
     a = actions.add_parser("set", help="set one parameter (PARAM_SET) and check the echo")
-    a.add_argument("name", metavar="NAME")
-    a.add_argument("value", metavar="VALUE")
+    a.add_argument("name", metavar="NAME", help="parameter name, e.g. ATT_KAPPA")
+    a.add_argument("value", metavar="VALUE",
+                   help="new value (a number; checked against the parameter's range)")
     add_link_options(a)
     p.set_defaults(func=cmd_param)
 
@@ -249,7 +283,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_mode)
 
     p = sub.add_parser("record", help="record everything received as a .tlog")
-    p.add_argument("out", metavar="OUT.tlog", nargs="?")
+    p.add_argument("out", metavar="OUT.tlog", nargs="?",
+                   help="the .tlog to write (not with --zenoh: see --out-dir)")
     add_link_options(p)
     p.add_argument("--duration", type=positive_float_arg, metavar="S",
                    help="stop after S seconds (default: until Ctrl-C)")
@@ -261,7 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
     router.add_parser(sub)  # a Zenoh router
 
     p = sub.add_parser("replay", help="send a log's frames to a UDP address again")
-    p.add_argument("log", metavar="LOG.tlog")
+    p.add_argument("log", metavar="LOG.tlog", help="the .tlog to send again")
     p.add_argument("--to", default="udp:127.0.0.1:14550", metavar="URL",
                    help="destination (default udp:127.0.0.1:14550)")
     p.add_argument("--speed", type=positive_float_arg, default=1.0, metavar="X",
@@ -269,18 +304,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_lazy("gcs.replay:cmd_replay"))
 
     p = sub.add_parser("check-replay", help="re-run the law on a flight log and compare")
-    p.add_argument("log", metavar="LOG.tlog")
+    p.add_argument("log", metavar="LOG.tlog", help="an autopilot flight log (.tlog)")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the paper's)")
     p.add_argument("--tolerance", type=nonnegative_float_arg, default=1e-6,
                    metavar="X", help="largest deviation accepted (default 1e-6)")
     p.set_defaults(func=_lazy("gcs.replay:cmd_check_replay"))
 
     p = sub.add_parser("plot", help="paper-style figures of a flight log")
-    p.add_argument("log", metavar="LOG.tlog")
-    p.add_argument("-o", "--output", required=True, metavar="OUT.png")
+    p.add_argument("log", metavar="LOG.tlog", help="a flight log (.tlog)")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.png",
+                   help="the PNG to write (with --per-panel: the stem of each panel's)")
     p.add_argument("--per-panel", action="store_true",
                    help="one PNG per panel: OUT-angles.png, OUT-rates.png, ...")
     p.set_defaults(func=_lazy("gcs.plot:cmd_plot"))
+
+    p = sub.add_parser("export", help="a flight log as CSV files (pandas, PlotJuggler)")
+    p.add_argument("log", metavar="LOG.tlog", help="a flight log (.tlog)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="directory of the CSV files (created; files in it are replaced)")
+    p.set_defaults(func=_lazy("gcs.export:cmd_export"))
+    describe_subcommands(sub, EXAMPLES)
     return parser
 
 

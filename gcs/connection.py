@@ -19,7 +19,7 @@ from typing import Any
 from gcs.client import GcsClient, LinkTimeout
 from gcs.shell import ToolError
 from mavlink_dialect import mavlink
-from mavlink_dialect.cliargs import UsageError, positive_float_arg
+from mavlink_dialect.cliargs import UsageError, positive_float_arg, system_id_arg
 from mavlink_dialect.constants import AUTOPILOT_COMPONENT_ID
 from mavlink_dialect.links import Address, Link, parse_endpoint
 from mavlink_dialect.signing import KeyFile
@@ -87,7 +87,7 @@ def add_link_options(p: argparse.ArgumentParser) -> None:
     """``--connect``, ``--system-id``, ``--timeout`` and ``--signing-key``."""
     p.add_argument("--connect", metavar="URL", default=DEFAULT_CONNECT,
                    help=f"where to listen for the vehicle (default {DEFAULT_CONNECT})")
-    p.add_argument("--system-id", type=int, choices=range(1, 256), metavar="1..255",
+    p.add_argument("--system-id", type=system_id_arg, metavar="1..255",
                    help="the vehicle's system id (default: the first heard)")
     p.add_argument("--timeout", type=positive_float_arg, default=DEFAULT_TIMEOUT_S,
                    metavar="S", help=f"wait this long for the vehicle (default "

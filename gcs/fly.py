@@ -39,6 +39,12 @@ from sitl.simulation import Trajectory
 RELEASED = re.compile(r"released at t=([-\d.eE+]+)")
 START_TIMEOUT_S = 30.0
 ARM_TIMEOUT_S = 15.0
+LOCKSTEP_OFFBOARD_TIMEOUT_S = 60.0
+"""``COM_OF_LOSS_T`` while flying a stack it started in lockstep: the table's maximum.
+
+The ground station is not part of the lockstep: at 40x real time, 60 s of simulated time
+is 1.5 s of wall time, so a ground station held up by a busy machine (5 s were 0.13 s
+of wall time, and were seen to run out) does not lose OFFBOARD."""
 
 
 class FlightError(RuntimeError):
@@ -130,8 +136,7 @@ async def fly(
 
     The vehicle is put in OFFBOARD, with setpoints streamed once per control period in
     reaction to its state, then armed.  ``offboard_timeout_s`` sets ``COM_OF_LOSS_T``
-    first (used in lockstep, where the ground station is not part of the lockstep and
-    0.5 s of simulated time can be a few milliseconds of wall time).
+    first (used in lockstep, :data:`LOCKSTEP_OFFBOARD_TIMEOUT_S`).
     """
     rec = FlightTelemetry()
     client.subscribe(("HIL_STATE_QUATERNION", "ATTITUDE_QUATERNION", "BA_CONTROLLER_STATUS",

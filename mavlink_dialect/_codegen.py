@@ -227,15 +227,24 @@ def _user_cache_dir() -> Path:
     return base / "mavlink_dialect"
 
 
+def _installed() -> bool:
+    """Whether this package runs from a site directory (a wheel install), not a source tree."""
+    return any(part in ("site-packages", "dist-packages") for part in _PACKAGE_CACHE.parts)
+
+
 def cache_dirs() -> list[Path]:
     """Return the cache directories to try, in order.
 
-    ``$MAVLINK_DIALECT_CACHE_DIR`` alone if set, else the package's
-    ``_generated/`` then the user cache directory (``~/.cache/mavlink_dialect``).
+    ``$MAVLINK_DIALECT_CACHE_DIR`` alone if set. From a source tree, the
+    package's ``_generated/`` then the user cache directory
+    (``~/.cache/mavlink_dialect``); from an installed copy the user cache first,
+    so nothing that pip did not install is written into site-packages.
     """
     env = os.environ.get(CACHE_DIR_ENV)
     if env:
         return [Path(env)]
+    if _installed():
+        return [_user_cache_dir(), _PACKAGE_CACHE]
     return [_PACKAGE_CACHE, _user_cache_dir()]
 
 

@@ -96,3 +96,40 @@ def port_arg(text: str) -> int:
     if not 0 <= value <= 65535:
         raise argparse.ArgumentTypeError(f"port must be 0..65535, got {value}")
     return value
+
+
+def system_id_arg(text: str) -> int:
+    """Argparse type for a MAVLink system id 1..255 (0 is the broadcast id)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a system id: {text!r}") from None
+    if not 1 <= value <= 255:
+        raise argparse.ArgumentTypeError(f"system id must be 1..255, got {value}")
+    return value
+
+
+def describe(parser: argparse.ArgumentParser, description: str, example: str) -> None:
+    """Give ``parser`` a description and one example, printed as written (``--help``)."""
+    parser.description = description
+    parser.epilog = f"example:\n  {example}"
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+
+
+def describe_subcommands(sub: Any, examples: dict[str, str], prefix: str = "") -> None:
+    """Describe every subcommand of ``sub`` (and theirs) by its help and ``examples[name]``.
+
+    A subcommand without a description gets its one-line help as one; nested subcommands
+    are looked up as ``"parent child"``.  A subcommand with no example is left without.
+    """
+    helps = {a.dest: a.help for a in sub._choices_actions}
+    for name, parser in sub.choices.items():
+        key = f"{prefix}{name}"
+        text = parser.description or (helps.get(name) or "")
+        if text:
+            text = text[0].upper() + text[1:] + ("" if text.endswith(".") else ".")
+        if key in examples:
+            describe(parser, text, examples[key])
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                describe_subcommands(action, examples, prefix=f"{key} ")

@@ -16,12 +16,14 @@ from autopilot.law import GainError, Gains, make_law
 from mavlink_dialect.cliargs import (
     CliParser,
     UsageError,
+    describe_subcommands,
     finite_float_arg,
     floats_arg,
     nonnegative_float_arg,
     port_arg,
     positive_float_arg,
     seed_arg,
+    system_id_arg,
 )
 from sitl import fleet
 from sitl.metrics import summarize
@@ -111,8 +113,8 @@ def add_serve_options(p: argparse.ArgumentParser) -> None:
                    help="TCP port to listen on (default 4560; 0 picks a free one)")
     p.add_argument("--lockstep", action="store_true",
                    help="wait for the autopilot's answer to each sample (as fast as possible)")
-    p.add_argument("--speed", type=positive_float_arg, default=1.0, metavar="X",
-                   help="real-time factor, real time only (default 1)")
+    p.add_argument("--speed", type=positive_float_arg, metavar="X",
+                   help="real-time factor, real time only: refused with --lockstep (default 1)")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the paper's)")
     p.add_argument("--seed", type=seed_arg, default=0, help="AHRS noise seed (default 0)")
     p.add_argument("--no-noise", action="store_true", help="AHRS without noise or bias")
@@ -124,7 +126,7 @@ def add_serve_options(p: argparse.ArgumentParser) -> None:
                    help="initial height above the ground (m, default 10)")
     p.add_argument("--model", choices=[m.value for m in Model], default=Model.QUADROTOR.value,
                    help="dynamics; serve supports quadrotor only (the default)")
-    p.add_argument("--system-id", type=int, default=1, metavar="N",
+    p.add_argument("--system-id", type=system_id_arg, default=1, metavar="1..255",
                    help="MAVLink system id of the simulator (default 1)")
     p.add_argument("--rate-range-deg-s", type=floats_arg(3, "deg/s"), metavar="X,Y,Z",
                    help="rate-gyro range replacing the vehicle's (deg/s)")
@@ -148,9 +150,13 @@ def run_serve(args: argparse.Namespace) -> int:
     if Model(args.model) is not Model.QUADROTOR:
         raise UsageError("--model rigid-body is not supported: HIL_ACTUATOR_CONTROLS carries "
                          "motor commands, the rigid body has no motors")
+    if args.lockstep and args.speed is not None:
+        raise UsageError("--speed is for real time: in --lockstep the simulator runs as fast "
+                         "as the autopilot answers")
     try:
         config = ServeConfig(
-            host=args.host, port=args.port, lockstep=args.lockstep, speed=args.speed,
+            host=args.host, port=args.port, lockstep=args.lockstep,
+            speed=1.0 if args.speed is None else args.speed,
             seed=args.seed, noise=not args.no_noise, init_euler_deg=args.init_euler_deg,
             init_rates_deg_s=args.init_rates_deg_s, altitude_m=args.altitude_m,
             system_id=args.system_id, rate_range_deg_s=args.rate_range_deg_s,
@@ -159,6 +165,14 @@ def run_serve(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         raise UsageError(str(exc)) from None
     return serve(config, load_vehicle(args.vehicle))
+
+
+#: One example per subcommand (``sitl COMMAND --help``).
+EXAMPLES = {
+    "simulate": "python -m sitl simulate paper-stabilization --plot stabilization.png",
+    "serve": "python -m sitl serve --lockstep --port 4560",
+    "fleet": "python -m sitl fleet --count 3 --router --lockstep",
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -172,6 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_serve_options(srv)
     srv.set_defaults(func=run_serve)
     fleet.add_parser(sub)  # N simulator and autopilot pairs on one Zenoh network
+    describe_subcommands(sub, EXAMPLES)
     return parser
 
 

@@ -117,7 +117,7 @@ class CommandService:
         msg = build(self.core, int(msg_id))
         if msg is None:
             return _M.MAV_RESULT_UNSUPPORTED
-        after.append(msg)
+        after.extend(msg if isinstance(msg, list) else [msg])  # a list: one per name
         return _M.MAV_RESULT_ACCEPTED
 
     def set_message_interval(self, p: Params, streams: StreamTable | None,

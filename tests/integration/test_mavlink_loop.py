@@ -35,7 +35,7 @@ from airframe.vehicle import DEFAULT_VEHICLE_FILE, load_vehicle
 from autopilot import quaternion as quat
 from autopilot.law import BoundedLaw, Gains
 from gcs.client import GcsClient
-from gcs.fly import fly, simulator_args
+from gcs.fly import LOCKSTEP_OFFBOARD_TIMEOUT_S, fly, simulator_args
 from mavlink_dialect import mavlink
 from mavlink_dialect.statustext import StatusTextAssembler
 from mavlink_dialect.tlog import read_tlog
@@ -294,7 +294,7 @@ async def fly_in_process(scenario: Scenario) -> tuple[Trajectory, list[str]]:
     try:
         await stack.start()
         traj = await fly(client, scenario, VEHICLE, GAINS, seed=SEED, noise=True,
-                         lockstep=True, offboard_timeout_s=5.0)
+                         lockstep=True, offboard_timeout_s=LOCKSTEP_OFFBOARD_TIMEOUT_S)
     finally:
         client.close()
         await stack.stop()

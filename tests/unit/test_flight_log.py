@@ -12,6 +12,7 @@ import errno
 import io
 import os
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -169,11 +170,14 @@ async def test_flight_log_writes_and_shows_its_health(tmp_path: Path) -> None:
     said: list[tuple[int, str]] = []
     flight_log = FlightLog(1, 1, state)
     assert state.logging is None  # no log: SYS_STATUS has no logging bit
+    wall0_us = time.time_ns() // 1000
     path = flight_log.open(tmp_path, 0, [mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)],
                            report=lambda s, t: said.append((s, t)))
+    t0 = flight_log.offset_us  # Unix time of autopilot time 0 (issue 12: one time base)
+    assert wall0_us <= t0 <= time.time_ns() // 1000
     assert path.exists() and flight_log.active and state.logging is True
     flight_log.write(7, sample_frames(2)[1])
     flight_log.close()
     assert [(r.t_us, r.msg.get_type()) for r in read_tlog(path)] == [
-        (0, "HEARTBEAT"), (7, "ATTITUDE_QUATERNION")]
+        (t0, "HEARTBEAT"), (t0 + 7, "ATTITUDE_QUATERNION")]
     assert said == []
