@@ -76,37 +76,27 @@ def nonnegative_float_arg(text: str) -> float:
     return value
 
 
-def seed_arg(text: str) -> int:
-    """Argparse type for a random seed: an integer >= 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"a seed must be >= 0, got {value}")
-    return value
+def int_arg(noun: str, rule: str, low: int, high: int | None = None) -> Callable[[str], int]:
+    """Argparse type for an integer in ``[low, high]``: "not NOUN: 'x'", "RULE, got N"."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not {noun}: {text!r}") from None
+        if value < low or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"{rule}, got {value}")
+        return value
+
+    return parse
 
 
-def port_arg(text: str) -> int:
-    """Argparse type for a port number 0..65535."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
-    if not 0 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"port must be 0..65535, got {value}")
-    return value
-
-
-def system_id_arg(text: str) -> int:
-    """Argparse type for a MAVLink system id 1..255 (0 is the broadcast id)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a system id: {text!r}") from None
-    if not 1 <= value <= 255:
-        raise argparse.ArgumentTypeError(f"system id must be 1..255, got {value}")
-    return value
+seed_arg = int_arg("an integer", "a seed must be >= 0", 0)
+"""Argparse type for a random seed: an integer >= 0."""
+port_arg = int_arg("a port number", "port must be 0..65535", 0, 65535)
+"""Argparse type for a port number 0..65535."""
+system_id_arg = int_arg("a system id", "system id must be 1..255", 1, 255)
+"""Argparse type for a MAVLink system id 1..255 (0 is the broadcast id)."""
 
 
 def describe(parser: argparse.ArgumentParser, description: str, example: str) -> None:

@@ -29,7 +29,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from mavlink_dialect.cliargs import port_arg, seed_arg
+from mavlink_dialect.cliargs import int_arg, port_arg, seed_arg
 from mavlink_dialect.zenoh.options import (
     DEFAULT_ROUTER_ENDPOINT,
     ZenohOptions,
@@ -222,15 +222,8 @@ async def run_fleet(config: FleetConfig) -> int:
     return code
 
 
-def count_arg(text: str) -> int:
-    """Argparse type: a number of vehicles 1..255."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number of vehicles: {text!r}") from None
-    if not 1 <= value <= 255:
-        raise argparse.ArgumentTypeError(f"must be 1..255, got {value}")
-    return value
+count_arg = int_arg("a number of vehicles", "must be 1..255", 1, 255)
+"""Argparse type: a number of vehicles 1..255."""
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
