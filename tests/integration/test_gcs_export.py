@@ -101,7 +101,16 @@ def test_export_of_a_missing_or_damaged_log_is_one_line(flight_log: Path,
     assert r.returncode == 1 and "no MAVLink record" in one_line_error(r)
     assert not (tmp_path / "junk").exists()
     data = bytearray(flight_log.read_bytes())
-    data[len(data) // 2:len(data) // 2 + 64] = b"\xff" * 64
+    # Damage the payload of a known message near the middle: its CRC then fails.  (Bytes
+    # over a frame's header alone can turn it into an unknown message id, which the
+    # reader rightly yields as a foreign message when the records around it are intact.)
+    pos = 0
+    for rec in read_tlog(flight_log):
+        if pos >= len(data) // 2 and rec.raw[0] == 0xFD and len(rec.raw) >= 10 + 32 + 2:
+            break
+        pos += 8 + len(rec.raw)
+    payload = pos + 8 + 10  # the timestamp, then the MAVLink 2 header
+    data[payload:payload + 32] = b"\xff" * 32
     damaged = tmp_path / "damaged.tlog"
     damaged.write_bytes(bytes(data))
     r = run_module("gcs", "export", str(damaged), "--out", str(tmp_path / "damaged"))
