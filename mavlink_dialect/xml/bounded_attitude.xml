@@ -34,6 +34,16 @@
         <param index="6" label="Force Z">Force along body z (N).</param>
         <param index="7" label="Duration" units="s" minValue="0">Duration (s).</param>
       </entry>
+      <entry value="61001" name="MAV_CMD_BA_SIM_RESET" hasLocation="false" isDestination="false">
+        <description>Reset the simulated vehicle to a new initial state without restarting a process. Sent to the autopilot, which disarms, returns to STABILIZED, clears its references and estimators, forwards the command to the simulator (over the HIL link) and ACKs once samples of the new state arrive. The simulator keeps its simulated time running forward, holds the vehicle at the new state until it is armed again, and restarts its sensor noise sequences from its seed, so that a flight after a reset repeats a flight after a start. NaN in a param keeps the current value. Command id 61001 (see MAV_CMD_BA_DISTURBANCE).</description>
+        <param index="1" label="Roll" units="deg">Initial roll (deg), NaN: keep.</param>
+        <param index="2" label="Pitch" units="deg">Initial pitch (deg), NaN: keep.</param>
+        <param index="3" label="Yaw" units="deg">Initial yaw (deg), NaN: keep.</param>
+        <param index="4" label="Roll rate" units="deg/s">Initial body rate about x (deg/s), NaN: keep.</param>
+        <param index="5" label="Pitch rate" units="deg/s">Initial body rate about y (deg/s), NaN: keep.</param>
+        <param index="6" label="Yaw rate" units="deg/s">Initial body rate about z (deg/s), NaN: keep.</param>
+        <param index="7" label="Height" units="m" minValue="0">Initial height above ground (m), NaN: keep.</param>
+      </entry>
     </enum>
     <enum name="BA_DISTURBANCE_FRAME">
       <description>Frame in which the torque and force of a BA_DISTURBANCE are expressed.</description>
