@@ -3,7 +3,13 @@
 Every command listens where a ground station listens (``--connect udp:HOST:PORT``, default
 ``udp:127.0.0.1:14550``, QGroundControl's port), takes as its vehicle the first system that
 sends a HEARTBEAT from the autopilot component (``--system-id`` to pick one), and from then
-on sends a ground-station HEARTBEAT every second, as QGroundControl does.  With
+on sends a ground-station HEARTBEAT every second, as QGroundControl does.
+
+``--connect udpout:HOST:PORT`` reaches the vehicle without owning a ground-station port,
+so that several tools and QGroundControl use one vehicle at once (as QGroundControl and
+MAVProxy share a PX4 SITL): the command sends from a port of its own to the vehicle's UDP
+port (the autopilot's ``--gcs-local-port``, 18570 as PX4's), heartbeating from the start;
+the vehicle answers every ground station it hears (:class:`mavlink_dialect.links.UdpLink`).  With
 ``--signing-key FILE`` every frame it sends is signed with that key and every unsigned or
 badly signed frame it receives is dropped (:mod:`mavlink_dialect.signing`).
 """
@@ -40,12 +46,23 @@ class VehicleClient(GcsClient):
 
     def __init__(self, local: Address, *, want_system: int | None = None,
                  tap: Callable[[Any], None] | None = None,
-                 signing: KeyFile | None = None) -> None:
+                 signing: KeyFile | None = None, remote: Address | None = None) -> None:
         self.want_system = want_system
         self.tap = tap
         self.selected = False
         self._beat: asyncio.Task[None] | None = None
-        super().__init__(local, signing=signing)
+        super().__init__(local, signing=signing, remote=remote)
+
+    async def open(self) -> VehicleClient:
+        """Bind the local port; with a remote (``udpout:``), heartbeat to it at once."""
+        await super().open()
+        if self.link.remote is not None:
+            self._start_heartbeats()
+        return self
+
+    def _start_heartbeats(self) -> None:
+        if self._beat is None:
+            self._beat = asyncio.get_running_loop().create_task(self._heartbeats())
 
     def _on_message(self, msg: Any, link: Link, address: Address | None) -> None:
         if self.tap is not None:
@@ -62,7 +79,7 @@ class VehicleClient(GcsClient):
                 self.target_system = source
                 self._heartbeat.set()
                 self._note_signing(msg)
-                self._beat = asyncio.get_running_loop().create_task(self._heartbeats())
+                self._start_heartbeats()
         elif source != self.target_system:
             return
         kind = msg.get_type()
@@ -86,7 +103,9 @@ class VehicleClient(GcsClient):
 def add_link_options(p: argparse.ArgumentParser) -> None:
     """``--connect``, ``--system-id``, ``--timeout`` and ``--signing-key``."""
     p.add_argument("--connect", metavar="URL", default=DEFAULT_CONNECT,
-                   help=f"where to listen for the vehicle (default {DEFAULT_CONNECT})")
+                   help=f"where to listen for the vehicle (default {DEFAULT_CONNECT}), or "
+                   "udpout:HOST:PORT to reach it beside other ground stations (the "
+                   "autopilot's --gcs-local-port, 18570)")
     p.add_argument("--system-id", type=system_id_arg, metavar="1..255",
                    help="the vehicle's system id (default: the first heard)")
     p.add_argument("--timeout", type=positive_float_arg, default=DEFAULT_TIMEOUT_S,
@@ -116,23 +135,39 @@ def udp_address(url: str, option: str) -> Address:
     return address
 
 
-def listen_address(url: str) -> Address:
-    """The local UDP address of ``--connect`` (UsageError if not ``udp:``)."""
-    return udp_address(url, "--connect")
+def connect_endpoint(url: str) -> tuple[Address, Address | None]:
+    """``(local, remote)`` of ``--connect``.
+
+    Listen at ``udp:``/``udpin:``, or send to ``udpout:`` from a free port of our own
+    (UsageError for anything else).
+    """
+    try:
+        scheme, address = parse_endpoint(url)
+    except ValueError as exc:
+        raise UsageError(f"--connect: {exc}") from None
+    if scheme == "udpout":
+        if address[1] == 0:
+            raise UsageError(f"--connect {url!r}: udpout needs the vehicle's port")
+        return (address[0], 0), address
+    return udp_address(url, "--connect"), None
 
 
 @contextlib.asynccontextmanager
 async def vehicle_link(args: argparse.Namespace, *,
                        tap: Callable[[Any], None] | None = None) -> AsyncIterator[VehicleClient]:
     """Open the link of ``--connect`` and wait for the vehicle's HEARTBEAT."""
-    local = listen_address(args.connect)
+    local, remote = connect_endpoint(args.connect)
     client = VehicleClient(local, want_system=args.system_id, tap=tap,
-                           signing=signing_keys(args))
+                           signing=signing_keys(args), remote=remote)
     try:
         await client.open()
     except OSError as exc:
-        raise ToolError(f"cannot listen on udp:{local[0]}:{local[1]}: "
-                        f"{exc.strerror or exc}") from None
+        where = f"listen on udp:{local[0]}:{local[1]}" if remote is None \
+            else f"open a UDP port to reach udpout:{remote[0]}:{remote[1]}"
+        hint = "" if remote is not None else (
+            " (another ground station has it? --connect udpout:HOST:18570 reaches the "
+            "autopilot beside it)")
+        raise ToolError(f"cannot {where}: {exc.strerror or exc}{hint}") from None
     try:
         try:
             await client.wait_heartbeat(args.timeout)

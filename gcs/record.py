@@ -19,7 +19,7 @@ import argparse
 import time
 from typing import Any
 
-from gcs.connection import listen_address, vehicle_link
+from gcs.connection import connect_endpoint, vehicle_link
 from gcs.fleet_record import record_fleet
 from gcs.shell import ToolError, stop_signals, wait_stop
 from mavlink_dialect import mavlink
@@ -67,7 +67,7 @@ async def cmd_record(args: argparse.Namespace) -> int:
 
 async def record_link(args: argparse.Namespace) -> int:
     """Record the UDP link of ``--connect`` to ``OUT.tlog`` until a stop or ``--duration``."""
-    listen_address(args.connect)  # a bad --connect: no file
+    connect_endpoint(args.connect)  # a bad --connect: no file
     try:
         writer = TlogWriter(args.out)
     except OSError as exc:

@@ -118,16 +118,16 @@ class Inputs:
     key: str
     """Hex digest naming the cache entry."""
     with_compat: bool
-    """Whether our copy of PROTOCOL_VERSION (compat XML) is used."""
+    """Whether the compat XML (upstream messages the bundled XML lacks) is used."""
 
 
 def collect_inputs(definitions: Path | None = None) -> Inputs:
     """Resolve the include tree of the dialect and compute its cache key.
 
     Includes are looked up in our XML directory first, then in *definitions*
-    (default :func:`definitions_dir`). If the shipped definitions already
-    define PROTOCOL_VERSION, the compat include is dropped so that mavgen does
-    not see the message id twice.
+    (default :func:`definitions_dir`). Messages of the compat XML that the
+    shipped definitions already define are dropped from it (the include too when
+    none is left), so that mavgen does not see a message id twice.
     """
     definitions = definitions if definitions is not None else definitions_dir()
     main = xml_path()
@@ -157,16 +157,17 @@ def collect_inputs(definitions: Path | None = None) -> Inputs:
                 raise DialectError(f"{path}: included file {include} not found")
 
     with_compat = COMPAT_XML in files
-    shipped_pv = shipped_messages.get(300)
-    if with_compat and shipped_pv is not None:
-        if shipped_pv != "PROTOCOL_VERSION":
-            raise DialectError(f"shipped definitions use message id 300 for {shipped_pv}")
-        include = f"<include>{COMPAT_XML}</include>".encode()
-        if files[main.name].count(include) != 1:
-            raise DialectError(f"{main}: expected exactly one {include.decode()}")
-        files[main.name] = files[main.name].replace(include, b"")
-        del files[COMPAT_XML]
-        with_compat = False
+    if with_compat:
+        compat = _without_shipped(files[COMPAT_XML], shipped_messages)
+        if compat is None:
+            include = f"<include>{COMPAT_XML}</include>".encode()
+            if files[main.name].count(include) != 1:
+                raise DialectError(f"{main}: expected exactly one {include.decode()}")
+            files[main.name] = files[main.name].replace(include, b"")
+            del files[COMPAT_XML]
+            with_compat = False
+        else:
+            files[COMPAT_XML] = compat
 
     digest = hashlib.sha256()
     for part in (_CACHE_FORMAT, pymavlink_version(), "2.0"):
@@ -174,6 +175,31 @@ def collect_inputs(definitions: Path | None = None) -> Inputs:
     for name in sorted(files):
         digest.update(name.encode() + b"\0" + hashlib.sha256(files[name]).digest())
     return Inputs(files=files, key=digest.hexdigest()[:20], with_compat=with_compat)
+
+
+def _without_shipped(compat: bytes, shipped: dict[int, str]) -> bytes | None:
+    """The compat XML without the messages the shipped definitions have; None if none is left.
+
+    Unchanged bytes when the shipped definitions have none of them.  A shipped message
+    with one of our ids but another name is an error (the ids collide).
+    """
+    root = ET.fromstring(compat)
+    messages = root.find("messages")
+    if messages is None:
+        return None
+    removed = 0
+    for message in list(messages):
+        msg_id, name = int(message.get("id", "-1")), message.get("name", "")
+        if msg_id not in shipped:
+            continue
+        if shipped[msg_id] != name:
+            raise DialectError(f"shipped definitions use message id {msg_id} for "
+                               f"{shipped[msg_id]}, {COMPAT_XML} for {name}")
+        messages.remove(message)
+        removed += 1
+    if len(messages) == 0:
+        return None
+    return compat if removed == 0 else ET.tostring(root, encoding="utf-8")
 
 
 def run_mavgen(

@@ -421,13 +421,16 @@ def parse_endpoint(text: str, *, default_host: str = "127.0.0.1") -> tuple[str, 
     """Split ``tcp:HOST:PORT`` / ``udp:HOST:PORT`` (or ``HOST:PORT``, ``:PORT``, ``PORT``).
 
     Returns ``(scheme, (host, port))``; raises ValueError with a readable message.  Slashes
-    after the scheme are skipped (``udp://HOST:PORT`` too).
+    after the scheme are skipped (``udp://HOST:PORT`` too).  As in pymavlink and MAVProxy,
+    ``udpin:`` is ``udp:`` (listen at HOST:PORT) and ``udpout:`` (scheme ``"udpout"``)
+    means send to HOST:PORT from a port of our own.
     """
     scheme = "udp"
     rest = text.strip()
-    for prefix in ("tcp:", "udp:"):
+    for prefix, name in (("tcp:", "tcp"), ("udpin:", "udp"), ("udpout:", "udpout"),
+                         ("udp:", "udp")):
         if rest.startswith(prefix):
-            scheme, rest = prefix[:3], rest[len(prefix):]
+            scheme, rest = name, rest[len(prefix):]
             break
     rest = rest.lstrip("/")
     host, _, port_text = rest.rpartition(":")

@@ -2,9 +2,11 @@
 <mavlink>
   <!--
     Upstream MAVLink definitions missing from the common.xml bundled with the
-    installed pymavlink. Copied field for field from upstream minimal.xml so
-    the CRC_EXTRA matches (PROTOCOL_VERSION: 217). Included by
-    bounded_attitude.xml only when the bundled definitions lack the message.
+    installed pymavlink: field for field as upstream defines them (names, types,
+    order), so the CRC_EXTRA matches: PROTOCOL_VERSION (minimal.xml) 217,
+    COMPONENT_METADATA (common.xml) 182, COMPONENT_INFORMATION (common.xml) 0.
+    The generator (_codegen.py) drops each message the bundled definitions
+    already have, and the include when none is left.
   -->
   <messages>
     <message id="300" name="PROTOCOL_VERSION">
@@ -14,6 +16,21 @@
       <field type="uint16_t" name="max_version">Maximum MAVLink version supported (set to the same value as version by default)</field>
       <field type="uint8_t[8]" name="spec_version_hash">The first 8 bytes (not characters printed in hex!) of the git hash.</field>
       <field type="uint8_t[8]" name="library_version_hash">The first 8 bytes (not characters printed in hex!) of the git hash.</field>
+    </message>
+    <message id="395" name="COMPONENT_INFORMATION">
+      <deprecated since="2022-04" replaced_by="COMPONENT_METADATA"/>
+      <description>The older form of COMPONENT_METADATA: where a component's general metadata file can be fetched (and that of its peripherals). Ground stations that predate COMPONENT_METADATA request this one.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot).</field>
+      <field type="uint32_t" name="general_metadata_file_crc">CRC32 of the general metadata file.</field>
+      <field type="char[100]" name="general_metadata_uri">MAVLink FTP URI of the general metadata file, zero terminated.</field>
+      <field type="uint32_t" name="peripherals_metadata_file_crc">CRC32 of the peripherals metadata file.</field>
+      <field type="char[100]" name="peripherals_metadata_uri">MAVLink FTP URI of the peripherals metadata file (empty: none), zero terminated.</field>
+    </message>
+    <message id="397" name="COMPONENT_METADATA">
+      <description>Where a component's general metadata file can be fetched over MAVLink FTP, and its CRC for caching; sent on MAV_CMD_REQUEST_MESSAGE. The general file lists the other metadata files (parameters, ...).</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot).</field>
+      <field type="uint32_t" name="file_crc">CRC32 of the general metadata file.</field>
+      <field type="char[100]" name="uri">MAVLink FTP URI of the general metadata file (COMP_METADATA_TYPE_GENERAL), zero terminated.</field>
     </message>
   </messages>
 </mavlink>

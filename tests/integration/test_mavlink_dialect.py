@@ -205,27 +205,48 @@ def test_pymavlink_version_is_part_of_key(monkeypatch: pytest.MonkeyPatch) -> No
     assert _codegen.collect_inputs().key != key
 
 
-def _definitions_with_protocol_version(tmp_path: Path) -> Path:
+def _definitions_with(tmp_path: Path, names: tuple[str, ...]) -> Path:
+    """The shipped definitions, with the compat XML's messages ``names`` added upstream."""
     shipped = mavlink_dialect.definitions_dir()
     defs = tmp_path / "defs"
     defs.mkdir()
     for name in ("common.xml", "standard.xml", "minimal.xml"):
         shutil.copy(shipped / name, defs / name)
     compat = (mavlink_dialect.xml_dir() / _codegen.COMPAT_XML).read_text()
-    message = compat[compat.index("<message ") : compat.index("</messages>")]
+    messages = ""
+    for name in names:
+        start = compat.index(f'name="{name}"')
+        start = compat.rindex("<message ", 0, start)
+        messages += compat[start:compat.index("</message>", start) + len("</message>")]
     minimal = (defs / "minimal.xml").read_text()
     assert minimal.count("</messages>") == 1
-    (defs / "minimal.xml").write_text(minimal.replace("</messages>", message + "</messages>"))
+    (defs / "minimal.xml").write_text(minimal.replace("</messages>", messages + "</messages>"))
     return defs
 
 
+COMPAT_MESSAGES = ("PROTOCOL_VERSION", "COMPONENT_INFORMATION", "COMPONENT_METADATA")
+
+
+def test_upstream_messages_of_the_compat_xml_are_dropped_one_by_one(tmp_path: Path) -> None:
+    defs = _definitions_with(tmp_path, ("PROTOCOL_VERSION",))
+    inputs = _codegen.collect_inputs(defs)
+    assert inputs.with_compat
+    kept = inputs.files[_codegen.COMPAT_XML].decode()
+    assert 'name="PROTOCOL_VERSION"' not in kept and 'name="COMPONENT_METADATA"' in kept
+    module = _codegen.load(tmp_path / "cache", definitions=defs, module_name="_ba_upstream_one")
+    assert module.mavlink_map[300].crc_extra == 217  # upstream's, from minimal.xml
+    assert module.mavlink_map[397].crc_extra == 182  # ours, as upstream defines it
+    assert module.mavlink_map[395].crc_extra == 0
+
+
 def test_upstream_protocol_version_does_not_clash(tmp_path: Path) -> None:
-    defs = _definitions_with_protocol_version(tmp_path)
+    defs = _definitions_with(tmp_path, COMPAT_MESSAGES)
     inputs = _codegen.collect_inputs(defs)
     assert not inputs.with_compat and _codegen.COMPAT_XML not in inputs.files
     module = _codegen.load(tmp_path / "cache", definitions=defs, module_name="_ba_upstream_pv")
     assert module.mavlink_map[300].msgname == "PROTOCOL_VERSION"
     assert module.mavlink_map[300].crc_extra == 217
+    assert module.mavlink_map[397].crc_extra == 182
     assert module.MAVLINK_MSG_ID_BA_DISTURBANCE == ml.MAVLINK_MSG_ID_BA_DISTURBANCE
 
     # Without dropping our copy, mavgen rejects the duplicate id.
