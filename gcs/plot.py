@@ -1,7 +1,8 @@
 """``gcs plot LOG.tlog -o OUT.png``: the paper's figures from a flight log.
 
-Panels (:func:`sitl.figures.plot_run`): angles (ZYX Euler, deg) with the reference
-(ATTITUDE_TARGET, dotted), body rates with the slew-rate limits ``+-rho_i`` (ATT_RHO_*),
+Panels (:func:`sitl.figures.plot_run`, each scaled to its data, bounds drawn when in view):
+angles (ZYX Euler, deg, yaw unwrapped) with the reference (ATTITUDE_TARGET, dotted), the
+settle band and the settle time, body rates with the slew-rate limits ``+-rho_i`` (ATT_RHO_*),
 the law's torque with its bounds ``+-Gamma_bar_i`` (ATT_GMAX_*), and the motor commands;
 disturbance intervals shaded.  Sources, in order of preference:
 
@@ -10,7 +11,8 @@ disturbance intervals shaded.  Sources, in order of preference:
 - torque: BA_CONTROLLER_STATUS ``gamma_nm``;
 - motors: HIL_ACTUATOR_CONTROLS ``controls[0:4]`` (the autopilot's log), else
   ACTUATOR_OUTPUT_STATUS (a ground station's);
-- bounds: the last PARAM_VALUE of ATT_GMAX_* and ATT_RHO_* (the paper's gains if absent);
+- bounds and gains: the last PARAM_VALUE of ATT_GMAX_*, ATT_RHO_* and ATT_KAPPA (the
+  paper's gains if absent);
 - disturbances: BA_DISTURBANCE (start ``start_time_usec`` of simulated time, or the
   record's time when 0) and COMMAND_LONG MAV_CMD_BA_DISTURBANCE (now, ``param7`` s) not
   refused by their COMMAND_ACK; overlapping intervals (a message and its forwarded copy)
@@ -45,6 +47,7 @@ from mavlink_dialect.constants import SIM_COMPONENT_ID
 from mavlink_dialect.params_wire import param_name, param_value
 from mavlink_dialect.tlog import TlogRecord
 from sitl.figures import plot_run
+from sitl.metrics import SETTLE_BAND_DEG, settle_time_s
 
 Array = NDArray[np.float64]
 PANELS = ("angles", "rates", "torques", "motors")
@@ -69,6 +72,18 @@ class LogSeries:
     disturbances: list[tuple[float, float]]  # (start, end) s
     attitude_source: str
     bounds_from_log: bool
+    kappa_nm: float | None = None
+
+    def settle_time_s(self) -> float | None:
+        """When the Euler error entered the settle band for good (as ``settle_time_euler_s``).
+
+        None without a reference, or when the error never stays in the band.
+        """
+        err = (self.euler_deg - self.euler_ref_deg + 180.0) % 360.0 - 180.0
+        known = np.isfinite(err).all(axis=1)
+        if not known.any():
+            return None
+        return settle_time_s(self.t_s[known], np.abs(err[known]).max(axis=1) > SETTLE_BAND_DEG)
 
 
 ByType = dict[str, list[TlogRecord]]
@@ -209,7 +224,8 @@ def log_series(records: Sequence[TlogRecord]) -> LogSeries:
         motors=_hold(t_mot, mot, t_us, 4) if len(t_mot) else None,
         gamma_max_nm=gmax, rho_rad_s=rho,  # type: ignore[arg-type]
         disturbances=_merge(intervals), attitude_source=source,
-        bounds_from_log=all(f"ATT_GMAX_{a}" in params for a in "XYZ"))
+        bounds_from_log=all(f"ATT_GMAX_{a}" in params for a in "XYZ"),
+        kappa_nm=params.get("ATT_KAPPA", paper.kappa))
 
 
 def figure(series: LogSeries, title: str = "") -> Figure:
@@ -217,7 +233,8 @@ def figure(series: LogSeries, title: str = "") -> Figure:
     return plot_run(series.t_s, series.euler_deg, series.euler_ref_deg, series.rates_rad_s,
                     series.torque_nm, series.gamma_max_nm, series.rho_rad_s,
                     motor_commands=series.motors,
-                    disturbance_intervals=series.disturbances, title=title)
+                    disturbance_intervals=series.disturbances, title=title,
+                    kappa_nm=series.kappa_nm, settle_time_s=series.settle_time_s())
 
 
 def save(fig: Figure, out: str | Path, *, per_panel: bool) -> list[Path]:

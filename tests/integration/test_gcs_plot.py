@@ -114,8 +114,16 @@ def test_figure_panels_bounds_and_disturbances(tmp_path: Path) -> None:
     # bounds from the log's PARAM_VALUE (float32), not the paper's defaults
     f32 = [float(np.float32(v)) for v in GMAX]
     assert hlines(tq) == {round(s * g, 6) for g in f32 for s in (1, -1)}
-    assert hlines(rate) == {round(s * math.degrees(float(np.float32(r))), 6)
-                            for r in RHO for s in (1, -1)}
+    # each bound in view is drawn; one off scale (it would flatten the curves) is named
+    peak = np.nanmax(np.abs(np.degrees(series.rates_rad_s)))
+    for r in RHO:
+        rho_deg = math.degrees(float(np.float32(r)))
+        if rho_deg <= 1.5 * peak:
+            assert round(rho_deg, 6) in hlines(rate) and round(-rho_deg, 6) in hlines(rate)
+        else:
+            assert round(rho_deg, 6) not in hlines(rate)
+            assert f"{rho_deg:.3g}" in rate.get_title() and "off scale" in rate.get_title()
+    assert "kappa" in ang.get_title()
     # the disturbances: the message and its copy merged, the command, the "now" one
     expected = [(3.0, 3.5), (5.0, 5.25), (8.0, 8.1)]
     for ax in axes:

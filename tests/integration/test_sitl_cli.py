@@ -16,6 +16,7 @@ from airframe.vehicle import DEFAULT_VEHICLE_FILE, load_vehicle
 from autopilot import quaternion as quat
 from autopilot.law import BoundedLaw, Gains
 from sitl.figures import plot_trajectory
+from sitl.metrics import summarize
 from sitl.scenarios import SCENARIOS
 from sitl.simulation import Model, simulate
 
@@ -96,13 +97,24 @@ def test_plot_trajectory_figure(tmp_path: Path, model: Model) -> None:
             y = np.asarray(line.get_ydata(), dtype=float)
             if y.size == 2 and y[0] == y[1]:
                 horizontal.add(round(float(y[0]), 12))
-        for g in gains.gamma_max_nm:
-            assert round(g, 12) in horizontal and round(-g, 12) in horizontal
+        peak_nm = np.abs(traj.gamma_nm).max()
+        for g in gains.gamma_max_nm:  # drawn when in view, named in the title when not
+            if g <= 1.5 * peak_nm:
+                assert round(g, 12) in horizontal and round(-g, 12) in horizontal
+            else:
+                assert f"{g:.3g}" in torque_ax.get_title()
         rate_ax = axes[1]
         rate_lines = {round(float(np.asarray(ln.get_ydata())[0]), 9) for ln in rate_ax.lines
                       if np.asarray(ln.get_ydata()).size == 2}
-        for r in gains.rho_rad_s:
-            assert round(math.degrees(r), 9) in rate_lines
+        peak = np.abs(np.degrees(traj.omega_rad_s)).max()
+        for r in gains.rho_rad_s:  # drawn when in view, named in the title when not
+            if math.degrees(r) <= 1.5 * peak:
+                assert round(math.degrees(r), 9) in rate_lines
+            else:
+                assert f"{math.degrees(r):.3g}" in rate_ax.get_title()
+        assert f"kappa {gains.kappa:.4g}" in axes[0].get_title()
+        settle = summarize(traj)["settle_time_euler_s"]  # marked when there is one
+        assert ("settled" in axes[0].get_title()) == (settle is not None)
         # the torque curves are the law's commands
         data_lines = [ln for ln in torque_ax.lines if np.asarray(ln.get_ydata()).size > 2]
         np.testing.assert_array_equal(data_lines[0].get_ydata(), traj.gamma_nm[:, 0])
