@@ -10,6 +10,7 @@ what the vehicle received and did.
 from __future__ import annotations
 
 import math
+import re
 import signal
 import socket
 import subprocess
@@ -338,6 +339,12 @@ def test_attitude_offboard_is_flown(stack: LiveStack) -> None:
             "--duration", "3", "--offboard", *stack.connect)
     assert r.returncode == 0, (r.stdout, r.stderr)
     assert "MODE OFFBOARD: ACCEPTED" in r.stdout
+    # the tool says what the vehicle reached, from its ATTITUDE_QUATERNION
+    reached = re.search(r"attitude reached: roll ([-\d.]+), pitch ([-\d.]+), yaw ([-\d.]+) "
+                        r"deg; error ([\d.]+) deg at the end", r.stdout)
+    assert reached is not None, r.stdout
+    assert [float(v) for v in reached.groups()[:3]] == pytest.approx([10, -5, 20], abs=2.5)
+    assert float(reached.group(4)) < 2.5
     log = since(stack.log(), t0)
     setpoints = [m.msg for m in log if m.msg.get_type() == "SET_ATTITUDE_TARGET"]
     assert len(setpoints) >= 40  # 20 Hz for 3 s
@@ -360,6 +367,7 @@ def test_track_sine_and_step(stack: LiveStack) -> None:
     r = gcs("track", "--axis", "yaw", "--offset", "9", "--amplitude", "9", "--period", "30",
             "--duration", "2", *stack.connect)
     assert r.returncode == 0, r.stderr
+    assert "attitude reached: roll" in r.stdout and "over the last 1 s" in r.stdout
     yaw = [euler_deg(m.msg.q)[2] for m in since(stack.log(), t0)
            if m.msg.get_type() == "SET_ATTITUDE_TARGET"]
     assert len(yaw) >= 30
