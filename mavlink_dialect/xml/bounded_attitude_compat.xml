@@ -4,7 +4,10 @@
     Upstream MAVLink definitions missing from the common.xml bundled with the
     installed pymavlink: field for field as upstream defines them (names, types,
     order), so the CRC_EXTRA matches: PROTOCOL_VERSION (minimal.xml) 217,
-    COMPONENT_METADATA (common.xml) 182, COMPONENT_INFORMATION (common.xml) 0.
+    COMPONENT_METADATA (common.xml) 182, COMPONENT_INFORMATION (common.xml) 0,
+    AVAILABLE_MODES 134, CURRENT_MODE 193, AVAILABLE_MODES_MONITOR 30 (the
+    bundled XML has the standard modes protocol's enums and command, not its
+    messages).
     The generator (_codegen.py) drops each message the bundled definitions
     already have, and the include when none is left.
   -->
@@ -31,6 +34,25 @@
       <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot).</field>
       <field type="uint32_t" name="file_crc">CRC32 of the general metadata file.</field>
       <field type="char[100]" name="uri">MAVLink FTP URI of the general metadata file (COMP_METADATA_TYPE_GENERAL), zero terminated.</field>
+    </message>
+    <message id="435" name="AVAILABLE_MODES">
+      <description>One mode of the vehicle, for the standard modes protocol; MAV_CMD_REQUEST_MESSAGE param2 0 asks for every mode, i for the i-th (from 1).</description>
+      <field type="uint8_t" name="number_modes">How many modes the vehicle has.</field>
+      <field type="uint8_t" name="mode_index">Index of this mode, from 1.</field>
+      <field type="uint8_t" name="standard_mode" enum="MAV_STANDARD_MODE">The standard mode this mode is, or MAV_STANDARD_MODE_NON_STANDARD.</field>
+      <field type="uint32_t" name="custom_mode">HEARTBEAT custom_mode of this mode.</field>
+      <field type="uint32_t" name="properties">Mode properties (MAV_MODE_PROPERTY bits: 1 advanced, 2 not user selectable).</field>
+      <field type="char[35]" name="mode_name">Name of a non-standard mode, zero terminated (empty for a standard mode).</field>
+    </message>
+    <message id="436" name="CURRENT_MODE">
+      <description>The mode the vehicle is in; sent on every mode change and at a low rate.</description>
+      <field type="uint8_t" name="standard_mode" enum="MAV_STANDARD_MODE">The standard mode, or MAV_STANDARD_MODE_NON_STANDARD.</field>
+      <field type="uint32_t" name="custom_mode">HEARTBEAT custom_mode of the current mode.</field>
+      <field type="uint32_t" name="intended_custom_mode">custom_mode of the mode last commanded (it differs when a failsafe left it); 0: unknown.</field>
+    </message>
+    <message id="437" name="AVAILABLE_MODES_MONITOR">
+      <description>Counts changes of the set of AVAILABLE_MODES: a ground station re-reads them when seq changes.</description>
+      <field type="uint8_t" name="seq">Incremented whenever the set of available modes changes.</field>
     </message>
   </messages>
 </mavlink>
