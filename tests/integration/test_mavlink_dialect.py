@@ -224,7 +224,8 @@ def _definitions_with(tmp_path: Path, names: tuple[str, ...]) -> Path:
     return defs
 
 
-COMPAT_MESSAGES = ("PROTOCOL_VERSION", "COMPONENT_INFORMATION", "COMPONENT_METADATA")
+COMPAT_MESSAGES = ("PROTOCOL_VERSION", "COMPONENT_INFORMATION", "COMPONENT_METADATA",
+                   "AVAILABLE_MODES", "CURRENT_MODE", "AVAILABLE_MODES_MONITOR")
 
 
 def test_upstream_messages_of_the_compat_xml_are_dropped_one_by_one(tmp_path: Path) -> None:
