@@ -6,7 +6,9 @@ logs are.  The file is written by :class:`mavlink_dialect.tlog.TlogWriter`, so i
 OS every 0.1 s; SIGINT or SIGTERM (or ``--duration``) closes it cleanly.  With
 ``--system-id`` only that system's frames are kept; otherwise every sender's.  At the
 start the parameters are requested once (PARAM_REQUEST_LIST, as QGroundControl does on
-connection), so that the log holds the gains and bounds ``gcs plot`` draws.
+connection), so that the log holds the gains and bounds ``gcs plot`` draws.  On a
+terminal a status line (:mod:`gcs.progress`) shows the frames so far and the vehicle's
+time with its real-time factor.
 
 With ``--zenoh --out-dir DIR`` the command records a whole Zenoh fleet instead, one log per
 vehicle (:mod:`gcs.fleet_record`); :func:`cmd_record` checks which and that the options go
@@ -16,11 +18,13 @@ together.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import time
 from typing import Any
 
 from gcs.connection import connect_endpoint, vehicle_link
 from gcs.fleet_record import record_fleet
+from gcs.progress import Progress, VehicleClock
 from gcs.shell import ToolError, stop_signals, wait_stop
 from mavlink_dialect import mavlink
 from mavlink_dialect.cliargs import UsageError
@@ -34,6 +38,7 @@ class LinkRecorder:
         self.writer = writer
         self.system_id = system_id
         self.frames = 0
+        self.clock = VehicleClock()
 
     def __call__(self, msg: Any) -> None:
         """Take one received message (a :class:`~gcs.connection.VehicleClient` tap)."""
@@ -45,6 +50,7 @@ class LinkRecorder:
         except ValueError:  # not a whole frame (cannot happen for a parsed message)
             return
         self.frames += 1
+        self.clock.take(msg)
 
 
 async def cmd_record(args: argparse.Namespace) -> int:
@@ -79,8 +85,15 @@ async def record_link(args: argparse.Namespace) -> int:
             # as QGroundControl on connection: the parameters, so the log has the gains
             client.send(mavlink.MAVLink_param_request_list_message(client.target_system,
                                                                    client.target_component))
+            progress = Progress()
             with stop_signals() as stop:
-                await wait_stop(stop, args.duration)
+                waiter = asyncio.create_task(wait_stop(stop, args.duration))
+                while not waiter.done():
+                    progress.update(f"recording {time.monotonic() - t0:5.1f} s: "
+                                    f"{recorder.frames} frames; {recorder.clock.text()}")
+                    await asyncio.wait({waiter}, timeout=0.25)
+                await waiter
+            progress.done()
     finally:
         writer.close()
     print(f"recorded {recorder.frames} frames in {time.monotonic() - t0:.1f} s to {args.out}")

@@ -15,7 +15,6 @@ import argparse
 import asyncio
 import contextlib
 import math
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -26,6 +25,7 @@ from autopilot import quaternion as quat
 from gcs.client import GcsClient
 from gcs.command_tools import do_set_mode_params, run_command
 from gcs.connection import vehicle_link
+from gcs.progress import Progress
 from gcs.shell import ToolError, stop_signals
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import AUTOPILOT_COMPONENT_ID
@@ -150,15 +150,15 @@ async def stream_setpoints(client: GcsClient, reference: Callable[[float], Seque
                 boot_ms = round((now - t0) * 1000.0) % 2**32
                 client.set_attitude_target(reference(now - t0), thrust, time_boot_ms=boot_ms)
                 sent += 1
-                if tracking is not None and live and k % max(1, round(rate_hz)) == 0:
-                    print(f"\r{tracking.status()}", end="", file=sys.stderr, flush=True)
+                if tracking is not None:
+                    progress.update(tracking.status())
                 if sent >= 3:
                     streaming.set()
                 k += 1
                 await asyncio.sleep(max(0.0, t0 + k * period - time.monotonic()))
             stop.set()
 
-        live = sys.stderr.isatty()
+        progress = Progress(STATUS_PERIOD_S)
         undo = (lambda: None) if tracking is None else client.subscribe(
             "ATTITUDE_QUATERNION", tracking.take)
         task = asyncio.create_task(stream())
@@ -178,8 +178,7 @@ async def stream_setpoints(client: GcsClient, reference: Callable[[float], Seque
             with contextlib.suppress(asyncio.CancelledError):
                 await task
             undo()
-            if live and tracking is not None:
-                print(file=sys.stderr)
+            progress.done()
     return sent
 
 
