@@ -23,7 +23,7 @@ import time
 from collections.abc import Callable, Coroutine
 from typing import Any, TypeVar
 
-from mavlink_dialect import mavlink
+from mavlink_dialect import fastcodec, mavlink
 from mavlink_dialect.signing import DROP, LIVENESS, LinkSigning
 
 log = logging.getLogger("mavlink_dialect.links")
@@ -50,10 +50,12 @@ GARBAGE_BUDGET_BYTES_PER_S = 32768
 
 
 def encode_frame(codec: Any, msg: Any) -> bytes:
-    """Pack ``msg`` with ``codec`` and advance its sequence number (``pack`` alone does not)."""
-    frame = msg.pack(codec)
-    codec.seq = (codec.seq + 1) % 256
-    return frame
+    """Pack ``msg`` with ``codec`` and advance its sequence number (``pack`` alone does not).
+
+    The messages of every control step take the fast codec (:mod:`mavlink_dialect.fastcodec`,
+    the same bytes); the others pymavlink.
+    """
+    return fastcodec.encode(codec, msg)
 
 
 def make_codec(system_id: int, component_id: int) -> Any:
@@ -167,7 +169,7 @@ class TcpLink(Link, asyncio.Protocol):
         self._on_message = on_message
         self._on_close = on_close
         self._on_open = on_open
-        self._parser = make_codec(system_id, component_id)
+        self._parser = fastcodec.StreamParser(make_codec(system_id, component_id))
         self._transport: asyncio.Transport | None = None
         self._closed = asyncio.get_running_loop().create_future()
         self.peer: Address | None = None
@@ -183,7 +185,7 @@ class TcpLink(Link, asyncio.Protocol):
     def data_received(self, data: bytes) -> None:
         """Parse and dispatch every complete frame."""
         signing = self.signing
-        for msg in self._parser.parse_buffer(data) or ():
+        for msg in self._parser.parse(data):
             if msg.get_type() == "BAD_DATA":
                 self.dropped["bad_data"] += 1
                 continue

@@ -1,0 +1,268 @@
+"""A fast MAVLink 2 codec for the messages of every control step, byte-identical to pymavlink.
+
+pymavlink builds a header object, strips trailing zeros byte by byte and decodes through a
+generic loop; per control step that is tens of microseconds.  Here each hot message type
+gets a packer and an unpacker compiled once (Python source generated from the dialect's
+generated class: its field order, types, array lengths and CRC_EXTRA, which come from the
+XML), so one frame costs a ``struct`` call, ``bytes.rstrip`` and one CRC call:
+
+- :func:`encode` gives exactly the frame ``msg.pack(codec)`` gives (MAVLink 2 header, the
+  codec's sequence number, system and component ids, trailing zeros truncated, the CRC
+  with CRC_EXTRA) and advances the sequence number, as :func:`mavlink_dialect.links.encode_frame`.
+  Signing (``codec.signing.sign_outgoing``), MAVLink 1 and the other message types go to
+  pymavlink.
+- :func:`decode` turns a whole unsigned frame of a hot type into the same message object
+  pymavlink's ``MAVLink.decode`` builds (fields, header, CRC, buffer); anything else
+  (signed, another type, a bad CRC or length) returns None, for pymavlink to handle.
+- :class:`FrameSplitter` cuts a byte stream into whole frames and the bytes between them,
+  so a link decodes hot frames here and hands everything else, in order, to pymavlink's
+  parser (whose counts of bad data then stay what they were).
+
+:data:`HOT` lists the types: the samples and commands of the HIL link, the law's status
+and the telemetry streamed every loop.  Equality with pymavlink is property-tested on
+random field values (``tests/unit/test_fastcodec.py``).
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from mavlink_dialect import mavlink
+
+MAGIC_V1, MAGIC_V2 = 0xFE, 0xFD
+HEADER_LEN = 10
+IFLAG_SIGNED = 0x01
+SIGNATURE_LEN = 13
+HOT: tuple[str, ...] = (
+    "HEARTBEAT", "ATTITUDE_QUATERNION", "ATTITUDE", "ATTITUDE_TARGET", "HIL_STATE_QUATERNION",
+    "HIL_ACTUATOR_CONTROLS", "HIL_SENSOR", "BA_CONTROLLER_STATUS", "SET_ATTITUDE_TARGET",
+    "ACTUATOR_OUTPUT_STATUS", "NAMED_VALUE_FLOAT", "DEBUG_VECT", "SYS_STATUS", "ALTITUDE",
+    "VFR_HUD", "EXTENDED_SYS_STATE", "MANUAL_CONTROL", "RC_CHANNELS", "TIMESYNC",
+    "SYSTEM_TIME",
+)
+"""The message types of the fast path (those of them the dialect has and that carry no
+text: char fields go to pymavlink)."""
+
+_HEADER = struct.Struct("<BBBBBBBHB")
+_Header = mavlink.MAVLink_header
+_HeaderNew = _Header.__new__
+_CRC = struct.Struct("<H")
+_crc16: Callable[[bytes, int], int] | None
+try:
+    import fastcrc
+
+    _crc16 = fastcrc.crc16.mcrf4xx
+except ImportError:  # pragma: no cover - fastcrc ships with pymavlink's extras
+    _crc16 = None
+
+
+def crc16(data: bytes) -> int:
+    """CRC-16/MCRF4XX (MAVLink's X.25 CRC) of ``data``."""
+    if _crc16 is not None:
+        return _crc16(data, 0xFFFF)
+    return mavlink.x25crc(data).crc
+
+
+class Codec:
+    """The compiled packer and unpacker of one message type."""
+
+    __slots__ = ("cls", "msg_id", "crc_extra", "struct", "size", "values", "fill",
+                 "frame", "id_low", "id_high")
+
+    def __init__(self, cls: Any) -> None:
+        self.cls = cls
+        self.msg_id = cls.id
+        self.crc_extra = bytes((cls.crc_extra,))
+        self.struct = cls.unpacker
+        self.size = cls.unpacker.size
+        self.id_low, self.id_high = cls.id & 0xFFFF, cls.id >> 16
+        self.values, self.fill, self.frame = _compile(self)
+
+
+def _compile(c: Codec) -> tuple[Any, Any, Any]:
+    """The generated functions of one message type.
+
+    ``values(msg)`` (wire order, arrays expanded), ``fill(msg, t)`` and
+    ``frame(codec, *fields)`` (the fields as the message class takes them).
+    """
+    cls = c.cls
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))  # wire order
+    wire: list[str] = []
+    position: dict[str, tuple[int, int]] = {}
+    for name in cls.ordered_fieldnames:
+        n = lengths[name]
+        position[name] = (len(wire), n)
+        wire.extend([name] if n == 0 else [f"{name}[{i}]" for i in range(n)])
+    fills = []
+    for name in cls.fieldnames:
+        start, n = position[name]
+        fills.append(f"m.{name} = t[{start}]" if n == 0
+                     else f"m.{name} = list(t[{start}:{start + n}])")
+    args = ", ".join(f"f_{name}" for name in cls.fieldnames)
+    source = (
+        f"def values(m):\n    return ({', '.join('m.' + w for w in wire)},)\n"
+        f"def fill(m, t):\n    " + "\n    ".join(fills) + "\n"
+        f"def frame(codec, {args}):\n"
+        f"    payload = pack({', '.join('f_' + w for w in wire)}).rstrip(ZERO) or ZERO\n"
+        f"    seq = codec.seq\n"
+        f"    body = header(MAGIC, len(payload), 0, 0, seq, codec.srcSystem, "
+        f"codec.srcComponent, {c.id_low}, {c.id_high}) + payload\n"
+        f"    codec.seq = (seq + 1) % 256\n"
+        f"    return body + crc_pack(crc16(body[1:] + EXTRA))\n")
+    scope: dict[str, Any] = {"pack": c.struct.pack, "ZERO": b"\0", "header": _HEADER.pack,
+                             "MAGIC": MAGIC_V2, "crc_pack": _CRC.pack, "crc16": crc16,
+                             "EXTRA": c.crc_extra}
+    exec(compile(source, f"<fastcodec {cls.msgname}>", "exec"), scope)  # noqa: S102
+    return scope["values"], scope["fill"], scope["frame"]
+
+
+def packer(name: str) -> Callable[..., bytes]:
+    """``frame(codec, *fields)`` of message type ``name``, without building the message.
+
+    The bytes :func:`encode` gives for the message built from the same fields (unsigned
+    codecs only); KeyError for a type that is not hot.
+    """
+    cls = getattr(mavlink, f"MAVLink_{name.lower()}_message")
+    return CODECS[cls.id].frame
+
+
+def _codecs(names: Iterable[str]) -> dict[int, Codec]:
+    out: dict[int, Codec] = {}
+    for name in names:
+        cls = getattr(mavlink, f"MAVLink_{name.lower()}_message", None)
+        if cls is None or "char" in cls.fieldtypes:
+            continue
+        out[cls.id] = Codec(cls)
+    return out
+
+
+CODECS: dict[int, Codec] = _codecs(HOT)
+"""Message id -> its compiled codec."""
+
+
+def encode(codec: Any, msg: Any) -> bytes:
+    """The frame ``msg.pack(codec)`` gives, with ``codec``'s sequence number then advanced."""
+    c = CODECS.get(type(msg).id)  # not msg.id: HIL_SENSOR has a field "id"
+    if c is None or codec.signing.sign_outgoing:
+        frame = msg.pack(codec)
+        codec.seq = (codec.seq + 1) % 256
+        return frame
+    payload = c.struct.pack(*c.values(msg)).rstrip(b"\0") or b"\0"
+    header = _HEADER.pack(MAGIC_V2, len(payload), 0, 0, codec.seq, codec.srcSystem,
+                          codec.srcComponent, c.id_low, c.id_high)
+    body = header + payload
+    frame = body + _CRC.pack(crc16(body[1:] + c.crc_extra))
+    codec.seq = (codec.seq + 1) % 256
+    return frame
+
+
+def decode(frame: bytes | bytearray) -> Any | None:
+    """The message of one whole unsigned MAVLink 2 frame of a hot type; None otherwise.
+
+    None also for a frame whose length or CRC does not check: pymavlink's parser then
+    reports it as it always has.
+    """
+    if len(frame) < HEADER_LEN + 2 or frame[0] != MAGIC_V2 or frame[2] != 0:
+        return None
+    c = CODECS.get(frame[7] | frame[8] << 8 | frame[9] << 16)
+    mlen = frame[1]
+    if c is None or len(frame) != HEADER_LEN + mlen + 2:
+        return None
+    crc = frame[-2] | frame[-1] << 8
+    view = memoryview(frame)
+    if _crc16 is not None:
+        ok = _crc16(c.crc_extra, _crc16(view[1:-2], 0xFFFF)) == crc
+    else:  # pragma: no cover
+        ok = crc16(bytes(view[1:-2]) + c.crc_extra) == crc
+    if not ok:
+        return None
+    size = c.size
+    if mlen >= size:
+        t = c.struct.unpack_from(frame, HEADER_LEN)
+    else:
+        t = c.struct.unpack(bytes(view[HEADER_LEN:HEADER_LEN + mlen]) + bytes(size - mlen))
+    cls = c.cls
+    m = cls.__new__(cls)
+    c.fill(m, t)
+    header = _HeaderNew(_Header)
+    header.__dict__ = {"mlen": mlen, "seq": frame[4], "srcSystem": frame[5],
+                       "srcComponent": frame[6], "msgId": c.msg_id, "incompat_flags": 0,
+                       "compat_flags": frame[3]}
+    buf = bytearray(frame)
+    m.__dict__.update(_header=header, _msgbuf=buf, _payload=buf[6:-2],  # as pymavlink sets it
+                      _crc=crc, _fieldnames=cls.fieldnames, _type=cls.msgname,
+                      _signed=False, _link_id=None, _instances=None,
+                      _instance_field=cls.instance_field, _instance_offset=cls.instance_offset)
+    return m
+
+
+class FrameSplitter:
+    """Cut a byte stream (TCP) into whole MAVLink frames and the bytes between them.
+
+    :meth:`feed` returns the pieces in order: ``(True, frame)`` for a whole frame (by its
+    header's length and signature flag, unchecked) and ``(False, other)`` for bytes that
+    start no frame; a frame cut by the end of the data waits for the next feed.
+    """
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+
+    def feed(self, data: bytes) -> list[tuple[bool, bytes]]:
+        """The pieces the stream holds now."""
+        buf = self._buf
+        buf += data
+        out: list[tuple[bool, bytes]] = []
+        pos, end = 0, len(buf)
+        while pos < end:
+            magic = buf[pos]
+            if magic not in (MAGIC_V1, MAGIC_V2):
+                nxt = _next_magic(buf, pos + 1)
+                out.append((False, bytes(buf[pos:nxt])))
+                pos = nxt
+                continue
+            if end - pos < 3:
+                break
+            if magic == MAGIC_V2:
+                n = HEADER_LEN + buf[pos + 1] + 2
+                if buf[pos + 2] & IFLAG_SIGNED:
+                    n += SIGNATURE_LEN
+            else:
+                n = 6 + buf[pos + 1] + 2
+            if end - pos < n:
+                break
+            out.append((True, bytes(buf[pos:pos + n])))
+            pos += n
+        del buf[:pos]
+        return out
+
+
+def _next_magic(buf: bytearray, start: int) -> int:
+    """Index of the next frame magic at or after ``start`` (the end if none)."""
+    hits = [i for i in (buf.find(MAGIC_V2, start), buf.find(MAGIC_V1, start)) if i >= 0]
+    return min(hits) if hits else len(buf)
+
+
+class StreamParser:
+    """A byte stream's messages: hot frames decoded here, everything else by pymavlink.
+
+    ``parser`` is a pymavlink ``MAVLink`` object (robust parsing on); the bytes it is
+    given are the stream's own, in order, less the hot frames decoded here, so its state
+    and its BAD_DATA reports are those it would have had alone.
+    """
+
+    def __init__(self, parser: Any) -> None:
+        self.parser = parser
+        self.splitter = FrameSplitter()
+
+    def parse(self, data: bytes) -> list[Any]:
+        """The messages completed by ``data``, in stream order."""
+        out: list[Any] = []
+        for is_frame, piece in self.splitter.feed(data):
+            msg = decode(piece) if is_frame else None
+            if msg is not None:
+                out.append(msg)
+            else:
+                out.extend(self.parser.parse_buffer(piece) or ())
+        return out
