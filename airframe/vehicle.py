@@ -1,5 +1,8 @@
 """Vehicle description: the physical and sensor parameters of a simulated quadrotor.
 
+Tables: ``[body]``, ``[rotors]``, ``[ahrs]``, ``[baro]`` (optional: PX4's simulated
+barometer by default, :class:`BaroParams`), ``[simulation]``.
+
 The default is the paper's vehicle, ``airframe/vehicles/paper_quadrotor.toml``, where every
 value carries its unit and its source.  :func:`load_vehicle` reads that format.
 """
@@ -46,6 +49,14 @@ RANGES: dict[str, tuple[float, float, str]] = {
     "ahrs.rate_noise_deg_s": (0.0, 10.0, "above 10 deg/s 1-sigma no rate gyro is usable"),
     "ahrs.rate_range_deg_s": (10.0, 5000.0, "MEMS gyros measure +-10 to +-4000 deg/s"),
     "simulation.physics_substeps": (1, 100, "one RK4 step is already within 2e-5 rad"),
+    "baro.rate_hz": (1.0, 1000.0, "below 1 Hz no height loop can use it; at most the AHRS "
+                     "rate, since samples fall on the control-period grid"),
+    "baro.noise_pa": (0.0, 1000.0, "above 10 hPa (about 85 m) 1-sigma no barometer is usable"),
+    "baro.bias_pa": (-5000.0, 5000.0, "+-50 hPa: the sea-level pressure of weather "
+                     "(950..1050 hPa) plus a sensor offset"),
+    "baro.resolution_pa": (0.0, 1000.0, "0 (none) to 10 hPa, coarser than any altimeter"),
+    "baro.drift_pa_s": (-1.0, 1.0, "+-1 Pa/s (about 0.08 m/s of height), 36 times a fast "
+                        "weather change of 1 hPa/h"),
 }
 """Documented range of each numeric key: ``(lowest, highest, reason)``."""
 
@@ -70,6 +81,25 @@ class AhrsParams:
 
 
 @dataclass(frozen=True, slots=True)
+class BaroParams:
+    """Barometer model parameters (see :mod:`sitl.baro`): rate, white noise, bias, drift, step.
+
+    Defaults: PX4's simulated barometer (``sensor_baro_sim``: 1 Pa RMS white noise, no drift,
+    no offset) sampled every control period, without quantisation.
+    """
+
+    rate_hz: float = 76.0
+    noise_pa: float = 1.0
+    bias_pa: float = 0.0
+    resolution_pa: float = 0.0
+    drift_pa_s: float = 0.0
+
+    def without_noise(self) -> BaroParams:
+        """The same sensor with no noise, bias or drift (rate and quantisation kept)."""
+        return dataclasses.replace(self, noise_pa=0.0, bias_pa=0.0, drift_pa_s=0.0)
+
+
+@dataclass(frozen=True, slots=True)
 class Vehicle:
     """A quadrotor: body, rotors, AHRS and integration settings (SI units)."""
 
@@ -82,6 +112,7 @@ class Vehicle:
     rotor_inertia_kg_m2: float
     ahrs: AhrsParams
     physics_substeps: int = 1
+    baro: BaroParams = BaroParams()
 
     def __post_init__(self) -> None:
         """Check that the parameters describe a physical vehicle (the ranges of :data:`RANGES`)."""
@@ -110,8 +141,16 @@ class Vehicle:
                            ("ahrs.rate_noise_deg_s", a.rate_noise_deg_s),
                            *((f"ahrs.rate_range_deg_s[{i}]", v)
                              for i, v in enumerate(a.rate_range_deg_s)),
-                           ("simulation.physics_substeps", self.physics_substeps)):
+                           ("simulation.physics_substeps", self.physics_substeps),
+                           ("baro.rate_hz", self.baro.rate_hz),
+                           ("baro.noise_pa", self.baro.noise_pa),
+                           ("baro.bias_pa", self.baro.bias_pa),
+                           ("baro.resolution_pa", self.baro.resolution_pa),
+                           ("baro.drift_pa_s", self.baro.drift_pa_s)):
             _check_range(key, value)
+        if self.baro.rate_hz > a.rate_hz:
+            raise VehicleError(f"baro.rate_hz = {self.baro.rate_hz:g} is above ahrs.rate_hz = "
+                               f"{a.rate_hz:g}: barometer samples fall on the control periods")
         for i, (bias, top) in enumerate(zip(a.rate_bias_deg_s, a.rate_range_deg_s,
                                             strict=True)):
             if not (math.isfinite(bias) and abs(bias) < top):
@@ -148,6 +187,7 @@ _TABLES = {
                "time_constant_s", "rotor_inertia_kg_m2"},
     "ahrs": {f.name for f in dataclasses.fields(AhrsParams)},
     "simulation": {"physics_substeps"},
+    "baro": {f.name for f in dataclasses.fields(BaroParams)},
 }
 _REQUIRED = {"body": {"mass_kg", "inertia_kg_m2"},
              "rotors": _TABLES["rotors"] - {"rotor_inertia_kg_m2"}}
@@ -225,6 +265,9 @@ def vehicle_from_dict(data: dict[str, Any]) -> Vehicle:
         raise VehicleError("name must be a string of 1..64 printable characters")
     body, rotors = _Table(data, "body"), _Table(data, "rotors")
     ahrs_t, sim = _Table(data, "ahrs"), _Table(data, "simulation")
+    baro_t, db = _Table(data, "baro"), BaroParams()
+    baro = BaroParams(**{f.name: baro_t.number(f.name, getattr(db, f.name))
+                         for f in dataclasses.fields(BaroParams)})
     inertia = body.data["inertia_kg_m2"]
     if not isinstance(inertia, list) or len(inertia) != 3:
         raise VehicleError("body.inertia_kg_m2 must be a 3x3 list")
@@ -260,6 +303,7 @@ def vehicle_from_dict(data: dict[str, Any]) -> Vehicle:
         rotor_inertia_kg_m2=rotors.number("rotor_inertia_kg_m2", 0.0),
         ahrs=ahrs,
         physics_substeps=sim.integer("physics_substeps", 1),
+        baro=baro,
     )
 
 

@@ -15,10 +15,13 @@ simulator link is :mod:`autopilot.sim_session`, the ground-station links
   answering whoever talks to it; several ground stations at once.
 - Time: in lockstep the clock is the samples' time (:class:`~autopilot.clock.SampleClock`);
   otherwise the wall clock.  The same code runs in both.
-- Watchdog (real time): no AHRS sample for 3 periods is a fault: the motors are stopped
-  (commands 0, the safe state of a multirotor that has lost its attitude) and a STATUSTEXT
-  sent; the fault clears, with another STATUSTEXT, when samples return.  In lockstep the
-  simulator cannot run ahead of the autopilot, so the watchdog is off.
+- Watchdog: no AHRS sample for 3 periods is a fault: the motors are stopped (commands 0,
+  the safe state of a multirotor that has lost its attitude) and a STATUSTEXT sent; the
+  fault clears, with another STATUSTEXT, when samples return.  In lockstep the clock is the
+  simulator's time, which cannot run ahead of the autopilot while samples come: it trips
+  only when the simulator's ground truth goes on without AHRS samples (a failure injected,
+  :mod:`autopilot.services.failure_injection`); the simulator then ignores the zero
+  commands as stale, and its ESC timeout (0.5 s) stops the motors.
 - Flight log (:mod:`autopilot.flight_log`, what ``gcs check-replay`` reads): every frame
   sent and received, and per step the ATTITUDE_TARGET and BA_CONTROLLER_STATUS.
 """
@@ -219,9 +222,8 @@ class Autopilot:
         for text in self.param_warnings:
             log.warning("params: %s", text)
         self._tasks = [asyncio.create_task(self.sim.run(self._stopping), name="sim"),
-                       asyncio.create_task(self._idle(), name="idle")]
-        if not cfg.lockstep:
-            self._tasks.append(asyncio.create_task(self._watchdog(), name="watchdog"))
+                       asyncio.create_task(self._idle(), name="idle"),
+                       asyncio.create_task(self._watchdog(), name="watchdog")]
 
     async def stop(self) -> None:
         """Stop the tasks, close the links and the log."""

@@ -24,6 +24,7 @@ The CRCs are zlib's CRC-32 of the file bytes, as MAVLink FTP's CalcFileCRC32 giv
 
 from __future__ import annotations
 
+import functools
 import json
 import zlib
 from collections.abc import Iterable
@@ -118,9 +119,10 @@ def general_file(parameters: bytes, *, firmware_version: str) -> bytes:
     return json.dumps(doc, indent=1).encode()
 
 
-def metadata_files(definitions: Iterable[ParamDef], *,
+@functools.cache
+def metadata_files(definitions: tuple[ParamDef, ...], *,
                    firmware_version: str) -> dict[str, bytes]:
-    """The files the FTP server offers: path -> content."""
+    """The files the FTP server offers: path -> content (made once per table)."""
     params = parameter_file(definitions)
     return {GENERAL_PATH: general_file(params, firmware_version=firmware_version),
             PARAMETERS_PATH: params}

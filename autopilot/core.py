@@ -8,17 +8,45 @@ Time comes from the injected clock: the samples' time in lockstep
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 from airframe.vehicle import Vehicle
 from autopilot.clock import Clock
 from autopilot.controller import AttitudeController, ControlOutput
 from autopilot.gain_params import ATT_GAIN_NAMES, SIGN_SEL
 from autopilot.law import BoundedLaw
+from autopilot.manual import YAW_RATE_MARGIN, ManualConfig
 from autopilot.modes import FlightMode, ModeManager
 from autopilot.params import ParamStore
 from autopilot.perf import LoopTiming
 from autopilot.state import VehicleState
-from autopilot.step import control_step
+from autopilot.step import StepConfig, control_step
 from autopilot.target import AttitudeTarget
+from autopilot.vertical import VerticalConfig
+
+STEP_PARAMS = frozenset({
+    "MPC_THR_HOVER", "MPC_Z_P", "MPC_Z_VEL_P_ACC", "MPC_Z_VEL_I_ACC", "MPC_Z_VEL_D_ACC",
+    "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_THR_MIN", "MPC_THR_MAX", "MPC_HOLD_DZ",
+    "MPC_LAND_SPEED", "MPC_MAN_TILT_MAX", "MPC_MAN_Y_MAX", "COM_RC_LOSS_T", "ATT_RHO_Z"})
+"""The parameters of :class:`~autopilot.step.StepConfig`: a change rebuilds it (ATT_RHO_Z:
+the sticks' yaw rate stays below the law's slew limit, :data:`autopilot.manual.YAW_RATE_MARGIN`)."""
+
+
+RESET_TIMEOUT_US = 5_000_000
+"""A reset the simulator has not answered within this (autopilot time) is FAILED."""
+
+
+@dataclass(slots=True)
+class PendingReset:
+    """A MAV_CMD_BA_SIM_RESET forwarded to the simulator, not yet ACKed to its sender."""
+
+    command: int
+    requester: tuple[int, int]
+    """System and component id of the sender (the COMMAND_ACK's target)."""
+    deadline_us: int
+    sim_accepted: bool = False
+    """The simulator ACKed ACCEPTED: the ACK goes out with its next AHRS sample."""
 
 
 class FlightCore:
@@ -41,6 +69,13 @@ class FlightCore:
         self.state.thrust = self.hover_thrust
         self.law = BoundedLaw(params.gains(), sign_selection=params.sign_selection)
         self.controller = AttitudeController(self.law, vehicle.geometry)
+        self.pending_reset: PendingReset | None = None
+        self.pending_failure: PendingReset | None = None
+        """A MAV_CMD_INJECT_FAILURE forwarded to the simulator, not yet ACKed
+        (:mod:`autopilot.services.failure_injection`)."""
+        self.sim_system_id: int | None = None
+        """The simulator's system id, as its HIL messages carry it (None before one)."""
+        self.step_config = self._step_config()
         params.on_change(self._param_changed)
 
     @property
@@ -73,8 +108,58 @@ class FlightCore:
         """One control step on the latest sample (:func:`autopilot.step.control_step`)."""
         now = self.now_us
         self.timing.record(now)
-        return control_step(self.state, self.modes, self.controller, now,
-                            hover_thrust=self.hover_thrust, max_thrust_n=self.max_thrust_n)
+        return control_step(self.state, self.modes, self.controller, now, self.step_config)
+
+    def _step_config(self) -> StepConfig:
+        """The step's parameters; ``MPC_THR_MAX`` below ``MPC_THR_MIN`` reads as the min."""
+        v = self.params.value
+        hover = float(v("MPC_THR_HOVER"))
+        thr_min = float(v("MPC_THR_MIN"))
+        thr_max = max(float(v("MPC_THR_MAX")), thr_min)
+        up, dn = float(v("MPC_Z_VEL_MAX_UP")), float(v("MPC_Z_VEL_MAX_DN"))
+        g = self.vehicle.gravity_m_s2
+        vertical = VerticalConfig(
+            z_p=float(v("MPC_Z_P")), vel_p_acc=float(v("MPC_Z_VEL_P_ACC")),
+            vel_i_acc=float(v("MPC_Z_VEL_I_ACC")), vel_d_acc=float(v("MPC_Z_VEL_D_ACC")),
+            vel_max_up_m_s=up, vel_max_dn_m_s=dn, thr_min=thr_min, thr_max=thr_max,
+            hover_thrust=hover, gravity_m_s2=g)
+        manual = ManualConfig(
+            tilt_max_deg=float(v("MPC_MAN_TILT_MAX")),
+            yaw_rate_max_deg_s=float(v("MPC_MAN_Y_MAX")), hover_thrust=hover,
+            z_vel_max_up_m_s=up, z_vel_max_dn_m_s=dn, hold_dz=float(v("MPC_HOLD_DZ")),
+            thrust_min=thr_min, thrust_max=thr_max,
+            yaw_rate_limit_deg_s=YAW_RATE_MARGIN * math.degrees(self.params.gains().rho_rad_s[2]))
+        return StepConfig(hover, self.max_thrust_n, self.vehicle.mass_kg, g, self.period_s,
+                          vertical, manual, round(float(v("COM_RC_LOSS_T")) * 1e6),
+                          min(float(v("MPC_LAND_SPEED")), dn))
+
+    def reset_flight(self) -> None:
+        """Back to the start of a flight (MAV_CMD_BA_SIM_RESET).
+
+        Disarmed, STABILIZED, no offboard target, setpoint time, sticks, height estimate
+        or vertical integrator.
+        """
+        st = self.state
+        st.armed = False
+        st.commands = (0.0, 0.0, 0.0, 0.0)
+        self.modes.mode = FlightMode.STABILIZED
+        st.target = AttitudeTarget(thrust=self.hover_thrust)
+        st.last_setpoint_us = None
+        st.thrust_ignore = False
+        st.sticks = st.sticks_us = st.rc_lost_us = None
+        self.reset_estimates()
+
+    def reset_estimates(self) -> None:
+        """Forget the height estimate, the vertical controller and the land detector.
+
+        At a reset, and again when the simulator accepts it: a sample of the old state may
+        arrive between the two, and the new state's first baro sample must start the filter.
+        """
+        st = self.state
+        fresh = VehicleState(target=st.target)
+        st.height, st.height_valid, st.baro_height_m = fresh.height, False, None
+        st.vertical, st.vertical_active, st.vertical_key = fresh.vertical, False, ""
+        st.land = fresh.land
 
     def _param_changed(self, name: str, value: float) -> None:
         if name in ATT_GAIN_NAMES or name == SIGN_SEL:
@@ -82,3 +167,5 @@ class FlightCore:
             self.controller = AttitudeController(self.law, self.vehicle.geometry)
         elif name == "COM_OF_LOSS_T":
             self.modes.set_offboard_timeout_s(float(value))
+        if name in STEP_PARAMS:
+            self.step_config = self._step_config()

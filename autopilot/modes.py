@@ -10,16 +10,40 @@ RATTITUDE 8 (legacy), SIMPLE 9 (reserved), TERMINATION 10, ALTITUDE_CRUISE 11.  
 modes: READY 1, TAKEOFF 2, LOITER 3, MISSION 4, RTL 5, LAND 6, (7 reserved, was RTGS),
 FOLLOW_TARGET 8, PRECLAND 9, VTOL_TAKEOFF 10, EXTERNAL1..8 11..18.
 
-What this vehicle flies (it has attitude control only, no position estimate):
+What this vehicle flies (attitude control, a baro height estimate, no horizontal one):
 
-- ``STABILIZED`` (main 7): holds level with the heading it had at entry, with the law.
+- ``STABILIZED`` (main 7): with fresh sticks (MANUAL_CONTROL or RC_CHANNELS_OVERRIDE
+  younger than ``COM_RC_LOSS_T``) the attitude and the direct thrust of the sticks
+  (:func:`autopilot.manual.manual_setpoint`); with no sticks ever received, level with the
+  heading it had at entry at ``MPC_THR_HOVER``.
+- ``ALTCTL`` (main 2, "Altitude"): the attitude of the sticks; the throttle stick is a
+  climb rate (``MPC_Z_VEL_MAX_UP`` / ``MPC_Z_VEL_MAX_DN`` at full travel) and the vertical
+  controller (:mod:`autopilot.vertical`) holds the height with the stick in its
+  ``MPC_HOLD_DZ`` deadzone; no sticks: level, height held.  Entry needs a height estimate
+  (a barometer: HIL_SENSOR) and is TEMPORARILY_REJECTED without one, as PX4 refuses
+  ALTCTL without a local altitude; if the estimate is lost in ALTCTL the vehicle falls back
+  to STABILIZED (with a STATUSTEXT).
+- Stick loss (STABILIZED, ALTCTL: sticks were fresh and are now older than
+  ``COM_RC_LOSS_T``): level with the held heading and the height held (the hover thrust
+  without a height estimate), a STATUSTEXT on loss and on regain; after
+  :data:`RC_LOSS_LAND_DELAY_S` (PX4's ``COM_FAIL_ACT_T`` default, the hold before the
+  failsafe action) a descent at ``MPC_LAND_SPEED`` (``NAV_RCL_ACT``'s Return, which
+  without a position estimate is PX4's Land), and the vehicle disarms once the land
+  detector reports it on the ground (PX4's ``COM_DISARM_LAND``).
 - ``OFFBOARD`` (main 6): tracks SET_ATTITUDE_TARGET.  Entry needs setpoints already
   streaming (the last one received within ``COM_OF_LOSS_T``), as PX4; without a setpoint
   for that long the vehicle falls back to STABILIZED (PX4 falls back per COM_OBL_RC_ACT,
-  whose position-mode default this vehicle cannot fly).
+  whose position-mode default this vehicle cannot fly).  The thrust is the setpoint's
+  (PX4's meaning); with the thrust-ignore bit of ``type_mask``
+  (ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE, 64) set the vertical controller holds the
+  height instead: the height estimated at the step where OFFBOARD-with-the-bit starts (the
+  entry into OFFBOARD with the bit set, or the bit's first setpoint while in OFFBOARD); a
+  setpoint without the bit ends the hold, the next one with it locks the height anew.
+  Such setpoints are rejected (STATUSTEXT) without a height estimate.
 - ``HOLD`` (AUTO.LOITER, main 4 sub 3): with no position control it holds level with the
-  heading at entry, like STABILIZED, but is reported as AUTO.LOITER, so that QGroundControl's
-  and MAVSDK's "hold" see the mode they asked for.
+  heading at entry, and its height with the vertical controller when there is a height
+  estimate (else at ``MPC_THR_HOVER``, as STABILIZED), but is reported as AUTO.LOITER, so
+  that QGroundControl's and MAVSDK's "hold" see the mode they asked for.
 
 COMMAND_ACK results for a mode request (MAVLink ``MAV_RESULT`` semantics):
 
@@ -29,8 +53,9 @@ COMMAND_ACK results for a mode request (MAVLink ``MAV_RESULT`` semantics):
   (``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED`` clear) or unreadable numbers.  "Retrying the same
   command and parameters will not work."  PX4 answers every refused transition with
   TEMPORARILY_REJECTED; DENIED is the more exact answer for a mode that is never available.
-- ``MAV_RESULT_TEMPORARILY_REJECTED``: OFFBOARD without a setpoint stream: retrying once
-  setpoints flow will work (PX4's answer too).
+- ``MAV_RESULT_TEMPORARILY_REJECTED``: OFFBOARD without a setpoint stream, ALTCTL without
+  a height estimate: retrying once setpoints (baro samples) flow will work (PX4's answer
+  too).
 - ``MAV_RESULT_UNSUPPORTED`` is never returned here: it means the *command* is unknown,
   and MAV_CMD_DO_SET_MODE is known.
 
@@ -48,6 +73,11 @@ from autopilot import quaternion as quat
 from mavlink_dialect import mavlink
 
 DEFAULT_OFFBOARD_TIMEOUT_US = 500_000
+RC_LOSS_LAND_DELAY_S = 5.0
+"""After a stick loss, the height is held this long before the descent (PX4's
+``COM_FAIL_ACT_T`` default: time for the pilot to regain the link)."""
+MANUAL_MODES = frozenset({"stabilized", "altctl"})
+"""The values of the modes flown with the sticks."""
 
 
 class MainMode(IntEnum):
@@ -85,6 +115,7 @@ class FlightMode(Enum):
     """The modes this vehicle flies; the value is the CLI name."""
 
     STABILIZED = "stabilized"
+    ALTCTL = "altctl"
     OFFBOARD = "offboard"
     HOLD = "hold"
 
@@ -112,19 +143,19 @@ class FlightMode(Enum):
 
 _PX4_MODE: dict[FlightMode, tuple[MainMode, int]] = {
     FlightMode.STABILIZED: (MainMode.STABILIZED, 0),
+    FlightMode.ALTCTL: (MainMode.ALTCTL, 0),
     FlightMode.OFFBOARD: (MainMode.OFFBOARD, 0),
     FlightMode.HOLD: (MainMode.AUTO, AutoSubMode.LOITER),
 }
 
 _WHY_NOT_MAIN: dict[MainMode, str] = {
-    MainMode.MANUAL: "no manual (RC) input",
-    MainMode.ALTCTL: "no altitude control",
+    MainMode.MANUAL: "a multicopter flies its sticks in STABILIZED (main mode 7)",
     MainMode.POSCTL: "no position control",
-    MainMode.ACRO: "no manual (RC) input; the bounded law tracks attitude, not rates",
-    MainMode.RATTITUDE: "no manual (RC) input",
+    MainMode.ACRO: "the bounded law tracks attitude, not rates",
+    MainMode.RATTITUDE: "the bounded law tracks attitude, not rates",
     MainMode.SIMPLE: "no position control",
     MainMode.TERMINATION: "flight termination is not implemented",
-    MainMode.ALTITUDE_CRUISE: "no altitude control",
+    MainMode.ALTITUDE_CRUISE: "no altitude cruise; ALTCTL (main mode 2) holds the height",
 }
 
 
@@ -151,6 +182,8 @@ def decode(custom_mode: int) -> FlightMode | None:
 def _mode_of(main: int, sub: int) -> FlightMode | None:
     if main == MainMode.STABILIZED:
         return FlightMode.STABILIZED
+    if main == MainMode.ALTCTL:
+        return FlightMode.ALTCTL
     if main == MainMode.OFFBOARD:
         return FlightMode.OFFBOARD
     if main == MainMode.AUTO and sub == AutoSubMode.LOITER:
@@ -175,11 +208,11 @@ def describe(main: int, sub: int) -> str:
 def base_mode_flags(mode: FlightMode, *, armed: bool) -> int:
     """HEARTBEAT ``base_mode`` as PX4 reports it for ``mode`` (multicopter).
 
-    CUSTOM_MODE_ENABLED always; STABILIZED adds MANUAL_INPUT | STABILIZE; OFFBOARD and
-    AUTO modes add AUTO | GUIDED | STABILIZE; SAFETY_ARMED when armed.
+    CUSTOM_MODE_ENABLED always; STABILIZED and ALTCTL add MANUAL_INPUT | STABILIZE;
+    OFFBOARD and AUTO modes add AUTO | GUIDED | STABILIZE; SAFETY_ARMED when armed.
     """
     flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    if mode is FlightMode.STABILIZED:
+    if mode in (FlightMode.STABILIZED, FlightMode.ALTCTL):
         flags |= (mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
                   | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)
     else:
@@ -294,6 +327,11 @@ class ModeManager:
         self.mode = FlightMode.STABILIZED
         self.offboard_timeout_us = int(offboard_timeout_us)
         self.hold_q: quat.Quat = quat.IDENTITY
+        self.yaw_sp_rad = 0.0
+        """The heading setpoint (rad) of the stick modes: the hold heading, then integrated."""
+        self.intended: FlightMode | None = None
+        """The mode last requested (None before any): it differs from :attr:`mode` after
+        a failsafe or a refusal, as CURRENT_MODE's ``intended_custom_mode`` reports."""
         self.capture_heading(initial_q)
 
     def set_offboard_timeout_s(self, seconds: float) -> None:
@@ -308,6 +346,12 @@ class ModeManager:
         q = quat.normalized(current_q)
         if q is not None:
             self.hold_q = quat.level_with_heading(q)
+            self.yaw_sp_rad = quat.euler_zyx(self.hold_q)[2]
+
+    def hold_heading(self, yaw_rad: float) -> None:
+        """Hold level with heading ``yaw_rad`` (the sticks' integrated heading setpoint)."""
+        self.yaw_sp_rad = yaw_rad
+        self.hold_q = (math.cos(0.5 * yaw_rad), 0.0, 0.0, math.sin(0.5 * yaw_rad))
 
     def setpoint_fresh(self, now_us: int, last_setpoint_us: int | None) -> bool:
         """True when a setpoint arrived within the offboard timeout of ``now_us``.
@@ -320,28 +364,37 @@ class ModeManager:
         return 0 <= age <= self.offboard_timeout_us
 
     def request(self, mode: FlightMode, now_us: int, last_setpoint_us: int | None,
-                current_q: quat.Quat) -> Transition:
+                current_q: quat.Quat, *, height_valid: bool = False) -> Transition:
         """Switch to ``mode`` if allowed; requesting the current mode changes nothing.
 
-        OFFBOARD needs a setpoint stream (:meth:`setpoint_fresh`); STABILIZED and HOLD
-        capture the heading of ``current_q``.
+        OFFBOARD needs a setpoint stream (:meth:`setpoint_fresh`), ALTCTL a height estimate
+        (``height_valid``); STABILIZED, ALTCTL and HOLD capture the heading of ``current_q``.
         """
+        self.intended = mode  # what the user asked for, granted or not (CURRENT_MODE)
         if mode is self.mode:
             return Transition(True, None)
         if mode is FlightMode.OFFBOARD and not self.setpoint_fresh(now_us, last_setpoint_us):
             return Transition(False, "OFFBOARD needs SET_ATTITUDE_TARGET streaming first "
                                      f"(none in the last {self.offboard_timeout_us / 1e6:g} s)")
+        if mode is FlightMode.ALTCTL and not height_valid:
+            return Transition(False, "ALTCTL needs a height estimate: no barometer data "
+                                     "(HIL_SENSOR) from the simulator")
         if mode is not FlightMode.OFFBOARD:
             self.capture_heading(current_q)
         self.mode = mode
         return Transition(True, None)
 
     def tick(self, now_us: int, last_setpoint_us: int | None,
-             current_q: quat.Quat) -> str | None:
-        """Once per loop: in OFFBOARD without a fresh setpoint, fall back to STABILIZED.
+             current_q: quat.Quat, *, height_valid: bool = True) -> str | None:
+        """Once per loop: fall back to STABILIZED when the mode cannot go on.
 
+        In OFFBOARD without a fresh setpoint, in ALTCTL without a height estimate.
         Returns the text for a STATUSTEXT when it falls back, else None.
         """
+        if self.mode is FlightMode.ALTCTL and not height_valid:
+            self.capture_heading(current_q)
+            self.mode = FlightMode.STABILIZED
+            return "height estimate lost (no barometer data): STABILIZED"
         if self.mode is not FlightMode.OFFBOARD or self.setpoint_fresh(now_us, last_setpoint_us):
             return None
         self.capture_heading(current_q)

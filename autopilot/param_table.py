@@ -138,6 +138,8 @@ def default_params(
         ParamDef("MPC_THR_HOVER", real, hover_thrust,
                  "hover thrust, normalised (0..1 of the maximum)", "", 0.0, 1.0,
                  reason="a fraction of the maximum thrust"),
+        *vertical_params(),
+        *manual_params(),
         ParamDef("MAV_SYS_ID", i32, system_id, "MAVLink system id (takes effect at restart)",
                  "", 1, 250, reboot_required=True,
                  reason="MAVLink: 0 is broadcast, 251..255 are ground stations'"),
@@ -151,4 +153,91 @@ def default_params(
                  "ms", 0, round(MAX_DISTURBANCE_S * 1000.0),
                  reason="at most airframe.capability.MAX_DISTURBANCE_S, longer than a small "
                         "quadrotor's endurance"),
+        ParamDef("SYS_FAILURE_EN", i32, 0, "failure injection (MAV_CMD_INJECT_FAILURE, "
+                 "carried out by the simulator): 1 enabled", "", 0, 1,
+                 reason="PX4's parameter: a switch, off by default "
+                        "(autopilot.services.failure_injection)"),
+    )
+
+
+def manual_params() -> tuple[ParamDef, ...]:
+    """The stick input's parameters, PX4's names and defaults.
+
+    Used by :mod:`autopilot.manual` and :mod:`autopilot.services.manual_control`.
+
+    PX4 leaves ``RC_MAP_*`` unassigned (0) until the RC is calibrated; here they default to
+    the channels 1..4 (roll, pitch, throttle, yaw) that MAVProxy's ``rc`` and most
+    transmitters (AETR) use.
+    """
+    real, i32 = ParamType.REAL32, ParamType.INT32
+    rc_reason = ("RC_CHANNELS_OVERRIDE carries channels 1..18; every stick needs a channel "
+                 "(PX4's 0, unassigned, would leave the stick without input)")
+    return (
+        *(ParamDef(f"RC_MAP_{n.upper()}", i32, i + 1, f"RC channel of the {n} stick "
+                   "(RC_CHANNELS_OVERRIDE)", "", 1, 18, reason=rc_reason)
+          for i, n in enumerate(("roll", "pitch", "throttle", "yaw"))),
+        ParamDef("MPC_MAN_TILT_MAX", real, 35.0, "maximum tilt of the roll and pitch sticks "
+                 "(STABILIZED, ALTCTL)", "deg", 1.0, 40.0,
+                 reason="PX4's default and minimum; at most 40 deg, the tilt from which the "
+                        "paper saw the law stabilise the quadrotor (Remark 4), and where "
+                        "holding height takes 1/cos(40 deg) = 1.3 x the hover thrust"),
+        ParamDef("MPC_MAN_Y_MAX", real, 150.0, "yaw rate of the full yaw stick "
+                 "(STABILIZED, ALTCTL)", "deg/s", 0.0, 400.0,
+                 reason="PX4's default and range; the stick's rate is further limited "
+                        "to 0.9 x ATT_RHO_Z (autopilot.manual.YAW_RATE_MARGIN), as the law "
+                        "turns no faster than rho_3 (Corollary 1)"),
+        ParamDef("COM_RC_LOSS_T", real, 0.5, "stick input loss timeout (MANUAL_CONTROL, "
+                 "RC_CHANNELS_OVERRIDE)", "s", 0.05, 35.0,
+                 reason="PX4's default and maximum; at least 4 control periods at 76 Hz, so "
+                        "that one late message is not a loss"),
+    )
+
+
+def vertical_params() -> tuple[ParamDef, ...]:
+    """The vertical controller's parameters (:mod:`autopilot.vertical`), PX4's names.
+
+    Defaults are PX4's (``mc_pos_control``) where they suit the paper's vehicle: thrust to
+    weight 1.7 (hover at 0.58 of the maximum thrust), the 76 Hz loop, a baro whose height
+    noise is a few decimetres; each ``reason`` says why the value and the range hold here.
+    """
+    real = ParamType.REAL32
+    return (
+        ParamDef("MPC_Z_P", real, 1.0, "height error to climb-rate setpoint gain", "1/s",
+                 0.1, 1.5, reason="PX4's default and range: 1 /s is a 1 s height time "
+                 "constant, five times slower than the climb-rate loop (4 /s), so the "
+                 "cascade does not overshoot; beyond 1.5 the baro noise (0.3 m) alone "
+                 "would command 0.5 m/s"),
+        ParamDef("MPC_Z_VEL_P_ACC", real, 4.0, "climb-rate error to acceleration gain",
+                 "1/s", 2.0, 15.0, reason="PX4's default and range: a 0.25 s climb-rate "
+                 "time constant, 19 control periods at 76 Hz; the thrust margin of a thrust "
+                 "to weight of 1.7 (+7 m/s^2, -8 m/s^2) saturates only on errors above "
+                 "1.7 m/s, and the 0.1 m/s climb-estimate noise makes 0.4 m/s^2 (0.024 of "
+                 "thrust) of jitter"),
+        ParamDef("MPC_Z_VEL_I_ACC", real, 2.0, "climb-rate error integral gain", "1/s^2",
+                 0.2, 3.0, reason="PX4's default and range: learns a hover-thrust error "
+                 "in about 2 s (I / P = 0.5 /s), below the climb loop's 4 /s so the PI "
+                 "zero does not cause overshoot; anti-windup stops it while saturated"),
+        ParamDef("MPC_Z_VEL_D_ACC", real, 0.0, "climb-rate derivative gain", "s",
+                 0.0, 2.0, reason="PX4's default and range: 0, as the climb rate comes "
+                 "from a baro (its derivative is noise); the motor lag (30 ms) needs no "
+                 "lead at a 0.25 s loop"),
+        ParamDef("MPC_Z_VEL_MAX_UP", real, 3.0, "maximum climb rate (full stick up)",
+                 "m/s", 0.5, 8.0, reason="PX4's default and range; 3 m/s needs 12 m/s^2 "
+                 "for 0.25 s to reach, which the 7 m/s^2 margin gives in 0.5 s"),
+        ParamDef("MPC_Z_VEL_MAX_DN", real, 1.5, "maximum descent rate (full stick down)",
+                 "m/s", 0.5, 4.0, reason="PX4's default and range: faster descents enter "
+                 "the rotors' own downwash (vortex ring state)"),
+        ParamDef("MPC_THR_MIN", real, 0.12, "minimum collective thrust of the vertical "
+                 "controller", "", 0.05, 0.5, reason="PX4's default and range: below 5 % "
+                 "the rotors are too slow for the law's torque (d b s^2 falls with s^2)"),
+        ParamDef("MPC_THR_MAX", real, 1.0, "maximum collective thrust of the vertical "
+                 "controller", "", 0.0, 1.0, reason="a fraction of the maximum thrust "
+                 "(PX4's range); below MPC_THR_HOVER the vehicle cannot climb"),
+        ParamDef("MPC_HOLD_DZ", real, 0.1, "throttle-stick deadzone around centre "
+                 "(height hold)", "", 0.0, 1.0, reason="PX4's default and range: a "
+                 "fraction of the stick half-travel"),
+        ParamDef("MPC_LAND_SPEED", real, 0.7, "descent rate of a landing (stick-loss "
+                 "failsafe)", "m/s", 0.6, 4.0, reason="PX4's default and minimum: a "
+                 "touchdown below 1 m/s does not harm the airframe; at most "
+                 "MPC_Z_VEL_MAX_DN's maximum"),
     )

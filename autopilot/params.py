@@ -47,6 +47,7 @@ from mavlink_dialect.params_wire import (
     decode_wire,
     encode_wire,
     is_signalling_nan_pattern,
+    shortest_float32,
     to_float32,
 )
 
@@ -332,7 +333,7 @@ class ParamStore:
         out: dict[str, Number] = {}
         for d, value, default in zip(self._defs, self._values, self._defaults, strict=True):
             if value != default:
-                out[d.name] = _short_float32(value) if d.type == ParamType.REAL32 else value
+                out[d.name] = shortest_float32(value) if d.type == ParamType.REAL32 else value
         return out
 
     def save(self, path: str | os.PathLike[str]) -> None:
@@ -365,12 +366,3 @@ class ParamStore:
             more = len(warnings) - MAX_LOAD_WARNINGS + 1
             warnings[MAX_LOAD_WARNINGS - 1:] = [f"{target}: {more} more entries ignored"]
         return warnings
-
-
-def _short_float32(value: float) -> float:
-    """The shortest decimal that rounds to the same float32 as ``value`` (for JSON)."""
-    for digits in range(6, 10):
-        candidate = float(f"{value:.{digits}g}")
-        if to_float32(candidate) == value:
-            return candidate
-    return value

@@ -161,23 +161,45 @@ def from_euler_zyx(
 def to_euler_zyx(q: ArrayLike) -> NDArray[np.float64]:
     """ZYX Euler angles ``[roll, pitch, yaw]`` (rad) of a quaternion or ``(N, 4)`` array.
 
-    Pitch is in [-pi/2, pi/2]; roll and yaw in (-pi, pi].
+    Pitch is in [-pi/2, pi/2]; roll and yaw in (-pi, pi].  At pitch +-pi/2 (gimbal lock)
+    only roll -+ yaw is defined: yaw is given as 0 and roll as ``2 atan2(q1, q0)``, where
+    the general formulas would read noise (a 30 deg roll came back as 90 deg).
     """
     a = np.asarray(q, dtype=float)
     q0, q1, q2, q3 = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    s = 2.0 * (q0 * q2 - q3 * q1)
     roll = np.arctan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2))
-    pitch = np.arcsin(np.clip(2.0 * (q0 * q2 - q3 * q1), -1.0, 1.0))
+    pitch = np.arcsin(np.clip(s, -1.0, 1.0))
     yaw = np.arctan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
+    locked = np.abs(s) > GIMBAL_LOCK
+    if np.any(locked):
+        roll = np.where(locked, _wrap_pi(2.0 * np.arctan2(q1, q0)), roll)
+        yaw = np.where(locked, 0.0, yaw)
     return np.stack([roll, pitch, yaw], axis=-1)
+
+
+GIMBAL_LOCK = 1.0 - 1e-12
+"""``|sin(pitch)|`` above which roll and yaw are taken as at pitch +-pi/2."""
+
+
+def _wrap_pi(angle: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``angle`` (rad) wrapped to (-pi, pi]."""
+    return -((-np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi)
 
 
 def euler_zyx(q: Sequence[float]) -> tuple[float, float, float]:
     """:func:`to_euler_zyx` for one quaternion on plain floats (the 76 Hz loop)."""
     q0, q1, q2, q3 = q
     s = 2.0 * (q0 * q2 - q3 * q1)
+    pitch = math.asin(1.0 if s > 1.0 else (-1.0 if s < -1.0 else s))
+    if abs(s) > GIMBAL_LOCK:
+        roll = 2.0 * math.atan2(q1, q0)
+        roll = roll - 2.0 * math.pi if roll > math.pi else (
+            roll + 2.0 * math.pi if roll <= -math.pi else roll)
+        return (roll, pitch, 0.0)
     return (
         math.atan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2)),
-        math.asin(1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)),
+        pitch,
         math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3)),
     )
 

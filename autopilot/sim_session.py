@@ -9,7 +9,22 @@
 - ATTITUDE_QUATERNION is the AHRS sample: it runs one control step (``on_sample``).  Its
   simulated time is the preceding HIL_STATE_QUATERNION's when that is for this sample,
   else its own ``time_boot_ms``.
-- A STATUSTEXT of the simulator is forwarded to the ground stations.
+- HIL_SENSOR (the barometer, when ``fields_updated`` has ABS_PRESSURE) gives the baro
+  height (:func:`autopilot.altitude.baro_height_m`) that the next control step's estimator
+  uses; the simulator sends it before the ATTITUDE_QUATERNION of the same period.
+- The reset (MAV_CMD_BA_SIM_RESET, forwarded by :mod:`autopilot.services.commands`): the
+  simulator's COMMAND_ACK for it is awaited; ACCEPTED is passed on to the sender with the
+  first ATTITUDE_QUATERNION after it (the new state is flying samples), a failure at once
+  (with the simulator's STATUSTEXT, forwarded as any), and MAV_RESULT_FAILED when there is
+  no answer within :data:`~autopilot.core.RESET_TIMEOUT_US` of autopilot time or the link
+  closes.  The final COMMAND_ACK goes to every ground station (targeted at the sender, as
+  COMMAND_ACK's target fields say) and into the flight log, with the forwarded command and
+  the simulator's ACK.
+- Failure injection (MAV_CMD_INJECT_FAILURE, :mod:`autopilot.services.failure_injection`):
+  the simulator's COMMAND_ACK for it is the one final ACK to the sender (every ground
+  station), FAILED after 5 s without one or when the link closes.
+- A STATUSTEXT of the simulator is forwarded to the ground stations, and its rotor speeds
+  (NAMED_VALUE_FLOAT ``ROT1_RAD_S`` ..) where the NAMED_VALUE_FLOAT stream is on.
 - A simulator that refuses us (it already serves an autopilot: its STATUSTEXT, then the
   close) is said once (logged, and its STATUSTEXT forwarded) and retried every
   :data:`SIM_REFUSED_RETRY_S`, silently, until it accepts.
@@ -24,10 +39,12 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
+from autopilot.altitude import baro_height_m
 from autopilot.clock import SampleClock
 from autopilot.core import FlightCore
 from autopilot.flight_log import FlightLog
 from autopilot.ground_stations import GroundStations
+from autopilot.services import failure_injection
 from autopilot.state import Sample
 from mavlink_dialect import mavlink
 from mavlink_dialect.fields import text_of
@@ -122,6 +139,11 @@ class SimSession:
                 await asyncio.sleep(SIM_REFUSED_RETRY_S)
                 continue
             self._refusals = 0
+            self.finish_reset(mavlink.MAV_RESULT_FAILED, "reset failed: simulator link lost")
+            if core.pending_failure is not None:
+                self.ground.statustext(mavlink.MAV_SEVERITY_WARNING,
+                                       "failure injection failed: simulator link lost")
+                self.ground.broadcast(failure_injection.finish(core, mavlink.MAV_RESULT_FAILED))
             _status(f"lost the simulator at tcp:{host}:{port}")
             await asyncio.sleep(SIM_RETRY_S)
 
@@ -145,11 +167,51 @@ class SimSession:
     def _on_link_message(self, msg: Any, link: Link, peer: Address | None) -> None:
         self.on_message(msg)
 
+    def finish_reset(self, result: int, text: str | None = None) -> None:
+        """The one COMMAND_ACK of a pending reset, to every ground station (and the log)."""
+        pending = self.core.pending_reset
+        if pending is None:
+            return
+        self.core.pending_reset = None
+        if text:
+            self.ground.statustext(mavlink.MAV_SEVERITY_WARNING, text)
+        self.ground.broadcast(mavlink.MAVLink_command_ack_message(
+            pending.command, result, 0, 0, *pending.requester))
+
+    def _reset_progress(self, msg: Any, kind: str) -> None:
+        pending = self.core.pending_reset
+        if pending is None:
+            return
+        if kind == "COMMAND_ACK" and msg.command == pending.command:
+            if msg.result == mavlink.MAV_RESULT_ACCEPTED:
+                pending.sim_accepted = True
+                self.core.reset_estimates()  # what follows is the new state's
+            else:
+                self.finish_reset(msg.result)
+        elif kind == "ATTITUDE_QUATERNION" and pending.sim_accepted:
+            self.finish_reset(mavlink.MAV_RESULT_ACCEPTED)
+        elif self.core.now_us > pending.deadline_us:
+            self.finish_reset(mavlink.MAV_RESULT_FAILED,
+                              "reset failed: no answer from the simulator in 5 s")
+
     def on_message(self, msg: Any) -> None:
         """Handle one message from the simulator."""
         core, st = self.core, self.core.state
         clock = core.clock if isinstance(core.clock, SampleClock) else None
         kind = msg.get_type()
+        core.sim_system_id = msg.get_srcSystem()
+        answer = failure_injection.sim_answer(core, msg)
+        if answer is not None:
+            if answer[1]:
+                self.ground.statustext(mavlink.MAV_SEVERITY_WARNING, answer[1])
+            self.ground.broadcast(answer[0])
+        if kind == "HIL_SENSOR":
+            self.flight_log.write(core.now_us, msg.get_msgbuf())
+            if msg.fields_updated & mavlink.HIL_SENSOR_UPDATED_ABS_PRESSURE:
+                height = baro_height_m(msg.abs_pressure)
+                if height is not None:
+                    st.baro_height_m, st.baro_time_us = height, int(msg.time_usec)
+            return
         if kind == "HIL_STATE_QUATERNION":
             self._sim_time_us = msg.time_usec
             if clock is not None:
@@ -171,12 +233,16 @@ class SimSession:
             if st.fault_watchdog:
                 st.fault_watchdog = False
                 self.ground.statustext(mavlink.MAV_SEVERITY_NOTICE, "AHRS: samples resumed")
+            self._reset_progress(msg, kind)
             self.on_sample()
         else:
             self.flight_log.write(core.now_us, msg.get_msgbuf())
+            self._reset_progress(msg, kind)
             if kind == "STATUSTEXT":
                 if SIM_REFUSED_TEXT in text_of(msg.text):
                     self._refused_now = True
                     if self._refusals:
                         return  # the ground stations were told at the first refusal
                 self.ground.broadcast(msg, mavlink.MAVLINK_MSG_ID_STATUSTEXT)
+            elif kind == "NAMED_VALUE_FLOAT":  # the rotor speeds
+                self.ground.broadcast(msg, mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT)

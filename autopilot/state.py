@@ -11,8 +11,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from autopilot import quaternion as quat
+from autopilot.altitude import HeightEstimate
 from autopilot.controller import ControlOutput
+from autopilot.land_detector import LandDetector
+from autopilot.manual import Sticks
 from autopilot.target import AttitudeTarget
+from autopilot.vertical import VerticalState
 
 ZERO4 = (0.0, 0.0, 0.0, 0.0)
 
@@ -36,7 +40,7 @@ class VehicleState:
     """The offboard reference (SET_ATTITUDE_TARGET), float32-exact as logged."""
     armed: bool = False
     fault_watchdog: bool = False
-    """True while the AHRS samples are missing (real time only)."""
+    """True while the AHRS samples are missing (the watchdog of :mod:`autopilot.app`)."""
     sim_connected: bool = False
     sample: Sample = field(default_factory=Sample)
     last_setpoint_us: int | None = None
@@ -51,10 +55,34 @@ class VehicleState:
     """The simulator's last HIL_STATE_QUATERNION (ground truth, for telemetry on request)."""
     home: tuple[int, int, int] | None = None
     """lat, lon (degE7), alt (mm) of the first ground truth."""
+    height: HeightEstimate = field(default_factory=HeightEstimate)
+    """The baro height estimator (:mod:`autopilot.altitude`): height and climb, up positive."""
+    height_valid: bool = False
+    """The height estimate is usable (a baro sample within the timeout), as of the last step."""
+    baro_height_m: float | None = None
+    """A baro height (HIL_SENSOR) not yet used by a step."""
+    baro_time_us: int | None = None
+    """That sample's own time (HIL_SENSOR ``time_usec``, simulated)."""
+    vertical: VerticalState = field(default_factory=VerticalState)
+    """The vertical controller's integrator and locked height (:mod:`autopilot.vertical`)."""
+    vertical_active: bool = False
+    """The vertical controller made the last step's thrust."""
+    vertical_key: str = ""
+    """What it did then (the mode's value, ``offboard-hold``): a change restarts it."""
+    thrust_ignore: bool = False
+    """The last accepted SET_ATTITUDE_TARGET had the thrust-ignore bit: hold the height."""
+    land: LandDetector = field(default_factory=LandDetector)
+    """The land detector (EXTENDED_SYS_STATE's landed state)."""
+    rc_lost_us: int | None = None
+    """Autopilot time of the stick loss in force (None: sticks fresh, or never received)."""
     load: float = 0.0
     """CPU time of the last step over the control period."""
     logging: bool | None = None
     """The flight log: None without one, True while it writes, False once it failed."""
+    sticks: Sticks | None = None
+    """The last stick input (MANUAL_CONTROL or RC_CHANNELS_OVERRIDE); None: none received."""
+    sticks_us: int | None = None
+    """Autopilot time of the last stick input (for the loss check, ``COM_RC_LOSS_T``)."""
 
     @property
     def has_sample(self) -> bool:

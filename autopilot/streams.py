@@ -9,11 +9,15 @@ Source: PX4-Autopilot ``src/modules/mavlink/mavlink_main.cpp``, ``Mavlink::task_
     message                  normal    onboard      source / note
     HEARTBEAT                1 Hz      1 Hz         PX4; fixed (heartbeat protocol)
     SYS_STATUS               1 Hz      5 Hz         PX4
-    EXTENDED_SYS_STATE       1 Hz      5 Hz         PX4
+    EXTENDED_SYS_STATE       1 Hz      5 Hz         PX4; landed state of the land detector
+    ALTITUDE                 1 Hz      10 Hz        PX4; the baro height estimate
+    VFR_HUD                  4 Hz      10 Hz        PX4; AMSL height, climb, throttle
     ATTITUDE                 15 Hz     100 Hz       PX4; 100 Hz > loop rate: every loop
     ATTITUDE_QUATERNION      10 Hz     50 Hz        PX4
     ATTITUDE_TARGET          2 Hz      10 Hz        PX4
     HOME_POSITION            0.5 Hz    0.5 Hz       PX4
+    CURRENT_MODE             0.5 Hz    0.5 Hz       PX4; also sent on every mode change
+    RC_CHANNELS              5 Hz      20 Hz        PX4; the sticks in use, while fresh
     SERVO_OUTPUT_RAW         1 Hz      10 Hz        PX4 (its SERVO_OUTPUT_RAW_0 stream)
     ACTUATOR_OUTPUT_STATUS   1 Hz      10 Hz        ours, as SERVO_OUTPUT_RAW (PX4: off)
     BA_CONTROLLER_STATUS     10 Hz     20 Hz        ours: the law's torques, Lyapunov W
@@ -25,6 +29,9 @@ Source: PX4-Autopilot ``src/modules/mavlink/mavlink_main.cpp``, ``Mavlink::task_
     TIMESYNC                 off       off          PX4 sends 10 Hz on onboard; we answer only
     SYSTEM_TIME              off       1 Hz         PX4
     STATUSTEXT               20 Hz     20 Hz        PX4; sent as events occur while enabled
+
+LOCAL_POSITION_NED (PX4: 1 Hz, 30 Hz) is not streamed: the vehicle has a height estimate
+but no horizontal one, and PX4 itself sends it only with a valid xy estimate.
 
 Messages go out in table order, ground truth first, so that a ground station can group
 each control period's messages behind its HIL_STATE_QUATERNION.
@@ -96,10 +103,14 @@ _DEFAULTS: tuple[tuple[int, float, float], ...] = (
     (_M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, OFF, OFF),
     (_M.MAVLINK_MSG_ID_SYS_STATUS, 1.0, 5.0),
     (_M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 1.0, 5.0),
+    (_M.MAVLINK_MSG_ID_ALTITUDE, 1.0, 10.0),
+    (_M.MAVLINK_MSG_ID_VFR_HUD, 4.0, 10.0),
     (_M.MAVLINK_MSG_ID_ATTITUDE, 15.0, 100.0),
     (_M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 10.0, 50.0),
     (_M.MAVLINK_MSG_ID_ATTITUDE_TARGET, 2.0, 10.0),
     (_M.MAVLINK_MSG_ID_HOME_POSITION, 0.5, 0.5),
+    (_M.MAVLINK_MSG_ID_CURRENT_MODE, 0.5, 0.5),
+    (_M.MAVLINK_MSG_ID_RC_CHANNELS, 5.0, 20.0),
     (_M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 1.0, 10.0),
     (_M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, 1.0, 10.0),
     (_M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS, 10.0, 20.0),

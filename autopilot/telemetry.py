@@ -24,10 +24,11 @@ CAPABILITIES = (_M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | _M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | _M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | _M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | _M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-                | _M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
+                | _M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+                | _M.MAV_PROTOCOL_CAPABILITY_FTP)
 """AUTOPILOT_VERSION capabilities: MAVLink 2, byte-wise parameters, MISSION_INT,
 COMMAND_INT, SET_ATTITUDE_TARGET; fence and rally (empty) as PX4, so QGroundControl asks
-for their counts."""
+for their counts; MAVLink FTP (the component metadata, read-only)."""
 
 SENSORS = (_M.MAV_SYS_STATUS_SENSOR_3D_GYRO | _M.MAV_SYS_STATUS_AHRS
            | _M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
@@ -99,15 +100,31 @@ def sys_status(*, load: float, ahrs_healthy: bool, logging: bool | None = None) 
                                          0, 0, 0, 0, 0, 0)
 
 
-def extended_sys_state(altitude_m: float | None, *, armed: bool) -> Any:
-    """EXTENDED_SYS_STATE: multicopter; on the ground below 5 cm of height (SITL truth)."""
-    if altitude_m is None:
-        landed = _M.MAV_LANDED_STATE_UNDEFINED
-    elif altitude_m < 0.05:
-        landed = _M.MAV_LANDED_STATE_ON_GROUND
-    else:
-        landed = _M.MAV_LANDED_STATE_IN_AIR
-    return _M.MAVLink_extended_sys_state_message(_M.MAV_VTOL_STATE_UNDEFINED, landed)
+def extended_sys_state(landed_state: int) -> Any:
+    """EXTENDED_SYS_STATE: multicopter (no VTOL state), the land detector's landed state."""
+    return _M.MAVLink_extended_sys_state_message(_M.MAV_VTOL_STATE_UNDEFINED, landed_state)
+
+
+def altitude(time_usec: int, height_m: float, home_amsl_m: float) -> Any:
+    """ALTITUDE of the baro height estimate (m, up positive; as PX4 fills it).
+
+    ``altitude_monotonic`` and ``altitude_amsl`` the estimate above mean sea level,
+    ``altitude_local`` and ``altitude_relative`` above the local origin, which is home;
+    ``altitude_terrain`` and ``bottom_clearance`` NaN (no terrain estimate, no range finder).
+    """
+    amsl = home_amsl_m + height_m
+    return _M.MAVLink_altitude_message(time_usec, amsl, amsl, height_m, height_m,
+                                       math.nan, math.nan)
+
+
+def vfr_hud(q: Sequence[float], thrust: float, amsl_m: float, climb_m_s: float) -> Any:
+    """VFR_HUD: heading (deg, 0..359) of the AHRS, throttle (%), AMSL altitude, climb (up).
+
+    Air and ground speeds are 0: the vehicle has no horizontal estimate (as PX4 without one).
+    """
+    heading = round(math.degrees(quat.euler_zyx(q)[2])) % 360
+    throttle = round(100.0 * min(max(thrust, 0.0), 1.0)) if math.isfinite(thrust) else 0
+    return _M.MAVLink_vfr_hud_message(0.0, 0.0, heading, throttle, amsl_m, climb_m_s)
 
 
 def home_position(lat_e7: int, lon_e7: int, alt_mm: int) -> Any:

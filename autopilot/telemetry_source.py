@@ -16,17 +16,23 @@ import time
 from typing import Any
 
 from autopilot import quaternion as quat
+from autopilot import standard_modes
 from autopilot import telemetry as tm
+from autopilot.altitude import HOME_ALT_M
 from autopilot.core import FlightCore
 from autopilot.law import lyapunov_w_scalar
+from autopilot.manual import stick_pulses, sticks_fresh
 from mavlink_dialect import mavlink
-from mavlink_dialect.constants import height_above_home_m
 
 _M = mavlink
 NEEDS_SAMPLE = frozenset({_M.MAVLINK_MSG_ID_ATTITUDE, _M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
                           _M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS,
                           _M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, _M.MAVLINK_MSG_ID_DEBUG_VECT})
 """Messages that report the AHRS sample: not sent (nor ACCEPTED on request) before one."""
+HEIGHT = frozenset({_M.MAVLINK_MSG_ID_ALTITUDE, _M.MAVLINK_MSG_ID_VFR_HUD})
+"""Messages of the height estimate (:mod:`autopilot.altitude`): none without one (no baro
+data: a simulator without HIL_SENSOR, or none for a second), and UNSUPPORTED on request.
+LOCAL_POSITION_NED is not sent: with no horizontal estimate its x, y would be invented."""
 MULTI = frozenset({_M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, _M.MAVLINK_MSG_ID_DEBUG_VECT})
 """Ids for which :func:`build` gives a list of messages (one per name)."""
 
@@ -59,9 +65,14 @@ def build(core: FlightCore, msg_id: int) -> Any:
         return tm.sys_status(load=st.load, ahrs_healthy=not st.fault_watchdog and st.has_sample,
                              logging=st.logging)
     if msg_id == _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
-        alt = None if st.truth is None or st.home is None \
-            else height_above_home_m(st.truth.alt)
-        return tm.extended_sys_state(alt, armed=st.armed)
+        return tm.extended_sys_state(st.land.state)
+    if msg_id in HEIGHT:
+        if not st.height.valid(core.now_us):
+            return None
+        h = st.height.height_m
+        if msg_id == _M.MAVLINK_MSG_ID_ALTITUDE:
+            return tm.altitude(core.now_us, h, HOME_ALT_M)
+        return tm.vfr_hud(s.q, st.thrust, HOME_ALT_M + h, st.height.climb_m_s)
     if msg_id == _M.MAVLINK_MSG_ID_HOME_POSITION:
         return tm.home_position(*st.home) if st.home is not None else None
     if msg_id == _M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS:
@@ -70,8 +81,14 @@ def build(core: FlightCore, msg_id: int) -> Any:
         return tm.servo_output_raw(core.now_us, st.commands)
     if msg_id == _M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
         return st.truth
+    if msg_id == _M.MAVLINK_MSG_ID_RC_CHANNELS:
+        return rc_channels(core)
     if msg_id == _M.MAVLINK_MSG_ID_SYSTEM_TIME:
         return _M.MAVLink_system_time_message(int(time.time() * 1e6), now_ms % 2**32)
+    if msg_id == _M.MAVLINK_MSG_ID_CURRENT_MODE:
+        return standard_modes.current_mode(core.mode, core.modes.intended)
+    if msg_id == _M.MAVLINK_MSG_ID_AVAILABLE_MODES_MONITOR:
+        return standard_modes.monitor()
     if msg_id == _M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
         return tm.autopilot_version(core.system_id)
     if msg_id == _M.MAVLINK_MSG_ID_PROTOCOL_VERSION:
@@ -100,6 +117,21 @@ def controller_status(core: FlightCore) -> Any:
         saturated, fault, gains.kappa, w if math.isfinite(w) else 0.0, _finite(t.mean_s),
         _finite(t.min_s) if t.count else 0.0, t.max_s, _finite(t.rms_error_s), t.late_count,
         t.count, t.watchdog_trips)
+
+
+def rc_channels(core: FlightCore) -> Any:
+    """RC_CHANNELS: the sticks in use on their RC_MAP_* channels, while fresh, else None.
+
+    (:func:`autopilot.manual.stick_pulses`; ``chancount`` the highest mapped channel,
+    ``rssi`` 255, unknown.)  Whichever input set them, MANUAL_CONTROL or an RC override.
+    """
+    st, p = core.state, core.params
+    if st.sticks is None or not sticks_fresh(st.sticks_us, core.now_us,
+                                             float(p.value("COM_RC_LOSS_T"))):
+        return None
+    rc_map = [int(p.value(f"RC_MAP_{n}")) for n in ("ROLL", "PITCH", "THROTTLE", "YAW")]
+    return _M.MAVLink_rc_channels_message(core.time_boot_ms, max(rc_map),
+                                          *stick_pulses(st.sticks, rc_map), 255)
 
 
 def _finite(value: float) -> float:

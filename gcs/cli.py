@@ -26,9 +26,23 @@ from autopilot.law import GainError
 from gcs import bridge, fleet_record, record, router, signing_tool
 from gcs.client import GcsClient, LinkTimeout
 from gcs.command_tools import cmd_arm, cmd_mode, mode_arg
-from gcs.connection import add_link_options, add_signing_option, signing_keys
+from gcs.connection import (
+    VehicleClient,
+    add_link_options,
+    add_signing_option,
+    connect_endpoint,
+    signing_keys,
+)
 from gcs.disturb import cmd_disturb
-from gcs.fly import LOCKSTEP_OFFBOARD_TIMEOUT_S, FlightError, fly, simulator_args
+from gcs.fly import (
+    LOCKSTEP_MIN_RATE,
+    LOCKSTEP_OFFBOARD_TIMEOUT_S,
+    START_TIMEOUT_S,
+    FlightError,
+    fly,
+    simulator_args,
+    vehicle_gains,
+)
 from gcs.param_tool import cmd_param
 from gcs.setpoint_tools import AXES, cmd_attitude, cmd_track
 from gcs.shell import ToolError
@@ -42,7 +56,7 @@ from mavlink_dialect.cliargs import (
     positive_float_arg,
 )
 from mavlink_dialect.constants import FORCE_ARM_DISARM_MAGIC
-from mavlink_dialect.links import parse_endpoint, run
+from mavlink_dialect.links import run
 from mavlink_dialect.tlog import TlogError
 from sitl.cli import add_run_options, gains_from_args, scenario_from_args, write_outputs
 from sitl.metrics import summarize
@@ -79,9 +93,17 @@ async def _fly(args: argparse.Namespace) -> int:
     lockstep = not args.realtime
     log_dir = tempfile.mkdtemp(prefix="gcs-fly-") if args.tlog else None
     recorder = None
+    if args.connect and scenario.rate_range_deg_s is not None:
+        raise UsageError(f"--connect: scenario {scenario.name} needs the simulator's rate-gyro "
+                         "range changed (sitl serve --rate-range-deg-s), which a reset cannot "
+                         "do: fly it without --connect")
     if args.connect:
-        _, local = parse_endpoint(args.connect)
-        client = await GcsClient(local, signing=signing_keys(args)).open()
+        if any(v is not None for v in (args.kappa, args.rho, args.gamma_max)):
+            raise UsageError("--kappa, --rho and --gamma-max start a stack with those gains; "
+                             "with --connect the vehicle flies its own ATT_* parameters "
+                             "(set them with gcs param set)")
+        local, remote = connect_endpoint(args.connect)
+        client = await VehicleClient(local, signing=signing_keys(args), remote=remote).open()
         stack = None
         if args.tlog:  # no access to the autopilot's log: keep what this station receives
             from mavlink_dialect.tlog import TlogWriter
@@ -99,10 +121,17 @@ async def _fly(args: argparse.Namespace) -> int:
     try:
         if stack is not None:
             await stack.start()
+        else:  # the summary gives the gains the vehicle flies, not our defaults
+            try:
+                await client.wait_heartbeat(START_TIMEOUT_S)
+            except LinkTimeout as exc:
+                raise ToolError(str(exc)) from None
+            gains = await vehicle_gains(client)
         traj = await fly(client, scenario, vehicle, gains, seed=args.seed,
                          noise=not args.no_noise, lockstep=lockstep,
                          offboard_timeout_s=LOCKSTEP_OFFBOARD_TIMEOUT_S
-                         if (lockstep and stack is not None) else None)
+                         if (lockstep and stack is not None) else None,
+                         reset=stack is None)
     finally:
         client.close()
         if recorder is not None:
@@ -118,6 +147,10 @@ async def _fly(args: argparse.Namespace) -> int:
     summary = summarize(traj)
     summary["transport"] = "mavlink"
     summary["lockstep"] = lockstep
+    if stack is None:  # not our stack: its clock as measured
+        summary["lockstep"] = summary["real_time_factor"] >= LOCKSTEP_MIN_RATE
+        summary["clock"] = (f"measured: {summary['real_time_factor']:.1f}x real time "
+                            f"(lockstep when >= {LOCKSTEP_MIN_RATE:g}x)")
     write_outputs(summary, traj, args)
     return 0
 
@@ -163,8 +196,12 @@ def _add_fly(sub: Any) -> None:
     fly_p.add_argument("--speed", type=positive_float_arg, metavar="X",
                        help="real-time speed factor (with --realtime only; default 1)")
     fly_p.add_argument("--connect", metavar="URL",
-                       help="listen here for an already running stack (e.g. udp:127.0.0.1:14550)"
-                       " instead of starting one")
+                       help="listen here for an already running stack (e.g. udp:127.0.0.1:14550,"
+                       " or udpout:127.0.0.1:18570 beside another ground station) instead of "
+                       "starting one; the vehicle is first reset to the scenario's initial "
+                       "state (MAV_CMD_BA_SIM_RESET: attitude, rates, --altitude-m), so "
+                       "flights repeat on one stack; it flies its own ATT_* gains and the "
+                       "summary reports them and its clock as measured")
     fly_p.add_argument("--tlog", metavar="PATH",
                        help="write the autopilot's flight log (.tlog) here; with --connect, "
                        "the telemetry this ground station received")

@@ -2,10 +2,13 @@
 
 :class:`WatchState` gathers the telemetry (:meth:`WatchState.update`, one message at a
 time); :func:`render` is a pure function from a state to a rich renderable, so the view
-can be tested without a terminal.  Shown: PX4 mode and armed state, attitude (ZYX Euler in
-degrees and the quaternion), body rates, the law's torque before and after saturation
-with the bounds' saturation flags (BA_CONTROLLER_STATUS), motor commands
-(ACTUATOR_OUTPUT_STATUS), loop timing (BA_CONTROLLER_STATUS) and the recent STATUSTEXTs.
+can be tested without a terminal.  Shown: PX4 mode and armed state, the landed state
+(EXTENDED_SYS_STATE), the estimated height above home and climb rate (ALTITUDE's
+``altitude_relative``, else VFR_HUD's ``alt`` less the home altitude; VFR_HUD's ``climb``,
+positive up) with the throttle, attitude (ZYX Euler in degrees and the quaternion), body
+rates, the law's torque before and after saturation with the bounds' saturation flags
+(BA_CONTROLLER_STATUS), motor commands (ACTUATOR_OUTPUT_STATUS), loop timing
+(BA_CONTROLLER_STATUS) and the recent STATUSTEXTs.
 """
 
 from __future__ import annotations
@@ -27,12 +30,19 @@ from autopilot import quaternion as quat
 from gcs.connection import vehicle_link
 from gcs.shell import ToolError, mode_text, stop_signals, wait_stop
 from mavlink_dialect import mavlink
-from mavlink_dialect.constants import AUTOPILOT_COMPONENT_ID
+from mavlink_dialect.constants import AUTOPILOT_COMPONENT_ID, HOME_ALT_MM
 from mavlink_dialect.statustext import StatusTextAssembler
 
 TEXTS_KEPT = 6
 REFRESH_HZ = 4.0
 ONCE_WAIT_S = 5.0
+SLOW_STREAMS_WAIT_S = 1.5
+"""``--once``: how long to wait more for the height and the landed state (s)."""
+_LANDED = {mavlink.MAV_LANDED_STATE_UNDEFINED: "undefined",
+           mavlink.MAV_LANDED_STATE_ON_GROUND: "on ground",
+           mavlink.MAV_LANDED_STATE_IN_AIR: "in air",
+           mavlink.MAV_LANDED_STATE_TAKEOFF: "taking off",
+           mavlink.MAV_LANDED_STATE_LANDING: "landing"}
 _SEVERITY = {0: "EMERG", 1: "ALERT", 2: "CRIT", 3: "ERROR", 4: "WARN", 5: "NOTICE", 6: "INFO",
              7: "DEBUG"}
 
@@ -62,6 +72,14 @@ class WatchState:
     watchdog_trips: int | None = None
     motors: tuple[float, ...] | None = None
     load: float | None = None
+    height_m: float | None = None
+    """Estimated height above home (m): ALTITUDE, else VFR_HUD."""
+    climb_m_s: float | None = None
+    """Climb rate (m/s, positive up): VFR_HUD."""
+    altitude_amsl_m: float | None = None
+    throttle_pct: int | None = None
+    landed_state: int | None = None
+    _height_from_altitude: bool = field(default=False, repr=False)
     texts: deque[tuple[int, str]] = field(default_factory=lambda: deque(maxlen=TEXTS_KEPT))
     messages: int = 0
     _assembler: StatusTextAssembler = field(default_factory=StatusTextAssembler, repr=False)
@@ -91,6 +109,16 @@ class WatchState:
             self.motors = tuple(msg.actuator[:max(0, min(int(msg.active), 32))])
         elif kind == "SYS_STATUS":
             self.load = msg.load / 1000.0
+        elif kind == "ALTITUDE":
+            self.height_m, self._height_from_altitude = float(msg.altitude_relative), True
+            self.altitude_amsl_m = float(msg.altitude_amsl)
+        elif kind == "VFR_HUD":
+            self.climb_m_s, self.throttle_pct = float(msg.climb), int(msg.throttle)
+            if not self._height_from_altitude:
+                self.height_m = float(msg.alt) - HOME_ALT_MM / 1000.0
+                self.altitude_amsl_m = float(msg.alt)
+        elif kind == "EXTENDED_SYS_STATE":
+            self.landed_state = int(msg.landed_state)
         elif kind == "STATUSTEXT":
             got = self._assembler.add(msg)
             if got is not None:
@@ -117,6 +145,13 @@ def render(state: WatchState) -> RenderableType:
                  Text(f"mode {state.mode or '-'}", style="bold cyan"),
                  Text(armed, style="bold red" if state.armed else "green"),
                  f"load {_num(None if state.load is None else 100 * state.load, '.1f')} %")
+    landed = "-" if state.landed_state is None else _LANDED.get(state.landed_state,
+                                                                str(state.landed_state))
+    height = Table(title="height", title_justify="left")
+    for col in ("height (m)", "climb (m/s)", "AMSL (m)", "throttle (%)", "landed"):
+        height.add_column(col, justify="right")
+    height.add_row(_num(state.height_m, ".2f"), _num(state.climb_m_s, "+.2f"),
+                   _num(state.altitude_amsl_m, ".1f"), _num(state.throttle_pct, "d"), landed)
 
     att = Table(title="attitude", title_justify="left", expand=False)
     for col in ("", "roll (x)", "pitch (y)", "yaw (z)"):
@@ -161,7 +196,7 @@ def render(state: WatchState) -> RenderableType:
     if state.fault & 2:
         faults.append("AHRS watchdog")
     texts = Text("\n".join(f"[{_SEVERITY.get(s, s)}] {t}" for s, t in state.texts) or "-")
-    parts: list[RenderableType] = [head, att, Text(q_text), motors, loop]
+    parts: list[RenderableType] = [head, height, att, Text(q_text), motors, loop]
     if faults:
         parts.append(Text("FAULT: " + ", ".join(faults), style="bold red"))
     parts += [Text("recent messages", style="bold"), texts]
@@ -179,6 +214,10 @@ async def cmd_watch(args: argparse.Namespace) -> int:
             while not state.complete and time.monotonic() < deadline:
                 await asyncio.sleep(0.05)
             await asyncio.sleep(0.3)  # one more round of the slower streams
+            slow = time.monotonic() + SLOW_STREAMS_WAIT_S
+            while (state.height_m is None or state.landed_state is None) and \
+                    time.monotonic() < slow:  # the 1 Hz ones (EXTENDED_SYS_STATE, ...)
+                await asyncio.sleep(0.05)
             if not state.complete:
                 raise ToolError(f"no attitude from the vehicle within {ONCE_WAIT_S:g} s")
             console.print(render(state))

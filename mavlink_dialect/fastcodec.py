@@ -25,6 +25,7 @@ random field values (``tests/unit/test_fastcodec.py``).
 
 from __future__ import annotations
 
+import os
 import struct
 from collections.abc import Callable, Iterable
 from typing import Any
@@ -138,7 +139,10 @@ def _codecs(names: Iterable[str]) -> dict[int, Codec]:
     return out
 
 
-CODECS: dict[int, Codec] = _codecs(HOT)
+ENABLED = os.environ.get("BA_FASTCODEC", "1") != "0"
+"""``BA_FASTCODEC=0`` in the environment leaves every frame to pymavlink (to measure the
+two paths side by side: ``bench/bench_loop.py --compare-codec``)."""
+CODECS: dict[int, Codec] = _codecs(HOT) if ENABLED else {}
 """Message id -> its compiled codec."""
 
 

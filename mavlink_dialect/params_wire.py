@@ -50,6 +50,18 @@ def to_float32(value: float) -> float:
     return struct.unpack("<f", struct.pack("<f", value))[0]
 
 
+def shortest_float32(value: float) -> float:
+    """The shortest decimal that rounds to the same float32 as ``value``.
+
+    0.075, not 0.07500000298023224: how a REAL32 parameter is written for people and JSON.
+    """
+    for digits in range(6, 10):
+        candidate = float(f"{value:.{digits}g}")
+        if to_float32(candidate) == to_float32(value):
+            return candidate
+    return value
+
+
 def is_signalling_nan_pattern(value: int) -> bool:
     """True when the int32 ``value``'s bits are a float32 signalling NaN (see module doc)."""
     bits = value & 0xFFFFFFFF

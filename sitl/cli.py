@@ -25,18 +25,29 @@ from mavlink_dialect.cliargs import (
     seed_arg,
     system_id_arg,
 )
-from sitl import fleet
+from sitl import fleet, montecarlo_cli
 from sitl.metrics import summarize
 from sitl.scenarios import SCENARIOS, Scenario
 from sitl.simulation import Model, Trajectory, simulate
 
 
-def add_run_options(p: argparse.ArgumentParser) -> None:
-    """Options shared by every way of flying a scenario (here and in ``gcs fly``)."""
-    p.add_argument("scenario", choices=sorted(SCENARIOS), help="built-in scenario")
-    p.add_argument("--model", choices=[m.value for m in Model], default=Model.QUADROTOR.value,
+def add_run_options(p: argparse.ArgumentParser, *, files: bool = False) -> None:
+    """Options shared by every way of flying a scenario (here and in ``gcs fly``).
+
+    With ``files`` the scenario may also be a scenario file (:mod:`sitl.scenario_files`),
+    whose model, law and seed apply unless given here (their defaults are then None).
+    """
+    if files:
+        p.add_argument("scenario", metavar="SCENARIO|FILE",
+                       help=f"built-in scenario ({', '.join(sorted(SCENARIOS))}) or a "
+                       "scenario file (.toml, as the Monte Carlo's worst cases)")
+    else:
+        p.add_argument("scenario", choices=sorted(SCENARIOS), help="built-in scenario")
+    p.add_argument("--model", choices=[m.value for m in Model],
+                   default=None if files else Model.QUADROTOR.value,
                    help="dynamics closing the loop (default quadrotor)")
-    p.add_argument("--law", choices=["bounded", "unbounded"], default="bounded",
+    p.add_argument("--law", choices=["bounded", "unbounded"],
+                   default=None if files else "bounded",
                    help="bounded law (26)/(28) (default) or unbounded comparison law (31)")
     p.add_argument("--no-sign-selection", action="store_true",
                    help="use eq. (11) as printed instead of the sign-selecting (26)")
@@ -47,7 +58,8 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=positive_float_arg, metavar="S", help="simulated seconds")
     p.add_argument("--altitude-m", type=nonnegative_float_arg, metavar="A",
                    help="initial height above the ground (m; default: the scenario's)")
-    p.add_argument("--seed", type=seed_arg, default=0, help="noise seed (default 0)")
+    p.add_argument("--seed", type=seed_arg, default=None if files else 0,
+                   help="noise seed (default 0)")
     p.add_argument("--no-noise", action="store_true", help="AHRS without noise or bias")
     p.add_argument("--kappa", type=finite_float_arg, help="kappa (N m), Theorem 1")
     p.add_argument("--rho", type=floats_arg(3, "rad/s"), metavar="X,Y,Z",
@@ -96,12 +108,56 @@ def write_outputs(summary: dict, traj: Trajectory | None, args: argparse.Namespa
 
 
 def run_simulate(args: argparse.Namespace) -> int:
-    """``sitl simulate``: fly a scenario in process."""
+    """``sitl simulate``: fly a scenario (built-in or file) in process."""
+    from sitl.scenario_files import looks_like_file
+
+    if args.scenario not in SCENARIOS:
+        if not looks_like_file(args.scenario):
+            raise UsageError(f"argument SCENARIO|FILE: invalid choice: {args.scenario!r} "
+                             f"(choose from {', '.join(sorted(SCENARIOS))}, or give a "
+                             "scenario file)")
+        return run_simulate_file(args)
+    args.model = args.model or Model.QUADROTOR.value
+    args.law = args.law or "bounded"
+    args.seed = 0 if args.seed is None else args.seed
     gains = gains_from_args(args)
     vehicle = load_vehicle(args.vehicle)
     law = make_law(args.law, gains, sign_selection=not args.no_sign_selection)
     traj = simulate(scenario_from_args(args), law, vehicle, model=Model(args.model),
                     seed=args.seed, noise=not args.no_noise)
+    write_outputs(summarize(traj), traj, args)
+    return 0
+
+
+def run_simulate_file(args: argparse.Namespace) -> int:
+    """``sitl simulate FILE``: the file's scenario, model, law, seed, noise, gains, vehicle.
+
+    An option given on the command line wins over the file.
+    """
+    from sitl.scenario_files import load_scenario_file, scenario_gains
+
+    spec = load_scenario_file(args.scenario)
+    scenario = spec.scenario
+    changes: dict[str, Any] = {}
+    if args.init_euler_deg is not None:
+        changes["init_euler_deg"] = args.init_euler_deg
+    if args.init_rates_deg_s is not None:
+        changes["init_rates_deg_s"] = args.init_rates_deg_s
+    if args.duration is not None:
+        changes["duration_s"] = args.duration
+    if args.altitude_m is not None:
+        changes["altitude_m"] = args.altitude_m
+    scenario = dataclasses.replace(scenario, **changes) if changes else scenario
+    law_name = args.law or spec.law or "bounded"
+    sign = not args.no_sign_selection and law_name != "no-sign-selection"
+    gains = scenario_gains(spec.gains, args.kappa, args.rho, args.gamma_max)
+    law = make_law("unbounded" if law_name == "unbounded" else "bounded", gains,
+                   sign_selection=sign)
+    model = Model(args.model or spec.model or Model.QUADROTOR.value)
+    noise = not args.no_noise and (spec.noise if spec.noise is not None else True)
+    seed = args.seed if args.seed is not None else (spec.seed or 0)
+    traj = simulate(scenario, law, spec.vehicle(args.vehicle), model=model, seed=seed,
+                    noise=noise)
     write_outputs(summarize(traj), traj, args)
     return 0
 
@@ -116,8 +172,10 @@ def add_serve_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed", type=positive_float_arg, metavar="X",
                    help="real-time factor, real time only: refused with --lockstep (default 1)")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the paper's)")
-    p.add_argument("--seed", type=seed_arg, default=0, help="AHRS noise seed (default 0)")
-    p.add_argument("--no-noise", action="store_true", help="AHRS without noise or bias")
+    p.add_argument("--seed", type=seed_arg, default=0,
+                   help="AHRS and barometer noise seed (default 0)")
+    p.add_argument("--no-noise", action="store_true",
+                   help="AHRS and barometer without noise, bias or drift")
     p.add_argument("--init-euler-deg", type=floats_arg(3, "deg"), metavar="R,P,Y",
                    default=(0.0, 0.0, 0.0), help="initial roll, pitch, yaw (deg, default 0)")
     p.add_argument("--init-rates-deg-s", type=floats_arg(3, "deg/s"), metavar="P,Q,R",
@@ -125,7 +183,11 @@ def add_serve_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--altitude-m", type=finite_float_arg, default=10.0, metavar="A",
                    help="initial height above the ground (m, default 10)")
     p.add_argument("--model", choices=[m.value for m in Model], default=Model.QUADROTOR.value,
-                   help="dynamics; serve supports quadrotor only (the default)")
+                   help="dynamics (default quadrotor); rigid-body: eqs. (5)-(6) driven by the "
+                   "rotor torques of eq. (42) of the motor commands, no translation")
+    p.add_argument("--test-stand", action="store_true",
+                   help="the quadrotor on an attitude test rig: translation locked at the "
+                   "start (or reset) position, it turns freely and never meets the ground")
     p.add_argument("--system-id", type=system_id_arg, default=1, metavar="1..255",
                    help="MAVLink system id of the simulator (default 1)")
     p.add_argument("--rate-range-deg-s", type=floats_arg(3, "deg/s"), metavar="X,Y,Z",
@@ -147,9 +209,6 @@ def run_serve(args: argparse.Namespace) -> int:
     from sitl.server import serve
     from sitl.sim_core import ConfigError, ServeConfig
 
-    if Model(args.model) is not Model.QUADROTOR:
-        raise UsageError("--model rigid-body is not supported: HIL_ACTUATOR_CONTROLS carries "
-                         "motor commands, the rigid body has no motors")
     if args.lockstep and args.speed is not None:
         raise UsageError("--speed is for real time: in --lockstep the simulator runs as fast "
                          "as the autopilot answers")
@@ -161,7 +220,7 @@ def run_serve(args: argparse.Namespace) -> int:
             init_rates_deg_s=args.init_rates_deg_s, altitude_m=args.altitude_m,
             system_id=args.system_id, rate_range_deg_s=args.rate_range_deg_s,
             hold=not args.no_hold, duration_s=args.duration, spin_s=args.spin_ms / 1000.0,
-            takeover=args.takeover)
+            takeover=args.takeover, model=Model(args.model), test_stand=args.test_stand)
     except ConfigError as exc:
         raise UsageError(str(exc)) from None
     return serve(config, load_vehicle(args.vehicle))
@@ -172,6 +231,8 @@ EXAMPLES = {
     "simulate": "python -m sitl simulate paper-stabilization --plot stabilization.png",
     "serve": "python -m sitl serve --lockstep --port 4560",
     "fleet": "python -m sitl fleet --count 3 --router --lockstep",
+    "montecarlo": "python -m sitl montecarlo --model rigid-body --cases 100000 --duration 10 "
+    "--json mc.json --out mc/",
 }
 
 
@@ -180,12 +241,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser = CliParser(prog="sitl", description="Quadrotor simulator for the bounded attitude law.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=CliParser)
     sim = sub.add_parser("simulate", help="fly a built-in scenario in process, print JSON")
-    add_run_options(sim)
+    add_run_options(sim, files=True)
     sim.set_defaults(func=run_simulate)
     srv = sub.add_parser("serve", help="run the simulator process: MAVLink HIL over TCP")
     add_serve_options(srv)
     srv.set_defaults(func=run_serve)
     fleet.add_parser(sub)  # N simulator and autopilot pairs on one Zenoh network
+    montecarlo_cli.add_parser(sub)  # Theorem 1 and Remark 4 at scale
     describe_subcommands(sub, EXAMPLES)
     return parser
 

@@ -12,7 +12,16 @@ Pure functions: no sockets, no clock.  Each control period ``k`` (sample time
   ``C(q) (-g e3)`` (-1000 mG on z when level) while the vehicle is held or on the ground;
 * ``ATTITUDE_QUATERNION`` (:func:`attitude_quaternion`), the AHRS sample of
   :meth:`sitl.plant.Plant.sample`: ``time_boot_ms = t_k // 1000``, q, body rates (rad/s),
-  ``repr_offset_q`` zero.
+  ``repr_offset_q`` zero;
+* ``HIL_SENSOR`` (:func:`hil_sensor`), when a barometer sample is due (:mod:`sitl.baro`),
+  before the other two: ``time_usec = t_k``, ``abs_pressure`` (hPa), ``pressure_alt``
+  (m AMSL, the ISA altitude of that pressure), ``temperature`` (deg C), ``diff_pressure``
+  and the IMU and magnetometer fields 0, ``fields_updated`` the three pressure bits
+  (:data:`BARO_FIELDS`), ``id`` 0;
+* ``NAMED_VALUE_FLOAT`` ``ROT1_RAD_S`` .. ``ROT4_RAD_S`` (:func:`rotor_speed_messages`), the
+  rotor speeds (rad/s) at ``time_boot_ms = t_k // 1000``, every few periods: what PX4's
+  simulators report as ESC_STATUS rpm (not in the bundled common.xml), so that a stopped
+  rotor (failure injection) shows.
 
 It reads ``BA_DISTURBANCE`` with :func:`disturbance_from_message` (``HIL_ACTUATOR_CONTROLS``
 with :meth:`sitl.sim_core.ActuatorCommand.from_message`).
@@ -31,6 +40,7 @@ from autopilot.quaternion import ned_to_body
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import HOME_ALT_MM, HOME_LAT_DEG, HOME_LON_DEG
 from sitl.ahrs import AhrsSample
+from sitl.baro import BaroSample
 from sitl.disturbance import Disturbance, Frame
 
 Vec3 = tuple[float, float, float]
@@ -123,6 +133,29 @@ def attitude_quaternion(t_us: int, sample: AhrsSample) -> Any:
     w1, w2, w3 = sample.omega_rad_s
     return mavlink.MAVLink_attitude_quaternion_message(
         (t_us // 1000) % 2**32, q0, q1, q2, q3, w1, w2, w3, [0.0, 0.0, 0.0, 0.0])
+
+
+ROTOR_NAMES = tuple(f"ROT{i}_RAD_S" for i in range(1, 5))
+"""NAMED_VALUE_FLOAT names of the rotor speeds (rad/s), rotors 1 front, 2 left, 3 rear, 4 right."""
+
+
+def rotor_speed_messages(t_us: int, speeds_rad_s: Sequence[float]) -> tuple[Any, ...]:
+    """The four rotor speeds (rad/s) at ``t_us``, one ``NAMED_VALUE_FLOAT`` each."""
+    t_ms = (t_us // 1000) % 2**32
+    return tuple(mavlink.MAVLink_named_value_float_message(t_ms, name.encode(), float(w))
+                 for name, w in zip(ROTOR_NAMES, speeds_rad_s, strict=True))
+
+
+#: ``fields_updated`` of a barometer-only HIL_SENSOR (bits 9, 11, 12).
+BARO_FIELDS = (mavlink.HIL_SENSOR_UPDATED_ABS_PRESSURE | mavlink.HIL_SENSOR_UPDATED_PRESSURE_ALT
+               | mavlink.HIL_SENSOR_UPDATED_TEMPERATURE)
+
+
+def hil_sensor(t_us: int, sample: BaroSample) -> Any:
+    """``HIL_SENSOR`` carrying one barometer sample taken at ``t_us`` (pressure in hPa)."""
+    return mavlink.MAVLink_hil_sensor_message(
+        t_us, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, sample.pressure_pa / 100.0, 0.0,
+        sample.pressure_alt_m, sample.temperature_c, BARO_FIELDS, 0)
 
 
 def disturbance_from_message(msg: Any, now_s: float,

@@ -5,6 +5,12 @@ simulator process (``sitl serve``) advance: sample the AHRS at ``t_k = k T``, ta
 actuator command, integrate ``[t_k, t_k + T)`` in ``physics_substeps`` RK4 steps with the
 command and the disturbance active at ``t_k`` held.  No clock and no I/O: the caller
 decides when to advance.
+
+Test stand (``locked_translation``, quadrotor only): the airframe turns freely about its
+centre of mass, as on an attitude test rig: after each period the position and velocity
+are put back to the start (or reset) values, so the attitude, the rates and the rotors
+evolve as in free flight (their equations do not depend on position or velocity) and the
+ground is never met.  :meth:`Plant.reset` puts the vehicle in a new initial state.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ from airframe.vehicle import AhrsParams, Vehicle
 from autopilot import quaternion as quat
 from sitl.ahrs import Ahrs, AhrsSample
 from sitl.disturbance import ZERO3, Disturbance, resultant
-from sitl.ground import AIRBORNE, Contact, Ground, contact
+from sitl.ground import AIRBORNE, Contact, ContactEvent, Ground, contact, rest_pose
 from sitl.integrator import renormalise_quaternion, rk4_step
 from sitl.quadrotor import Quadrotor
 from sitl.rigid_body import RigidBody
@@ -54,6 +60,7 @@ class Plant:
         ahrs: AhrsParams | None = None,
         seed: int = 0,
         noise: bool = True,
+        locked_translation: bool = False,
     ) -> None:
         self.vehicle = vehicle
         self.model = model
@@ -69,16 +76,40 @@ class Plant:
         q0 = quat.from_euler_deg(init_euler_deg)
         w0 = [math.radians(w) for w in init_rates_deg_s]
         self.quadrotor = model is Model.QUADROTOR
+        self.locked_translation = locked_translation and self.quadrotor
+        self.fixed_position_m: Vec3 = (0.0, 0.0, -altitude_m)
+        """The start (or reset) position (m, NED): where the test stand and the rigid body stay."""
         if self.quadrotor:
             self._dyn = Quadrotor(vehicle)
-            hover = vehicle.geometry.hover_speed_rad_s(vehicle.hover_thrust_n)
+            self._hover = vehicle.geometry.hover_speed_rad_s(vehicle.hover_thrust_n)
             self.state: list[float] = [0.0, 0.0, -altitude_m, 0.0, 0.0, 0.0, *q0, *w0,
-                                       hover, hover, hover, hover]
+                                       *(self._hover,) * 4]
             self._q, self._w, self._q_start = Quadrotor.Q, Quadrotor.OMEGA, Quadrotor.Q_START
         else:
             self._body = RigidBody(vehicle.inertia_kg_m2)
             self.state = [*q0, *w0]
             self._q, self._w, self._q_start = RigidBody.Q, RigidBody.OMEGA, 0
+
+    def reset(self, euler_deg: Sequence[float], rates_deg_s: Sequence[float],
+              altitude_m: float) -> None:
+        """A new initial state at the current time: position ``(0, 0, -altitude_m)``, at rest.
+
+        Attitude and body rates as given, velocity 0, rotors at hover speed; the ground
+        contact is recomputed: at ``altitude_m = 0`` (free quadrotor) the vehicle rests on
+        the ground in its rest pose (level, heading kept), else it is in the air.
+        """
+        q0 = quat.from_euler_deg(euler_deg)
+        w0 = [math.radians(w) for w in rates_deg_s]
+        self.fixed_position_m = (0.0, 0.0, -altitude_m)
+        self.ground = AIRBORNE
+        if not self.quadrotor:
+            self.state = [*q0, *w0]
+            return
+        self.state = [0.0, 0.0, -altitude_m, 0.0, 0.0, 0.0, *q0, *w0, *(self._hover,) * 4]
+        if altitude_m <= 0.0 and not self.locked_translation:
+            rest = rest_pose(self.state)
+            self.state = [*rest, *self.state[Quadrotor.ROTORS]]
+            self.ground = Ground(rest)
 
     @property
     def t_s(self) -> float:
@@ -137,6 +168,8 @@ class Plant:
         """
         if not self.quadrotor:
             return None
+        if self.locked_translation:  # the test stand never meets the ground
+            return Contact(self.state, self.ground, ContactEvent.NONE, 0.0)
         c = contact(self.state, self.ground, thrust_n=self.rotor_wrench()[3],
                     weight_n=self.vehicle.hover_thrust_n)
         self.state, self.ground = c.state, c.ground
@@ -174,6 +207,8 @@ class Plant:
             for _ in self._substeps:
                 y = renormalise_quaternion(
                     rk4_step(f, y, h, command, torque_ext_nm, force_ext_n), q_start)
+            if self.locked_translation:
+                y = [*self.fixed_position_m, 0.0, 0.0, 0.0, *y[Quadrotor.Q_START:]]
         else:
             g1, g2, g3 = command
             torque = (g1 + torque_ext_nm[0], g2 + torque_ext_nm[1], g3 + torque_ext_nm[2])

@@ -11,14 +11,20 @@ moment, :data:`TAKEOVER_GRACE_S`, for that close to be seen, and then served.
 We send as system ``--system-id``, component
 :data:`~mavlink_dialect.constants.SIM_COMPONENT_ID` (25, ``MAV_COMP_ID_USER1``).  Each control
 period ``k`` (``T = vehicle.control_period_s``, 1/76 s) one write carries the
-events and the ``HIL_STATE_QUATERNION`` and ``ATTITUDE_QUATERNION`` of sample ``k``
-(:mod:`sitl.hil_messages`); what the simulator does with ``HIL_ACTUATOR_CONTROLS`` and
-``BA_DISTURBANCE``, the hold until armed and the ground are in :mod:`sitl.sim_core`.
+events, the ``HIL_SENSOR`` (barometer) when a sample is due, and the
+``HIL_STATE_QUATERNION`` and ``ATTITUDE_QUATERNION`` of sample ``k``
+(:mod:`sitl.hil_messages`); what the simulator does with ``HIL_ACTUATOR_CONTROLS``,
+``BA_DISTURBANCE`` and ``COMMAND_LONG`` (``MAV_CMD_BA_SIM_RESET``), the hold until armed
+and the ground are in :mod:`sitl.sim_core`.  A reset is answered in one write: its
+``COMMAND_ACK`` and ``STATUSTEXT``, then the new period's sample (in lockstep the one
+awaiting an answer).
 
 Timing.  ``--lockstep``: after sample ``k`` the simulator waits (forever) for the
 ``HIL_ACTUATOR_CONTROLS`` with ``time_usec == t_k`` (others are counted stale and ignored),
 advances one period with it and sends sample ``k + 1``; on a new connection sample ``k`` is
-sent again.  Real time: the clock starts at the first connection; deadline
+sent again.  A period that sent no AHRS sample (a failure injected, :mod:`sitl.failures`)
+awaits no answer: it is advanced after one period of wall time (``T / speed``).
+Real time: the clock starts at the first connection; deadline
 ``start + n T / speed`` (``time.monotonic()``, no drift); each tick advances one period with the
 latest command (zero-order hold) and sends the sample.  When late, the due periods are run
 back to back, at most :data:`MAX_BURST` per wake-up; beyond that the clock is re-anchored
@@ -77,6 +83,7 @@ class Server:
         self.slipped = 0
         self._stop: asyncio.Event | None = None
         self._connected: asyncio.Event | None = None
+        self._silent: asyncio.TimerHandle | None = None  # lockstep: a period with no AHRS
         self.exit_code = 0
 
     async def run(self) -> int:
@@ -95,6 +102,8 @@ class Server:
             server.close()
             for task in list(self._pending):
                 task.cancel()
+            if self._silent is not None:
+                self._silent.cancel()
             if ticker is not None:
                 ticker.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
@@ -165,7 +174,8 @@ class Server:
         self.connections += 1
         assert self._connected is not None
         self._connected.set()
-        self._send(link, [], self.core.sample())
+        self._send(link, [], self.core.messages())
+        self._pace_silent()
 
     def _on_link_message(self, msg: Any, link: TcpLink, peer: Address | None) -> None:
         if link is self.link:
@@ -182,14 +192,33 @@ class Server:
                 self._step()
         elif kind == "BA_DISTURBANCE":
             self._send(link, self.core.disturbance(msg), ())
+        elif kind == "COMMAND_LONG":
+            k = self.core.plant.k
+            answer = self.core.command_long(msg)
+            moved = self.core.plant.k != k  # a reset: its period's sample follows the ACK
+            self._send(link, answer, self.core.messages() if moved else ())
+            self._pace_silent()
 
     def _step(self) -> None:
         if self.core.done:
             return
         events = self.core.step()
-        self._send(self.link, events, self.core.sample())
+        self._send(self.link, (*events, *self.core.rotor_report()), self.core.messages())
         if self.core.done and self._stop is not None:
             self._stop.set()
+        self._pace_silent()
+
+    def _pace_silent(self) -> None:
+        """Lockstep: a period with no AHRS sample is advanced after ``T / speed`` of wall time."""
+        if self.config.lockstep and self._silent is None and self.link is not None \
+                and not self.core.awaits_answer:
+            self._silent = asyncio.get_running_loop().call_later(
+                self.core.plant.period_s / self.config.speed, self._silent_step)
+
+    def _silent_step(self) -> None:
+        self._silent = None
+        if not self.core.awaits_answer:  # a reset or an OK may have brought the AHRS back
+            self._step()
 
     def _send(self, link: TcpLink | None, events: Sequence[Any], sample: Sequence[Any]) -> None:
         """One write of the events and the sample; dropped when the peer does not read."""

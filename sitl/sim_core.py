@@ -1,9 +1,20 @@
-"""The simulator of ``sitl serve`` without sockets or clock: plant, hold, ESC, events.
+"""The simulator of ``sitl serve`` without sockets or clock: plant, hold, ESC, events, reset.
 
-:class:`SimCore` owns the :class:`~sitl.plant.Plant` (quadrotor only: the rigid-body model
-has no motors for ``HIL_ACTUATOR_CONTROLS`` to command) and answers, for the asyncio shell
-of :mod:`sitl.server`, the messages of :mod:`sitl.hil_messages`.  The caller decides when a
-period is advanced (lockstep or real time).
+:class:`SimCore` owns the :class:`~sitl.plant.Plant` and the barometer
+(:class:`~sitl.baro.Baro`) and answers, for the asyncio shell of :mod:`sitl.server`, the
+messages of :mod:`sitl.hil_messages`.  The caller decides when a period is advanced
+(lockstep or real time).  Models (``--model``, ``--test-stand``):
+
+* ``quadrotor`` (default): eqs. (32)-(42), the motor commands as rotor speed commands;
+* ``quadrotor`` on the test stand (``--test-stand``): the same with the translation locked
+  (:class:`~sitl.plant.Plant` ``locked_translation``): the position and velocity stay at the
+  start or reset values, the ground is never met;
+* ``rigid-body``: eqs. (5)-(6), driven by the torque the commanded rotor speeds give through
+  the mixer's forward map, eq. (42) (``speeds_from_commands``, then ``Gamma = N s^2``), with
+  no motor lag and no gyroscopic couple; no translation.
+
+On the test stand and for the rigid body the HIL_STATE_QUATERNION carries the fixed
+position with zero velocity, and the accelerometer at rest, ``C(q) (-g e3)``.
 
 * ``HIL_ACTUATOR_CONTROLS`` (:class:`ActuatorCommand`): ``controls[0..3]`` normalised motor
   commands in [0, 1] (rotor speed command ``u s_max``, NaN gives 0, see
@@ -26,8 +37,25 @@ AHRS is restarted and that sample drawn again, so that from release on the sampl
 commands computed from them, are those of ``simulate(...)`` with the same seed, sample for
 sample (shifted by the release time).
 
+Barometer: ``HIL_SENSOR`` (:func:`~sitl.hil_messages.hil_sensor`) in the periods a sample
+is due, sent before that period's other messages.  Its noise is a stream of its own,
+``default_rng([seed, 1])``, restarted with the AHRS: while held the same hold sample
+(sample 0 of a fresh stream) is sent when due, and at release the stream starts again.
+
 Ground: :mod:`sitl.ground` after each period; ``STATUSTEXT`` WARNING
 ``sim: ground contact at V m/s`` on touchdown, INFO ``sim: lift-off``.
+
+Reset (``COMMAND_LONG`` ``MAV_CMD_BA_SIM_RESET`` for us, :meth:`SimCore.command_long`;
+the params are read by :func:`sitl.reset.reset_request`): refused with ``COMMAND_ACK`` DENIED
+and ``STATUSTEXT`` WARNING ``sim: reset rejected: <reason>``.  Else simulated time advances
+by one period (nothing is integrated), the vehicle is put in the new state
+(:meth:`~sitl.plant.Plant.reset`), the disturbances and the last command are cleared, the
+hold until armed is engaged again, the AHRS and barometer streams restart from the seed,
+and the answer is ``COMMAND_ACK`` ACCEPTED with ``STATUSTEXT`` INFO
+``sim: reset at t=... s to ...``; the new period's sample follows.  A flight after a reset
+thus repeats a flight after a start, shifted in time.  ``MAV_CMD_INJECT_FAILURE``:
+:mod:`sitl.failures` (cleared by a reset).  Other commands are answered UNSUPPORTED.
+Rotor speeds: NAMED_VALUE_FLOAT ``ROT1_RAD_S``.. every :data:`ROTOR_REPORT_PERIODS` periods.
 """
 
 from __future__ import annotations
@@ -36,26 +64,36 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any
 
+import numpy as np
+
 from airframe.capability import Capability
 from airframe.vehicle import Vehicle
 from mavlink_dialect import mavlink
+from mavlink_dialect.constants import SIM_COMPONENT_ID
 from mavlink_dialect.statustext import statustext_messages
+from sitl import baro as barometer
 from sitl.ahrs import AhrsSample
 from sitl.disturbance import ZERO3, Disturbance
+from sitl.failures import Failures
 from sitl.ground import ContactEvent
 from sitl.hil_messages import (
     attitude_quaternion,
     disturbance_from_message,
+    hil_sensor,
     hil_state_quaternion,
+    rotor_speed_messages,
     specific_force_body,
 )
 from sitl.plant import Model, Plant
+from sitl.reset import InitialState, reset_request
 
 Vec3 = tuple[float, float, float]
 Vec4 = tuple[float, float, float, float]
 
 #: Motor commands drop to 0 after this much simulated time without a command (s).
 ESC_TIMEOUT_S = 0.5
+#: The rotor speeds are reported every this many periods (76 / 8 = 9.5 Hz).
+ROTOR_REPORT_PERIODS = 8
 
 _ZERO4: Vec4 = (0.0, 0.0, 0.0, 0.0)
 _INFO = mavlink.MAV_SEVERITY_INFO
@@ -87,6 +125,9 @@ class ServeConfig:
     """Real time: the last part of each period (s) waited for by spinning on the clock."""
     takeover: bool = False
     """A new connection replaces the current autopilot's (default: it is refused)."""
+    model: Model = Model.QUADROTOR
+    test_stand: bool = False
+    """The quadrotor with its translation locked (an attitude test rig)."""
 
     def __post_init__(self) -> None:
         """Reject values out of range with a one-line reason."""
@@ -102,6 +143,9 @@ class ServeConfig:
             raise ConfigError(f"--rate-range-deg-s must be > 0, got {self.rate_range_deg_s}")
         if self.duration_s is not None and not self.duration_s > 0.0:
             raise ConfigError(f"--duration must be > 0, got {self.duration_s}")
+        if self.test_stand and self.model is not Model.QUADROTOR:
+            raise ConfigError("--test-stand locks the quadrotor's translation; the rigid "
+                              "body has none: give one of --test-stand, --model rigid-body")
 
 
 @dataclass(frozen=True, slots=True)
@@ -148,10 +192,11 @@ class Hold:
 
 
 class SimCore:
-    """The simulator without I/O: plant, hold, ground, disturbances, latest command.
+    """The simulator without I/O: plant, barometer, hold, ground, disturbances, last command.
 
-    :meth:`sample` gives the messages of the current sample (computed once per period, so
-    sending it again does not draw AHRS noise); :meth:`actuator` and :meth:`disturbance`
+    :meth:`sample` and :meth:`sensor` give the messages of the current sample, and
+    :meth:`messages` all of them in wire order (computed once per period, so sending them
+    again draws no noise); :meth:`actuator`, :meth:`disturbance` and :meth:`command_long`
     take received messages; :meth:`step` advances one period and returns event messages.
     """
 
@@ -162,17 +207,32 @@ class SimCore:
         self.config = config
         self.vehicle = vehicle
         self.capability = Capability.of(vehicle)
-        self.plant = Plant(vehicle, model=Model.QUADROTOR, init_euler_deg=config.init_euler_deg,
+        self.plant = Plant(vehicle, model=config.model, init_euler_deg=config.init_euler_deg,
                            init_rates_deg_s=config.init_rates_deg_s,
                            altitude_m=config.altitude_m, ahrs=ahrs, seed=config.seed,
-                           noise=config.noise)
+                           noise=config.noise, locked_translation=config.test_stand)
+        # reset rates: within the gyro range in force or the airframe's own, the larger
+        self.rate_range_deg_s: Vec3 = tuple(  # type: ignore[assignment]
+            max(a, b) for a, b in zip(ahrs.rate_range_deg_s, vehicle.ahrs.rate_range_deg_s,
+                                      strict=True))
+        self.initial = InitialState(config.init_euler_deg, config.init_rates_deg_s,
+                                    config.altitude_m)
+        """The initial state in force: the serve options, or the last reset's."""
+        self.baro_params = vehicle.baro if config.noise else vehicle.baro.without_noise()
+        self.baro = self._fresh_baro()
+        self._hold_j = 0  # the current sample's period since the hold began
+        self._sensor: Any | None = None
         self.hold = Hold(config.hold)
         self.command: ActuatorCommand | None = None
         self.disturbances: list[Disturbance] = []
         self.stale = 0
+        self.failures = Failures(config.seed, tuple(  # type: ignore[arg-type]
+            math.radians(r) for r in ahrs.rate_range_deg_s))
+        self.rotor_speeds_rad_s: Vec4 = self.plant.rotor_speeds_rad_s
         self.end_k = (None if config.duration_s is None
                       else max(1, round(config.duration_s / self.plant.period_s)))
         self._hold_sample = self._first_sample() if self.hold.held else None
+        self._hold_baro = self._first_baro() if self.hold.held else None
         self._sample = self._make_sample()
 
     @property
@@ -181,8 +241,27 @@ class SimCore:
         return self.end_k is not None and self.plant.k >= self.end_k
 
     def sample(self) -> tuple[Any, Any]:
-        """``(HIL_STATE_QUATERNION, ATTITUDE_QUATERNION)`` of the current sample."""
+        """``(HIL_STATE_QUATERNION, ATTITUDE_QUATERNION)`` of the current sample (None: no AHRS)."""
         return self._sample
+
+    def sensor(self) -> Any | None:
+        """The current period's ``HIL_SENSOR`` (barometer), None when no sample is due."""
+        return self._sensor
+
+    def messages(self) -> tuple[Any, ...]:
+        """What goes on the wire for the current period: HIL_SENSOR if due, then the sample."""
+        return tuple(m for m in (self._sensor, *self._sample) if m is not None)
+
+    def rotor_report(self) -> tuple[Any, ...]:
+        """The rotor speeds (NAMED_VALUE_FLOAT) when this period reports them, else ()."""
+        p = self.plant
+        return rotor_speed_messages(p.t_us, self.rotor_speeds_rad_s) \
+            if p.k % ROTOR_REPORT_PERIODS == 0 else ()
+
+    @property
+    def awaits_answer(self) -> bool:
+        """False when this period sent no AHRS sample (a failure): no command answers it."""
+        return self._sample[1] is not None
 
     def answers(self, msg: Any) -> bool:
         """True when an ``HIL_ACTUATOR_CONTROLS`` answers the current sample."""
@@ -211,6 +290,50 @@ class SimCore:
         return statustext_messages(
             _INFO, f"sim: disturbance at t={d.start_s:.3f} s for {d.duration_s:.3f} s")
 
+    def command_long(self, msg: Any) -> list[Any]:
+        """Take a ``COMMAND_LONG``; returns the answer (none if it is not for us).
+
+        ``MAV_CMD_BA_SIM_RESET`` is applied (see the module docstring); the answer is
+        ``COMMAND_ACK`` and ``STATUSTEXT``, addressed to the sender.
+        """
+        if msg.target_system not in (0, self.config.system_id) or \
+                msg.target_component not in (0, SIM_COMPONENT_ID):
+            return []
+        if msg.command == mavlink.MAV_CMD_INJECT_FAILURE:
+            result, text = self.failures.command((msg.param1, msg.param2, msg.param3))
+            return [_ack(msg, result), *statustext_messages(_WARNING, text)]
+        if msg.command != mavlink.MAV_CMD_BA_SIM_RESET:
+            return [_ack(msg, mavlink.MAV_RESULT_UNSUPPORTED)]
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                  msg.param7)
+        request = reset_request(params, self.initial, self.rate_range_deg_s)
+        if isinstance(request, str):
+            return [_ack(msg, mavlink.MAV_RESULT_DENIED),
+                    *statustext_messages(_WARNING, f"sim: reset rejected: {request}")]
+        self.reset(request)
+        return [_ack(msg, mavlink.MAV_RESULT_ACCEPTED), *statustext_messages(
+            _INFO, f"sim: reset at t={self.plant.t_s:.3f} s to {request.describe()}")]
+
+    def reset(self, state: InitialState) -> None:
+        """Put the vehicle in ``state`` one period later, as at a start (module docstring)."""
+        p = self.plant
+        p.k += 1  # time keeps running forward; nothing is integrated
+        p.reset(state.euler_deg, state.rates_deg_s, state.altitude_m)
+        self.initial = state
+        self.disturbances = []
+        self.command = None
+        self.failures.clear()
+        self.rotor_speeds_rad_s = p.rotor_speeds_rad_s
+        self.hold = Hold(self.config.hold)
+        self._hold_j = 0
+        self.baro = self._fresh_baro()
+        if self.hold.held:
+            self._hold_sample = self._first_sample()
+            self._hold_baro = self._first_baro()
+        else:
+            p.restart_ahrs()
+        self._sample = self._make_sample()
+
     def step(self) -> list[Any]:
         """Advance one period with the command in force; returns STATUSTEXT events."""
         p = self.plant
@@ -221,19 +344,31 @@ class SimCore:
         if self.hold.start_period(armed, t):
             p.restart_ahrs()
             p.sample()  # the sample at release: the hold sample, now drawn from the AHRS
+            self.baro = self._fresh_baro()
+            self.baro.step(self._height_m())  # and the barometer's, the hold one
             events.extend(statustext_messages(_INFO, f"sim: released at t={t:.3f} s"))
         if self.hold.held:
             p.k += 1  # held by hand: time goes on, the state does not
+            self._hold_j += 1
         else:
             torque, force = p.disturbance(self.disturbances)
-            p.advance(self.vehicle.geometry.speeds_from_commands(motor_commands(cmd, t)),
-                      torque, force)
-            c = p.apply_ground()
-            assert c is not None  # serve flies the quadrotor only
-            if c.event is ContactEvent.TOUCHDOWN:
+            speeds = self.vehicle.geometry.speeds_from_commands(
+                self.failures.motors(motor_commands(cmd, t)))
+            self.rotor_speeds_rad_s = speeds  # the rigid body's: no motor lag
+            if p.quadrotor:
+                p.advance(speeds, torque, force)
+                self.rotor_speeds_rad_s = p.rotor_speeds_rad_s
+            else:  # the rigid body: the rotors' torque of eq. (42), no motor lag
+                g1, g2, g3, _ = self.vehicle.geometry.mix(
+                    (speeds[0] ** 2, speeds[1] ** 2, speeds[2] ** 2, speeds[3] ** 2))
+                p.advance((g1, g2, g3), torque)
+            c = p.apply_ground()  # None for the rigid body
+            event = ContactEvent.NONE if c is None else c.event
+            if event is ContactEvent.TOUCHDOWN:
+                assert c is not None
                 events.extend(statustext_messages(
                     _WARNING, f"sim: ground contact at {c.impact_speed_m_s:.2f} m/s"))
-            elif c.event is ContactEvent.LIFTOFF:
+            elif event is ContactEvent.LIFTOFF:
                 events.extend(statustext_messages(_INFO, "sim: lift-off"))
         now = p.t_s
         self.disturbances = [d for d in self.disturbances if now < d.start_s + d.duration_s]
@@ -248,15 +383,49 @@ class SimCore:
         p.restart_ahrs()
         return s
 
+    def _fresh_baro(self) -> barometer.Baro:
+        """The barometer with its noise stream at the start: ``default_rng([seed, 1])``."""
+        return barometer.Baro(self.baro_params, np.random.default_rng([self.config.seed, 1]),
+                              self.vehicle.ahrs.rate_hz)
+
+    def _first_baro(self) -> barometer.BaroSample:
+        """Sample 0 of a fresh barometer at the current height (the barometer is left fresh)."""
+        s = self._fresh_baro().step(self._height_m())
+        assert s is not None  # sample 0 is always due
+        return s
+
+    def _position_m(self) -> Vec3:
+        p = self.plant
+        return p.position_m if p.quadrotor else p.fixed_position_m
+
+    def _height_m(self) -> float:
+        return -self._position_m()[2]
+
     def _make_sample(self) -> tuple[Any, Any]:
         p = self.plant
         held = self.hold.held
-        resting = held or self.plant.ground.on_ground
-        ahrs = self._hold_sample if held and self._hold_sample is not None else p.sample()
+        resting = held or p.ground.on_ground or p.locked_translation or not p.quadrotor
+        ahrs = self.failures.ahrs(
+            self._hold_sample if held and self._hold_sample is not None else p.sample())
+        if held and self._hold_baro is not None:
+            rate = self.baro_params.rate_hz
+            due = barometer.due(self._hold_j, rate, self.vehicle.ahrs.rate_hz)
+            baro = self._hold_baro if due else None
+        else:
+            baro = self.baro.step(self._height_m())
+        baro = self.failures.baro(baro)
+        self._sensor = None if baro is None else hil_sensor(p.t_us, baro)
         force = ZERO3 if resting else p.disturbance(self.disturbances)[1]
         f = specific_force_body(p.q, p.rotor_wrench()[3], force, mass_kg=self.vehicle.mass_kg,
                                 gravity_m_s2=self.vehicle.gravity_m_s2, resting=resting)
+        velocity = ZERO3 if p.locked_translation else p.velocity_m_s
         hil = hil_state_quaternion(t_us=p.t_us, q=p.q, omega_rad_s=p.omega_rad_s,
-                                   position_m=p.position_m, velocity_m_s=p.velocity_m_s,
+                                   position_m=self._position_m(), velocity_m_s=velocity,
                                    specific_force_m_s2=f)
-        return hil, attitude_quaternion(p.t_us, ahrs)
+        return hil, None if ahrs is None else attitude_quaternion(p.t_us, ahrs)
+
+
+def _ack(msg: Any, result: int) -> Any:
+    """``COMMAND_ACK`` of ``msg`` with ``result``, addressed to its sender."""
+    return mavlink.MAVLink_command_ack_message(msg.command, result, 0, 0, msg.get_srcSystem(),
+                                               msg.get_srcComponent())

@@ -2,7 +2,8 @@
 
 :class:`Services` routes each message a ground station sends to its service: commands
 (:mod:`~autopilot.services.commands`), parameters (:mod:`~autopilot.services.parameters`),
-the offboard setpoint (:mod:`~autopilot.services.setpoints`), SET_MODE
+the offboard setpoint (:mod:`~autopilot.services.setpoints`), the sticks (MANUAL_CONTROL,
+RC_CHANNELS_OVERRIDE: :mod:`~autopilot.services.manual_control`), SET_MODE
 (:mod:`~autopilot.services.mode_requests`), missions (:mod:`~autopilot.services.missions`)
 and TIMESYNC, FTP and disturbances (:mod:`~autopilot.services.misc`).  Each returns its
 :mod:`~autopilot.services.effects` in order; the process carries them out.
@@ -17,11 +18,13 @@ from autopilot.core import FlightCore
 from autopilot.services import misc, missions
 from autopilot.services.commands import CommandService
 from autopilot.services.effects import Effect
+from autopilot.services.manual_control import ManualControlService
 from autopilot.services.mode_requests import set_mode
 from autopilot.services.parameters import ParameterService
 from autopilot.services.setpoints import set_attitude_target
 from autopilot.services.signing import SigningService
 from autopilot.streams import StreamTable
+from autopilot.telemetry import VERSION
 
 
 class Services:
@@ -38,12 +41,16 @@ class Services:
         on["PARAM_SET"] = lambda m, s: self.parameters.set(m)
         self.signing = SigningService(core, None)  # its key file: set by the process
         on["SETUP_SIGNING"] = lambda m, s: self.signing.setup_signing(m)
+        self.manual = ManualControlService(core)
+        on["MANUAL_CONTROL"] = lambda m, s: self.manual.manual_control(m)
+        on["RC_CHANNELS_OVERRIDE"] = lambda m, s: self.manual.rc_channels_override(m)
+        self.ftp = misc.FtpService(core, firmware_version=".".join(map(str, VERSION)))
+        on["FILE_TRANSFER_PROTOCOL"] = lambda m, s: self.ftp.handle(m)
         for name, service in (("SET_ATTITUDE_TARGET", set_attitude_target),
                               ("SET_MODE", set_mode),
                               ("MISSION_REQUEST_LIST", missions.request_list),
                               ("MISSION_CLEAR_ALL", missions.clear_all),
                               ("TIMESYNC", misc.timesync),
-                              ("FILE_TRANSFER_PROTOCOL", misc.ftp),
                               ("BA_DISTURBANCE", misc.disturbance)):
             on[name] = self._bind(service)
 

@@ -5,12 +5,22 @@ it does not know), then by what was asked for (the message of REQUEST_MESSAGE, t
 AUTOPILOT_VERSION of REQUEST_AUTOPILOT_CAPABILITIES...), as PX4 does.
 
 - ARM_DISARM: arming needs an AHRS sample, no watchdog fault and a connected simulator
-  (TEMPORARILY_REJECTED and a STATUSTEXT otherwise); disarming is allowed in the air (a
-  kill switch: the vehicle has no land detector); param1 other than 0 or 1 is DENIED.
+  (TEMPORARILY_REJECTED and a STATUSTEXT otherwise), and in STABILIZED or ALTCTL with
+  fresh sticks the throttle low (PX4's rule,
+  :func:`autopilot.services.manual_control.arming_denied`; TEMPORARILY_REJECTED and PX4's
+  text; a forced arm, param2 21196, skips it as PX4's); disarming is allowed in the air,
+  landed or not (a kill switch); param1 other than 0 or 1 is DENIED.
 - REQUEST_MESSAGE: any message of :func:`autopilot.telemetry_source.build` that can be sent
-  now; COMPONENT_INFORMATION, COMPONENT_METADATA and AVAILABLE_MODES are UNSUPPORTED
-  (QGroundControl asks for them; never ACCEPTED without the message).
+  now; AVAILABLE_MODES (param2 0: every mode, i: the i-th; another index DENIED with a
+  text, :mod:`autopilot.standard_modes`); COMPONENT_METADATA and COMPONENT_INFORMATION
+  (the component metadata over MAVLink FTP, :mod:`autopilot.component_metadata`).
+- DO_SET_STANDARD_MODE: the standard modes protocol (ALTITUDE_HOLD is ALTCTL; another
+  standard mode FAILED with a text, as the protocol says).
 - SET_MESSAGE_INTERVAL / GET_MESSAGE_INTERVAL: the stream table of the link it came on.
+- BA_SIM_RESET (the reset over MAVLink): :meth:`CommandService.sim_reset`; its ACK comes
+  later, from :mod:`autopilot.sim_session`.
+- INJECT_FAILURE (PX4's failure injection, behind SYS_FAILURE_EN):
+  :mod:`autopilot.services.failure_injection`; its ACK is the simulator's, later.
 - BA_DISTURBANCE: a body-frame torque and force for a duration, forwarded to the simulator;
   DENIED with a STATUSTEXT beyond the bounds of :class:`airframe.capability.Capability`
   (twice the vehicle's deliverable torque and maximum thrust, at most 600 s).
@@ -23,21 +33,30 @@ from collections.abc import Callable
 from typing import Any
 
 from airframe.capability import Capability
+from autopilot import standard_modes
 from autopilot import telemetry as tm
-from autopilot.core import FlightCore
+from autopilot.component_metadata import (
+    component_information_message,
+    component_metadata_message,
+    metadata_files,
+)
+from autopilot.core import RESET_TIMEOUT_US, FlightCore, PendingReset
 from autopilot.modes import FlightMode, from_do_set_mode
+from autopilot.services import failure_injection
 from autopilot.services.effects import Effect, Reply, Text, ToSim
+from autopilot.services.manual_control import arming_denied
 from autopilot.services.mode_requests import request_mode
 from autopilot.streams import StreamTable
 from autopilot.telemetry_source import build
 from mavlink_dialect import mavlink
-from mavlink_dialect.constants import FORCE_ARM_DISARM_MAGIC
+from mavlink_dialect.constants import FORCE_ARM_DISARM_MAGIC, SIM_COMPONENT_ID
 from mavlink_dialect.params_wire import as_integer
 
 _M = mavlink
-UNSENDABLE = frozenset({395, 397, 435})
-"""COMPONENT_INFORMATION, COMPONENT_METADATA, AVAILABLE_MODES: requested by QGroundControl,
-not sent by this vehicle, so UNSUPPORTED (never ACCEPTED)."""
+
+METADATA = {_M.MAVLINK_MSG_ID_COMPONENT_METADATA: component_metadata_message,
+            _M.MAVLINK_MSG_ID_COMPONENT_INFORMATION: component_information_message}
+FIRMWARE = ".".join(map(str, tm.VERSION))
 
 Params = tuple[float, float, float, float, float, float, float]
 Handler = Callable[["CommandService", Params, "StreamTable | None", list[Effect], list[Any]],
@@ -65,6 +84,7 @@ class CommandService:
 
     def __init__(self, core: FlightCore) -> None:
         self.core = core
+        self._sender = (0, 0)  # the system and component of the command being handled
 
     def handle(self, msg: Any, streams: StreamTable | None) -> list[Effect]:
         """Effects of one COMMAND_LONG / COMMAND_INT; ``streams`` is its link's table."""
@@ -73,8 +93,11 @@ class CommandService:
         effects: list[Effect] = []
         handler = _HANDLERS.get(msg.command)
         after: list[Any] = []
+        self._sender = (msg.get_srcSystem(), msg.get_srcComponent())
         result = _M.MAV_RESULT_UNSUPPORTED if handler is None \
             else handler(self, command_params(msg), streams, effects, after)
+        if result == ACK_LATER:
+            return effects
         effects.append(Reply(_M.MAVLink_command_ack_message(
             msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())))
         effects.extend(Reply(m) for m in after)  # the ACK first, then what was asked for
@@ -87,6 +110,10 @@ class CommandService:
         if p[0] == 1.0:
             if not st.has_sample or st.fault_watchdog or not st.sim_connected:
                 effects.append(Text(_M.MAV_SEVERITY_CRITICAL, "arming denied: no AHRS data"))
+                return _M.MAV_RESULT_TEMPORARILY_REJECTED
+            denied = None if st.armed or p[1] == FORCE_ARM_DISARM_MAGIC else arming_denied(core)
+            if denied is not None:  # PX4: the throttle stick of a manual mode
+                effects.append(Text(_M.MAV_SEVERITY_CRITICAL, denied))
                 return _M.MAV_RESULT_TEMPORARILY_REJECTED
             if not st.armed:
                 st.armed = True
@@ -112,13 +139,29 @@ class CommandService:
                         after: list[Any]) -> int:
         """MAV_CMD_REQUEST_MESSAGE: the message now, after the ACK."""
         msg_id = p[0]
-        if not math.isfinite(msg_id) or msg_id != int(msg_id) or int(msg_id) in UNSENDABLE:
+        if not math.isfinite(msg_id) or msg_id != int(msg_id):
             return _M.MAV_RESULT_UNSUPPORTED
+        if msg_id == _M.MAVLINK_MSG_ID_AVAILABLE_MODES:
+            modes = standard_modes.available_modes(p[1])
+            if isinstance(modes, str):
+                effects.append(Text(_M.MAV_SEVERITY_WARNING, modes))
+                return _M.MAV_RESULT_DENIED
+            after.extend(modes)
+            return _M.MAV_RESULT_ACCEPTED
+        if msg_id in METADATA:
+            files = metadata_files(self.core.params.definitions, firmware_version=FIRMWARE)
+            after.append(METADATA[int(msg_id)](files, self.core.time_boot_ms))
+            return _M.MAV_RESULT_ACCEPTED
         msg = build(self.core, int(msg_id))
         if msg is None:
             return _M.MAV_RESULT_UNSUPPORTED
         after.extend(msg if isinstance(msg, list) else [msg])  # a list: one per name
         return _M.MAV_RESULT_ACCEPTED
+
+    def set_standard_mode(self, p: Params, streams: StreamTable | None,
+                          effects: list[Effect], after: list[Any]) -> int:
+        """MAV_CMD_DO_SET_STANDARD_MODE (param1 the MAV_STANDARD_MODE)."""
+        return request_mode(self.core, standard_modes.from_standard_mode(p[0]), effects)
 
     def set_message_interval(self, p: Params, streams: StreamTable | None,
                              effects: list[Effect], after: list[Any]) -> int:
@@ -171,9 +214,55 @@ class CommandService:
         return _M.MAV_RESULT_ACCEPTED
 
 
+    def sim_reset(self, p: Params, streams: StreamTable | None, effects: list[Effect],
+                  after: list[Any]) -> int:
+        """MAV_CMD_BA_SIM_RESET: roll, pitch, yaw (deg), rates (deg/s), height (m); NaN keeps.
+
+        Refused at once without a simulator link or with a second reset pending
+        (TEMPORARILY_REJECTED), or with an infinite param (DENIED); else the flight is
+        reset (:meth:`~autopilot.core.FlightCore.reset_flight`) and the command forwarded
+        to the simulator; the ACK comes later (:mod:`autopilot.sim_session`): one COMMAND_ACK
+        to the sender, ACCEPTED with the first sample of the new state, the simulator's
+        failure, or FAILED after :data:`~autopilot.core.RESET_TIMEOUT_US`.
+        """
+        core = self.core
+        why = None
+        if not core.state.sim_connected:
+            why, result = "no simulator link", _M.MAV_RESULT_TEMPORARILY_REJECTED
+        elif core.pending_reset is not None:
+            why, result = "a reset is in progress", _M.MAV_RESULT_TEMPORARILY_REJECTED
+        elif any(math.isinf(v) for v in p):
+            why, result = "a parameter is infinite (NaN keeps a value)", _M.MAV_RESULT_DENIED
+        if why is not None:
+            effects.append(Text(_M.MAV_SEVERITY_WARNING, f"reset refused: {why}",
+                                to_sender=True))
+            return result
+        core.reset_flight()
+        core.pending_reset = PendingReset(_M.MAV_CMD_BA_SIM_RESET, self._sender,
+                                          core.now_us + RESET_TIMEOUT_US)
+        shown = ", ".join("keep" if math.isnan(v) else f"{v:g}" for v in p)
+        effects.append(Text(_M.MAV_SEVERITY_INFO,
+                            f"reset: disarmed, STABILIZED; simulator to ({shown})"))
+        sim = core.sim_system_id if core.sim_system_id is not None else 0
+        effects.append(ToSim(_M.MAVLink_command_long_message(
+            sim, SIM_COMPONENT_ID, _M.MAV_CMD_BA_SIM_RESET, 0, *p)))
+        return ACK_LATER
+
+
+    def inject_failure(self, p: Params, streams: StreamTable | None, effects: list[Effect],
+                       after: list[Any]) -> int:
+        """MAV_CMD_INJECT_FAILURE: :func:`autopilot.services.failure_injection.inject`."""
+        result = failure_injection.inject(self.core, p, self._sender, effects)
+        return ACK_LATER if result is None else result
+
+
+ACK_LATER = -1
+"""A handler's result meaning "no COMMAND_ACK now": it is sent when the outcome is known."""
+
 _HANDLERS: dict[int, Handler] = {
     _M.MAV_CMD_COMPONENT_ARM_DISARM: CommandService.arm_disarm,
     _M.MAV_CMD_DO_SET_MODE: CommandService.do_set_mode,
+    _M.MAV_CMD_DO_SET_STANDARD_MODE: CommandService.set_standard_mode,
     _M.MAV_CMD_REQUEST_MESSAGE: CommandService.request_message,
     _M.MAV_CMD_SET_MESSAGE_INTERVAL: CommandService.set_message_interval,
     _M.MAV_CMD_GET_MESSAGE_INTERVAL: CommandService.get_message_interval,
@@ -181,4 +270,6 @@ _HANDLERS: dict[int, Handler] = {
     _M.MAV_CMD_REQUEST_PROTOCOL_VERSION: CommandService.protocol_version,
     _M.MAV_CMD_GET_HOME_POSITION: CommandService.home,
     _M.MAV_CMD_BA_DISTURBANCE: CommandService.disturbance,
+    _M.MAV_CMD_BA_SIM_RESET: CommandService.sim_reset,
+    _M.MAV_CMD_INJECT_FAILURE: CommandService.inject_failure,
 }

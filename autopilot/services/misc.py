@@ -1,9 +1,10 @@
-"""Small services: TIMESYNC, MAVLink FTP (not offered), BA_DISTURBANCE to the simulator.
+"""Small services: TIMESYNC, MAVLink FTP (the component metadata), BA_DISTURBANCE.
 
 - TIMESYNC (https://mavlink.io/en/services/timesync.html): a request (``tc1`` 0) is
   answered with our time in ns in ``tc1`` and the request's ``ts1``.
-- FILE_TRANSFER_PROTOCOL: no file system is offered: every request is NAKed with
-  FILE_NOT_FOUND (MAVProxy then reads parameters with PARAM_*).
+- FILE_TRANSFER_PROTOCOL (:class:`FtpService`): a read-only MAVLink FTP server
+  (:mod:`autopilot.ftp_server`) offering the component metadata files of
+  :mod:`autopilot.component_metadata`; the answers go to the requester.
 - BA_DISTURBANCE from a ground station is forwarded to the simulator as it came, or
   refused with a STATUSTEXT when none is connected or when it is beyond the bounds of
   :class:`airframe.capability.Capability` (non-finite, longer than 600 s, more than twice
@@ -15,14 +16,13 @@ from __future__ import annotations
 from typing import Any
 
 from airframe.capability import Capability
+from autopilot.component_metadata import metadata_files
 from autopilot.core import FlightCore
+from autopilot.ftp_server import FtpServer
 from autopilot.services.effects import Effect, Reply, Text, ToSim
 from mavlink_dialect import mavlink
 
 _M = mavlink
-FTP_NAK = 129
-FTP_ERR_FILE_NOT_FOUND = 10
-FTP_PAYLOAD_LEN = 251
 
 
 def timesync(core: FlightCore, msg: Any) -> list[Effect]:
@@ -32,21 +32,24 @@ def timesync(core: FlightCore, msg: Any) -> list[Effect]:
     return [Reply(_M.MAVLink_timesync_message(core.now_us * 1000, msg.ts1))]
 
 
-def ftp(core: FlightCore, msg: Any) -> list[Effect]:
-    """A MAVLink FTP request NAKed with FILE_NOT_FOUND (the request's seq + 1 and session)."""
-    if msg.target_system not in (0, core.system_id):
-        return []
-    req = bytes(msg.payload)
-    seq = int.from_bytes(req[0:2], "little")
-    payload = bytearray(FTP_PAYLOAD_LEN)
-    payload[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
-    payload[2] = req[2]  # session
-    payload[3] = FTP_NAK
-    payload[4] = 1  # size
-    payload[5] = req[3]  # the request's opcode
-    payload[12] = FTP_ERR_FILE_NOT_FOUND
-    return [Reply(_M.MAVLink_file_transfer_protocol_message(
-        0, msg.get_srcSystem(), msg.get_srcComponent(), list(payload)))]
+class FtpService:
+    """MAVLink FTP for one vehicle: its component metadata files, read-only."""
+
+    def __init__(self, core: FlightCore, *, firmware_version: str) -> None:
+        self.core = core
+        self.files = metadata_files(core.params.definitions,
+                                    firmware_version=firmware_version)
+        self.server = FtpServer(self.files)
+
+    def handle(self, msg: Any) -> list[Effect]:
+        """FILE_TRANSFER_PROTOCOL for us (target system 0 or ours): the answers."""
+        if msg.target_system not in (0, self.core.system_id):
+            return []
+        if getattr(msg, "target_component", 0) not in (0, self.core.component_id):
+            return []
+        return [Reply(_M.MAVLink_file_transfer_protocol_message(
+            0, msg.get_srcSystem(), msg.get_srcComponent(), list(answer)))
+            for answer in self.server.handle(bytes(msg.payload))]
 
 
 def disturbance(core: FlightCore, msg: Any) -> list[Effect]:

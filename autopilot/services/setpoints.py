@@ -4,6 +4,10 @@ A rejected setpoint (zero, NaN or infinite quaternion, rate-only setpoints, a no
 thrust) is answered by a STATUSTEXT to the sender and the previous reference is kept.
 An accepted one is held float32-exact, so that the logged ATTITUDE_TARGET is what the law
 used, and refreshes the offboard setpoint stream (``COM_OF_LOSS_T``).
+
+The thrust-ignore bit (ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE, 64) asks the vertical
+controller to hold the height in OFFBOARD (:mod:`autopilot.modes`); a setpoint with it is
+rejected (STATUSTEXT, previous reference kept) while there is no height estimate.
 """
 
 from __future__ import annotations
@@ -13,7 +17,12 @@ from typing import Any
 
 from autopilot.core import FlightCore
 from autopilot.services.effects import Effect, Text
-from autopilot.target import AttitudeTarget, TargetRejected, apply_set_attitude_target
+from autopilot.target import (
+    THROTTLE_IGNORE,
+    AttitudeTarget,
+    TargetRejected,
+    apply_set_attitude_target,
+)
 from mavlink_dialect import mavlink
 
 _M = mavlink
@@ -25,6 +34,11 @@ def set_attitude_target(core: FlightCore, msg: Any) -> list[Effect]:
         return []
     st = core.state
     now = core.now_us
+    ignore = bool(msg.type_mask & THROTTLE_IGNORE)
+    if ignore and not st.height.valid(now):
+        return [Text(_M.MAV_SEVERITY_WARNING, "attitude target rejected: thrust ignored "
+                     "(height hold) needs a height estimate: no barometer data",
+                     to_sender=True)]
     try:
         target, warnings = apply_set_attitude_target(
             st.target, type_mask=msg.type_mask, q=msg.q,
@@ -36,4 +50,5 @@ def set_attitude_target(core: FlightCore, msg: Any) -> list[Effect]:
     q0, q1, q2, q3, thrust = array.array("f", (*target.q, target.thrust)).tolist()
     st.target = AttitudeTarget(q=(q0, q1, q2, q3), thrust=thrust, updated_us=target.updated_us)
     st.last_setpoint_us = now
+    st.thrust_ignore = ignore
     return [Text(_M.MAV_SEVERITY_INFO, text, to_sender=True) for text in warnings]

@@ -26,7 +26,9 @@ import pytest
 from live_stack import LiveStack
 from rich.console import Console
 
+from airframe.vehicle import load_vehicle
 from autopilot import quaternion as quat
+from autopilot.params import ParamStore
 from gcs.cli import main
 from gcs.setpoint_tools import TrackProfile
 from gcs.watch import WatchState, render
@@ -282,7 +284,8 @@ def test_param_list_get_set(stack: LiveStack) -> None:
     r = gcs("param", "list", *stack.connect)
     assert r.returncode == 0, r.stderr
     rows = {line.split()[0]: line.split()[1:] for line in r.stdout.splitlines()}
-    assert len(rows) == 16
+    vehicle = load_vehicle()
+    assert list(rows) == list(ParamStore.for_airframe(vehicle).names)  # all, in index order
     assert rows["ATT_KAPPA"] == ["0.075", "REAL32"]
     assert rows["SYS_AUTOSTART"] == ["4001", "INT32"]  # byte-wise INT32 decoded
     assert rows["ATT_SIGN_SEL"] == ["1", "INT32"]

@@ -634,10 +634,19 @@ async def test_set_attitude_target_rejects_normalises_and_honours_type_mask() ->
         send_target(client, QC, 0.3, mask=7 | 128)
         i = await targets.until(quat.IDENTITY, 0.3)
         await targets.hold(quat.IDENTITY, 0.3, i, 0.2)
-        # THROTTLE_IGNORE (64): the attitude changes, the thrust stays.
+        # THROTTLE_IGNORE (64): the attitude changes, and the height hold (autopilot.modes)
+        # makes the thrust, not the setpoint: disarmed and held level by the simulator,
+        # MPC_THR_HOVER tilt-compensated by the AHRS sample's (noise-sized) tilt.
+        vehicle = load_vehicle()
+        hover = vehicle.hover_thrust_n / vehicle.geometry.max_thrust_n
         send_target(client, QD, 0.9, mask=7 | 64)
-        i = await targets.until(QD, 0.3)
-        await targets.hold(QD, 0.3, i, 0.2)
+        deadline = time.monotonic() + 3.0
+        while not [r for r in targets.rows[-5:] if np.allclose(r[0], f32(QD), atol=2e-7)]:
+            assert time.monotonic() < deadline, f"ATTITUDE_TARGET never showed {QD}"
+            await asyncio.sleep(0.02)
+        await asyncio.sleep(0.2)
+        rq, rt = targets.rows[-1]
+        assert np.allclose(rq, f32(QD), atol=2e-7) and abs(rt - hover) < 1e-3, (rq, rt)
         assert not [t for t in texts.texts if "rejected" in t][3:], texts.texts
 
 

@@ -415,7 +415,7 @@ def test_real_time_rate_and_speed(sim: Callable[..., Sim]) -> None:
 @pytest.mark.timeout(60)
 @pytest.mark.parametrize("args", [
     ["--speed", "0"], ["--port", "abc"], ["--vehicle", "/nonexistent"],
-    ["--model", "rigid-body"], ["--port", "70000"], ["--init-euler-deg", "1,2"],
+    ["--model", "rigid-body", "--test-stand"], ["--port", "70000"], ["--init-euler-deg", "1,2"],
     ["--system-id", "0"], ["--altitude-m", "-1"],
 ])
 def test_bad_options_exit_2(args: list[str]) -> None:

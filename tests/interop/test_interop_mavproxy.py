@@ -16,6 +16,7 @@ NAK, then the parameter protocol).
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import subprocess
@@ -30,13 +31,15 @@ import pytest
 from live_stack import LiveStack
 
 import mavlink_dialect
+from airframe.vehicle import load_vehicle
+from autopilot.params import ParamStore
 from mavlink_dialect import mavlink as M
 from mavlink_dialect.tlog import read_tlog
 from sitl.processes import free_udp_port
 
 pytestmark = pytest.mark.timeout(80)
 
-PARAM_COUNT = 16
+PARAM_COUNT = ParamStore.for_airframe(load_vehicle()).count
 STABILIZED = 7 << 16
 OFFBOARD = 6 << 16
 HOLD = 4 << 16 | 3 << 24
@@ -320,4 +323,26 @@ def test_modes_arming_and_offboard_from_mavproxy(rig: Rig) -> None:
         mark = mp.cmd("disarm")
     mp.expect(r"Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", 5.0, mark)
     side.heartbeat(STABILIZED, False, t)
+    assert "Traceback" not in mp.output()
+
+
+def test_mavproxy_ftp_lists_and_fetches_the_component_metadata(rig: Rig,
+                                                               tmp_path: Path) -> None:
+    mp = rig.mavproxy
+    mp.expect(rf"Received {PARAM_COUNT} parameters", 10.0)
+    mark = mp.cmd("ftp list /")
+    general = mp.expect(r"^\s*general\.json\t(\d+)$", 10.0, mark)
+    params = mp.expect(r"^\s*parameters\.json\t(\d+)$", 10.0, mark)
+    mp.expect(r"Total size", 10.0, mark)
+    target = tmp_path / "parameters.json"
+    mark = mp.cmd(f"ftp get /parameters.json {target}")
+    mp.expect(r"Wrote \d+ bytes to", 15.0, mark)
+    deadline = time.monotonic() + 5.0  # MAVProxy prints before it closes the file
+    while target.stat().st_size < int(params.group(1)) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert target.stat().st_size == int(params.group(1))
+    entries = {p["name"]: p for p in json.loads(target.read_text())["parameters"]}
+    assert len(entries) == PARAM_COUNT
+    assert {"shortDesc", "units", "min", "max"} <= set(entries["ATT_KAPPA"])
+    assert int(general.group(1)) > 0
     assert "Traceback" not in mp.output()

@@ -30,6 +30,8 @@ from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
 import mavlink_dialect
+from airframe.vehicle import load_vehicle
+from autopilot.params import ParamStore
 from sitl.processes import free_udp_port
 from sitl.stack import StackThread
 
@@ -155,7 +157,8 @@ async def test_mavsdk_discovers_a_px4_quadrotor(system: System) -> None:
     assert floats["ATT_KAPPA"] == f32(0.075)
     assert {"ATT_RHO_X", "ATT_RHO_Y", "ATT_RHO_Z", "ATT_GMAX_X", "ATT_GMAX_Y",
             "ATT_GMAX_Z"} <= floats.keys()
-    assert len(ints) + len(floats) == 16 and not params.custom_params
+    count = ParamStore.for_airframe(load_vehicle()).count  # the one table
+    assert len(ints) + len(floats) == count and not params.custom_params
     assert await TelemetryAsync(system).flight_mode() == FlightMode.STABILIZED
 
 

@@ -26,6 +26,7 @@ import subprocess
 import sys
 import threading
 import time
+import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,9 +50,15 @@ HOLD = 4 << 16 | 3 << 24
 MSG_AVAILABLE_MODES = 435
 MSG_COMPONENT_METADATA = 397
 MSG_COMPONENT_INFORMATION = 395
-FTP_OPEN_FILE_RO = 4
+FTP_TERMINATE_SESSION = 1
 FTP_LIST_DIRECTORY = 3
+FTP_OPEN_FILE_RO = 4
+FTP_CREATE_FILE = 6
+FTP_BURST_READ = 15
+FTP_ACK = 128
 FTP_NAK = 129
+FTP_ERR_FILE_PROTECTED = 9
+FTP_ERR_FILE_NOT_FOUND = 10
 LOOP_HZ = 1.0 / load_vehicle(None).control_period_s
 
 
@@ -362,13 +369,26 @@ def test_qgc_initial_connect_sequence(vehicle: Vehicle) -> None:
     ack, pv = request(gcs, M.MAVLINK_MSG_ID_PROTOCOL_VERSION, "PROTOCOL_VERSION")
     assert ack.index < pv.index and pv.msg.max_version == 200
 
-    # 3. StandardModes: REQUEST_MESSAGE AVAILABLE_MODES, mode index 1; 4. component
-    # information: COMPONENT_METADATA, then the older COMPONENT_INFORMATION
-    for msg_id, p2 in ((MSG_AVAILABLE_MODES, 1.0), (MSG_COMPONENT_METADATA, 0.0),
-                       (MSG_COMPONENT_INFORMATION, 0.0)):
-        mark = gcs.command_long(M.MAV_CMD_REQUEST_MESSAGE, float(msg_id), p2)
-        ack = gcs.ack(M.MAV_CMD_REQUEST_MESSAGE, mark)
-        assert ack.msg.result == M.MAV_RESULT_UNSUPPORTED, f"REQUEST_MESSAGE {msg_id}: {ack.msg}"
+    # 3. StandardModes: REQUEST_MESSAGE AVAILABLE_MODES, mode index 1, then the others by
+    # index as QGroundControl's StandardModes asks for them; every mode with its name
+    _, first = request(gcs, MSG_AVAILABLE_MODES, "AVAILABLE_MODES", 1.0)
+    modes = {first.msg.mode_index: first.msg}
+    for index in range(2, first.msg.number_modes + 1):
+        _, rx = request(gcs, MSG_AVAILABLE_MODES, "AVAILABLE_MODES", float(index))
+        modes[rx.msg.mode_index] = rx.msg
+    assert sorted(modes) == list(range(1, first.msg.number_modes + 1))
+    named = {m.mode_name or "ALTITUDE_HOLD": m.custom_mode for m in modes.values()}
+    assert named == {"Stabilized": STABILIZED, "ALTITUDE_HOLD": 2 << 16, "Offboard": OFFBOARD,
+                     "Hold": HOLD}
+    _, current = request(gcs, 436, "CURRENT_MODE")
+    assert current.msg.custom_mode == STABILIZED
+    # 4. component information: COMPONENT_METADATA (and the older COMPONENT_INFORMATION),
+    # then the general metadata file over MAVLink FTP: see
+    # test_qgc_downloads_the_parameter_metadata_over_ftp
+    _, meta = request(gcs, MSG_COMPONENT_METADATA, "COMPONENT_METADATA")
+    _, info = request(gcs, MSG_COMPONENT_INFORMATION, "COMPONENT_INFORMATION")
+    assert meta.msg.uri == info.msg.general_metadata_uri == "mftp:///general.json"
+    assert meta.msg.file_crc == info.msg.general_metadata_file_crc != 0
 
     # 5. the parameters: PARAM_REQUEST_LIST (to MAV_COMP_ID_ALL, as ParameterManager)
     mark = gcs.send(M.MAVLink_param_request_list_message(1, 0))
@@ -699,25 +719,88 @@ def test_set_mode_message_gets_a_command_ack(vehicle: Vehicle) -> None:
     assert "SET_ATTITUDE_TARGET streaming" in reason, f"reason cut short: {reason!r}"
 
 
-def test_mavlink_ftp_gets_a_nak(vehicle: Vehicle) -> None:
-    gcs = vehicle.gcs
-    for seq, opcode, path in ((7, FTP_OPEN_FILE_RO, b"@PARAM/param.pck?withdefaults=1"),
-                              (300, FTP_LIST_DIRECTORY, b"/")):
-        payload = bytearray(251)
-        payload[0:2] = seq.to_bytes(2, "little")
-        payload[2] = 0  # session
-        payload[3] = opcode
-        payload[4] = len(path)
-        payload[12:12 + len(path)] = path
-        mark = gcs.send(M.MAVLink_file_transfer_protocol_message(0, 1, 1, list(payload)))
-        rx = gcs.wait(of("FILE_TRANSFER_PROTOCOL"), ANSWER_S, mark)
-        assert rx is not None, f"FTP opcode {opcode}: no answer within 1 s"
-        reply = bytes(rx.msg.payload)
-        assert reply[3] == FTP_NAK, f"FTP opcode {opcode}: reply opcode {reply[3]}, expected NAK"
-        assert reply[5] == opcode, "req_opcode must name the request"
-        assert int.from_bytes(reply[0:2], "little") == seq + 1
-        assert reply[4] >= 1 and reply[12] != 0, "a NAK carries its error code"
+def ftp(gcs: Client, seq: int, opcode: int, data: bytes = b"", *, session: int = 0,
+        offset: int = 0, size: int | None = None) -> list[bytes]:
+    """One MAVLink FTP request as QGroundControl's FTPManager sends it; the answer payloads.
+
+    A burst read collects answers up to the one with ``burst_complete`` (or a NAK).
+    """
+    payload = bytearray(251)
+    struct.pack_into("<HBBBBBBI", payload, 0, seq, session, opcode,
+                     len(data) if size is None else size, 0, 0, 0, offset)
+    payload[12:12 + len(data)] = data
+    mark = gcs.send(M.MAVLink_file_transfer_protocol_message(0, 1, 1, list(payload)))
+    answers: list[bytes] = []
+    i = mark
+    while True:
+        rx = gcs.wait(of("FILE_TRANSFER_PROTOCOL"), ANSWER_S, i)
+        assert rx is not None, f"FTP opcode {opcode}: no answer within {ANSWER_S} s"
         assert (rx.msg.target_system, rx.msg.target_component) == (GCS_SYSTEM, GCS_COMPONENT)
+        reply = bytes(rx.msg.payload)
+        assert reply[5] == opcode, "req_opcode must name the request"
+        answers.append(reply)
+        i = rx.index + 1
+        if opcode != FTP_BURST_READ or reply[3] == FTP_NAK or reply[6]:
+            return answers
+
+
+def download(gcs: Client, path: str, seq: int) -> bytes:
+    """Open, burst-read and close ``path`` as QGroundControl does (session 0)."""
+    [opened] = ftp(gcs, seq, FTP_OPEN_FILE_RO, path.encode())
+    assert opened[3] == FTP_ACK, f"open {path}: NAK {opened[12]}"
+    assert int.from_bytes(opened[0:2], "little") == seq + 1
+    size = int.from_bytes(opened[12:16], "little")
+    session = opened[2]
+    content = b""
+    seq += 2
+    while len(content) < size:
+        burst = ftp(gcs, seq, FTP_BURST_READ, session=session, offset=len(content), size=239)
+        seq += len(burst) + 1
+        for reply in burst:
+            assert reply[3] == FTP_ACK, f"read {path}: NAK {reply[12]}"
+            offset = int.from_bytes(reply[8:12], "little")
+            assert offset == len(content), "burst packets in order, without gaps"
+            content += reply[12:12 + reply[4]]
+    [closed] = ftp(gcs, seq, FTP_TERMINATE_SESSION, session=session)
+    assert closed[3] == FTP_ACK
+    assert len(content) == size
+    return content
+
+
+def test_qgc_downloads_the_parameter_metadata_over_ftp(vehicle: Vehicle) -> None:
+    gcs = vehicle.gcs
+    _, meta = request(gcs, MSG_COMPONENT_METADATA, "COMPONENT_METADATA")
+    assert meta.msg.uri.startswith("mftp://")
+    general_bytes = download(gcs, meta.msg.uri.removeprefix("mftp://"), 10)
+    assert zlib.crc32(general_bytes) == meta.msg.file_crc
+    general = json.loads(general_bytes)
+    [param_meta] = [t for t in general["metadataTypes"] if t["type"] == 1]  # PARAMETER
+    params_bytes = download(gcs, param_meta["uri"].removeprefix("mftp://"), 100)
+    assert zlib.crc32(params_bytes) == param_meta["fileCrc"]
+    entries = {p["name"]: p for p in json.loads(params_bytes)["parameters"]}
+    kappa = entries["ATT_KAPPA"]
+    assert "kappa" in kappa["shortDesc"] and kappa["units"] == "N m"
+    assert kappa["min"] == 0.0 and kappa["max"] > 0.0 and kappa["type"] == "Float"
+    # every parameter the vehicle lists over PARAM_* is described
+    mark = gcs.send(M.MAVLink_param_request_list_message(1, 0))
+    first = gcs.wait(of("PARAM_VALUE"), ANSWER_S, mark)
+    assert first is not None and first.msg.param_count == len(entries)
+
+
+def test_mavlink_ftp_answers_what_it_does_not_have_with_a_nak(vehicle: Vehicle) -> None:
+    gcs = vehicle.gcs
+    for seq, opcode, path, err in (
+            (7, FTP_OPEN_FILE_RO, b"@PARAM/param.pck?withdefaults=1", FTP_ERR_FILE_NOT_FOUND),
+            (300, FTP_LIST_DIRECTORY, b"/nowhere", FTP_ERR_FILE_NOT_FOUND),
+            (310, FTP_CREATE_FILE, b"/general.json", FTP_ERR_FILE_PROTECTED)):
+        [reply] = ftp(gcs, seq, opcode, path)
+        assert reply[3] == FTP_NAK, f"FTP opcode {opcode}: reply opcode {reply[3]}, expected NAK"
+        assert int.from_bytes(reply[0:2], "little") == seq + 1
+        assert reply[4] >= 1 and reply[12] == err, "a NAK carries its error code"
+    [listing] = ftp(gcs, 400, FTP_LIST_DIRECTORY, b"/")
+    assert listing[3] == FTP_ACK
+    names = [e[1:].split(b"\t")[0] for e in listing[12:12 + listing[4]].split(b"\0") if e]
+    assert names == [b"general.json", b"parameters.json"]
 
 
 # ----------------------------------------------------------------------------- offboard

@@ -77,7 +77,7 @@ def test_request_message_answers_after_the_ack(core: FlightCore) -> None:
                                      M.MAVLINK_MSG_ID_AUTOPILOT_VERSION), None)
     assert [e.msg.get_type() for e in effects] == ["COMMAND_ACK", "AUTOPILOT_VERSION"]
     assert effects[0].msg.result == M.MAV_RESULT_ACCEPTED
-    for msg_id in (M.MAVLINK_MSG_ID_ATTITUDE, 397, 30.5, math.nan):  # no sample; unsendable
+    for msg_id in (M.MAVLINK_MSG_ID_ATTITUDE, 12345, 30.5, math.nan):  # no sample; unknown
         effects = service.handle(command(M.MAV_CMD_REQUEST_MESSAGE, msg_id), None)
         assert [e.msg.get_type() for e in effects] == ["COMMAND_ACK"]
         assert effects[0].msg.result == M.MAV_RESULT_UNSUPPORTED

@@ -62,6 +62,8 @@ def test_px4_names() -> None:
     assert FlightMode.STABILIZED.px4_name == "STABILIZED"
     assert FlightMode.OFFBOARD.px4_name == "OFFBOARD"
     assert FlightMode.HOLD.px4_name == "AUTO.LOITER"
+    assert FlightMode.ALTCTL.px4_name == "ALTCTL"
+    assert encode(FlightMode.ALTCTL) == 2 << 16
 
 
 @pytest.mark.parametrize("mode", list(FlightMode))
@@ -86,7 +88,7 @@ def test_decode_any_uint32(custom: int) -> None:
     mode = decode(custom)
     main, sub = split_custom_mode(custom)
     if mode is None:
-        assert main not in (6, 7) and (main, sub) != (4, 3)
+        assert main not in (2, 6, 7) and (main, sub) != (4, 3)
     else:
         assert split_custom_mode(encode(mode))[0] == main
         if main == MainMode.AUTO:
@@ -98,6 +100,7 @@ def test_base_mode_flags_as_px4() -> None:
     stab = base_mode_flags(FlightMode.STABILIZED, armed=False)
     assert stab == (f.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | f.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
                     | f.MAV_MODE_FLAG_STABILIZE_ENABLED)
+    assert base_mode_flags(FlightMode.ALTCTL, armed=False) == stab
     for mode in (FlightMode.OFFBOARD, FlightMode.HOLD):
         flags = base_mode_flags(mode, armed=True)
         assert flags == (f.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | f.MAV_MODE_FLAG_AUTO_ENABLED
@@ -128,6 +131,7 @@ def test_parse_mode_name_lists_ours(text: str) -> None:
     (CUSTOM, 7, 0, FlightMode.STABILIZED),
     (CUSTOM, 7, NAN, FlightMode.STABILIZED),
     (CUSTOM, 6, 0, FlightMode.OFFBOARD),
+    (CUSTOM, 2, 0, FlightMode.ALTCTL),
     (CUSTOM, 6, NAN, FlightMode.OFFBOARD),
     (CUSTOM, 4, 3, FlightMode.HOLD),
     # MAVSDK may add SAFETY_ARMED to param1; other flags are ignored
@@ -141,7 +145,6 @@ def test_do_set_mode_accepted(p1: float, p2: float, p3: float, mode: FlightMode)
 
 @pytest.mark.parametrize(("p1", "p2", "p3", "fragment"), [
     (CUSTOM, 3, 0, "POSCTL is not supported: no position control"),
-    (CUSTOM, 2, 0, "ALTCTL is not supported"),
     (CUSTOM, 1, 0, "MANUAL is not supported"),
     (CUSTOM, 5, 0, "ACRO is not supported"),
     (CUSTOM, 8, 0, "RATTITUDE is not supported"),
@@ -335,3 +338,17 @@ def test_level_with_heading_keeps_yaw_only(roll: float, pitch: float, yaw: float
     assert abs(r) < 1e-12 and abs(p) < 1e-12
     assert abs(math.remainder(y - yaw, 2 * math.pi)) < 1e-9
     assert same_rotation(h, quat.level_with_heading(q))
+
+
+def test_altctl_needs_a_height_estimate_and_falls_back_without_one() -> None:
+    mm = ModeManager()
+    r = mm.request(FlightMode.ALTCTL, 1_000, None, YAWED)
+    assert not r.accepted and r.result == TEMP_REJECTED and "height estimate" in r.reason
+    assert mm.mode is FlightMode.STABILIZED
+    r = mm.request(FlightMode.ALTCTL, 1_000, None, YAWED, height_valid=True)
+    assert r.accepted and mm.mode is FlightMode.ALTCTL
+    assert same_rotation(mm.hold_q, q_euler(0.0, 0.0, 1.1))
+    assert mm.yaw_sp_rad == pytest.approx(1.1)
+    assert mm.tick(2_000, None, YAWED, height_valid=True) is None
+    text = mm.tick(3_000, None, YAWED, height_valid=False)
+    assert text is not None and "STABILIZED" in text and mm.mode is FlightMode.STABILIZED

@@ -27,8 +27,16 @@ from mavlink_dialect.params_wire import (
 
 HOVER = 0.4321
 NAMES = ("ATT_KAPPA", "ATT_RHO_X", "ATT_RHO_Y", "ATT_RHO_Z", "ATT_GMAX_X", "ATT_GMAX_Y",
-         "ATT_GMAX_Z", "ATT_SIGN_SEL", "COM_OF_LOSS_T", "MPC_THR_HOVER", "MAV_SYS_ID",
-         "SYS_AUTOSTART", "SIM_TWIST_X", "SIM_TWIST_Y", "SIM_TWIST_Z", "SIM_TWIST_TIME")
+         "ATT_GMAX_Z", "ATT_SIGN_SEL", "COM_OF_LOSS_T", "MPC_THR_HOVER",
+         # the vertical controller (autopilot.param_table.vertical_params)
+         "MPC_Z_P", "MPC_Z_VEL_P_ACC", "MPC_Z_VEL_I_ACC", "MPC_Z_VEL_D_ACC",
+         "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_THR_MIN", "MPC_THR_MAX", "MPC_HOLD_DZ",
+         "MPC_LAND_SPEED",
+         # the sticks (autopilot.param_table.manual_params)
+         "RC_MAP_ROLL", "RC_MAP_PITCH", "RC_MAP_THROTTLE", "RC_MAP_YAW", "MPC_MAN_TILT_MAX",
+         "MPC_MAN_Y_MAX", "COM_RC_LOSS_T",
+         "MAV_SYS_ID", "SYS_AUTOSTART", "SIM_TWIST_X", "SIM_TWIST_Y", "SIM_TWIST_Z",
+         "SIM_TWIST_TIME", "SYS_FAILURE_EN")
 
 
 def store() -> ParamStore:
@@ -68,7 +76,8 @@ def test_table_order_types_and_defaults() -> None:
         p = s.get_index(i)
         assert p is not None and p.name == name and p.index == i
         assert s.get(name) == p
-    ints = {"ATT_SIGN_SEL", "MAV_SYS_ID", "SYS_AUTOSTART", "SIM_TWIST_TIME"}
+    ints = {"ATT_SIGN_SEL", "MAV_SYS_ID", "SYS_AUTOSTART", "SIM_TWIST_TIME", "SYS_FAILURE_EN",
+            *(n for n in NAMES if n.startswith("RC_MAP_"))}
     for d in s.definitions:
         assert d.type == (ParamType.INT32 if d.name in ints else ParamType.REAL32)
         assert isinstance(s.value(d.name), int if d.name in ints else float)
@@ -79,6 +88,13 @@ def test_table_order_types_and_defaults() -> None:
     assert s.value("SIM_TWIST_X") == 0.0
     assert s.value("COM_OF_LOSS_T") == to_float32(0.5)
     assert s.value("MPC_THR_HOVER") == to_float32(HOVER)
+    # PX4's defaults of the vertical controller (mc_pos_control)
+    for name, px4 in (("MPC_Z_P", 1.0), ("MPC_Z_VEL_P_ACC", 4.0), ("MPC_Z_VEL_I_ACC", 2.0),
+                      ("MPC_Z_VEL_D_ACC", 0.0), ("MPC_Z_VEL_MAX_UP", 3.0),
+                      ("MPC_Z_VEL_MAX_DN", 1.5), ("MPC_THR_MIN", 0.12), ("MPC_THR_MAX", 1.0),
+                      ("MPC_HOLD_DZ", 0.1), ("MPC_LAND_SPEED", 0.7)):
+        assert s.value(name) == to_float32(px4), name
+        assert (d := s.definition(name)) is not None and d.reason, name
 
 
 def test_param_types_are_mavlink_types() -> None:

@@ -1,0 +1,62 @@
+"""The simulator's side of ``MAV_CMD_BA_SIM_RESET`` (61001): which initial state it asks for.
+
+Params 1-3 roll, pitch, yaw (deg, ZYX Euler), 4-6 body rates (deg/s), 7 the height above
+the ground (m).  NaN keeps the value of the initial state in force (the serve options, or
+the last reset's), so an all-NaN reset repeats the last start exactly.  Refused, with the
+reason: an infinite value, ``|roll| > 180``, ``|pitch| > 90``, ``|yaw| > 180`` deg, a rate
+beyond the rate-gyro range on its axis (the larger of the range in force and the
+airframe's own: what an AHRS could measure), a height outside ``0 .. MAX_HEIGHT_M``.
+Pure: no I/O; :class:`sitl.sim_core.SimCore` applies it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+Vec3 = tuple[float, float, float]
+
+MAX_HEIGHT_M = 10_000.0
+"""Highest reset height (m): the top of the ISA troposphere model is 11 km."""
+_ANGLES = (("roll", 180.0), ("pitch", 90.0), ("yaw", 180.0))
+_RATES = ("roll rate", "pitch rate", "yaw rate")
+
+
+@dataclass(frozen=True, slots=True)
+class InitialState:
+    """Where the vehicle starts: ZYX Euler angles (deg), body rates (deg/s), height (m)."""
+
+    euler_deg: Vec3
+    rates_deg_s: Vec3
+    altitude_m: float
+
+    def describe(self) -> str:
+        """One line for the STATUSTEXT: ``roll -28.0 pitch 13.0 yaw -23.0 deg, ...``."""
+        r, p, y = self.euler_deg
+        w1, w2, w3 = self.rates_deg_s
+        return (f"roll {r:.1f} pitch {p:.1f} yaw {y:.1f} deg, rates {w1:.1f} {w2:.1f} "
+                f"{w3:.1f} deg/s, height {self.altitude_m:.1f} m")
+
+
+def reset_request(params: Sequence[float], current: InitialState,
+                  rate_range_deg_s: Vec3) -> InitialState | str:
+    """The initial state the 7 params ask for (NaN: ``current``'s value), or why not."""
+    if len(params) != 7:
+        return f"7 params expected, got {len(params)}"
+    values = [float(v) for v in params]
+    for i, v in enumerate(values):
+        if math.isinf(v):
+            return f"param{i + 1} is {v}"
+    old = (*current.euler_deg, *current.rates_deg_s, current.altitude_m)
+    new = [o if math.isnan(v) else v for v, o in zip(values, old, strict=True)]
+    for (name, top), v in zip(_ANGLES, new[0:3], strict=True):
+        if abs(v) > top:
+            return f"{name} {v:g} deg outside +-{top:g} deg"
+    for name, v, top in zip(_RATES, new[3:6], rate_range_deg_s, strict=True):
+        if abs(v) > top:
+            return f"{name} {v:g} deg/s beyond the rate-gyro range +-{top:g} deg/s"
+    height = new[6]
+    if not 0.0 <= height <= MAX_HEIGHT_M:
+        return f"height {height:g} m outside 0..{MAX_HEIGHT_M:g} m"
+    return InitialState((new[0], new[1], new[2]), (new[3], new[4], new[5]), height)
