@@ -47,8 +47,10 @@ from autopilot.ground_stations import GroundStations
 from autopilot.services import failure_injection
 from autopilot.state import Sample
 from mavlink_dialect import mavlink
+from mavlink_dialect.constants import HIL_LOCKSTEP_FLAG
 from mavlink_dialect.fields import text_of
 from mavlink_dialect.links import Address, Link, TcpLink
+from mavlink_dialect.statustext import StatusTextAssembler
 
 log = logging.getLogger("autopilot")
 SIM_RETRY_S = 0.2
@@ -79,6 +81,7 @@ class SimSession:
         self.on_sample = on_sample
         self.link: TcpLink | None = None
         self._sim_time_us = 0
+        self._texts = StatusTextAssembler()  # the simulator's warnings, whole, on stderr
         self._refused_now = False  # this connection was refused by the simulator
         self._refusals = 0  # consecutive refused connections (said once, at the first)
 
@@ -102,7 +105,8 @@ class SimSession:
         if self.core.state.armed:
             mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         msg = mavlink.MAVLink_hil_actuator_controls_message(
-            sim_time_us, [*commands, *([0.0] * 12)], mode, 1 if self.core.lockstep else 0)
+            sim_time_us, [*commands, *([0.0] * 12)], mode,
+            HIL_LOCKSTEP_FLAG if self.core.lockstep else 0)
         frame = link.encode(msg)
         link.send_bytes(frame)
         self.flight_log.write(self.core.now_us, frame)
@@ -243,6 +247,9 @@ class SimSession:
                     self._refused_now = True
                     if self._refusals:
                         return  # the ground stations were told at the first refusal
+                whole = self._texts.add(msg)
+                if whole is not None and whole[0] <= mavlink.MAV_SEVERITY_WARNING:
+                    log.warning("simulator: %s", whole[1])  # said where we run too
                 self.ground.broadcast(msg, mavlink.MAVLINK_MSG_ID_STATUSTEXT)
             elif kind == "NAMED_VALUE_FLOAT":  # the rotor speeds
                 self.ground.broadcast(msg, mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT)

@@ -48,7 +48,7 @@ from typing import Any, TextIO
 
 from airframe.vehicle import Vehicle
 from mavlink_dialect import mavlink
-from mavlink_dialect.constants import SIM_COMPONENT_ID
+from mavlink_dialect.constants import HIL_LOCKSTEP_FLAG, SIM_COMPONENT_ID
 from mavlink_dialect.links import Address, TcpLink, run
 from mavlink_dialect.statustext import statustext_messages
 from sitl.sim_core import ServeConfig, SimCore
@@ -63,6 +63,15 @@ REFUSED_TEXT = "sim: already serving an autopilot; refused"
 TAKEOVER_GRACE_S = 0.05
 #: At most one 'refused' line on stderr per this interval (s).
 REFUSAL_LOG_INTERVAL_S = 1.0
+
+
+def clock_mismatch(lockstep: bool) -> str:
+    """What the simulator says when its autopilot runs the other clock."""
+    if lockstep:
+        return ("sim: this simulator runs in lockstep but the autopilot does not (start it "
+                "with --lockstep): each period waits for its answer")
+    return ("sim: the autopilot runs in lockstep but this simulator runs in real time (start "
+            "sitl serve --lockstep): its clock jumps with the samples")
 
 
 class Server:
@@ -84,6 +93,7 @@ class Server:
         self._stop: asyncio.Event | None = None
         self._connected: asyncio.Event | None = None
         self._silent: asyncio.TimerHandle | None = None  # lockstep: a period with no AHRS
+        self._clock_said = False
         self.exit_code = 0
 
     async def run(self) -> int:
@@ -188,6 +198,12 @@ class Server:
     def _on_message(self, link: TcpLink, msg: Any) -> None:
         kind = msg.get_type()
         if kind == "HIL_ACTUATOR_CONTROLS":
+            if bool(msg.flags & HIL_LOCKSTEP_FLAG) != self.config.lockstep and not self._clock_said:
+                self._clock_said = True  # once per connection: the two clocks disagree
+                text = clock_mismatch(self.config.lockstep)
+                link.send_bytes(b"".join(link.encode(m) for m in statustext_messages(
+                    mavlink.MAV_SEVERITY_WARNING, text)))
+                print(f"sitl serve: {text.removeprefix('sim: ')}", file=self.log, flush=True)
             if self.core.actuator(msg, lockstep=self.config.lockstep) and self.config.lockstep:
                 self._step()
         elif kind == "BA_DISTURBANCE":

@@ -14,137 +14,49 @@ from __future__ import annotations
 
 import math
 import re
-import socket
-import threading
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import pytest
 from live_stack import LiveStack
+from lockstep_station import LockstepStation
 
 from autopilot import quaternion as quat
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import HOME_ALT_MM, SIM_COMPONENT_ID
-from mavlink_dialect.links import make_codec
-from mavlink_dialect.statustext import StatusTextAssembler
 
 pytestmark = pytest.mark.timeout(150)
 
 _M = mavlink
 RESET = _M.MAV_CMD_BA_SIM_RESET
 ALTCTL, OFFBOARD = 2, 6
-WAIT_S = 40.0  # wall-clock failsafe of a wait, never a speed assertion
 STREAM_PERIOD_US = 40_000  # sticks and setpoints at 25 Hz of simulated time
 
 
-class Gcs:
-    """A ground station: a reader thread keeps the truth, the texts and every message."""
+class Gcs(LockstepStation):
+    """The lockstep station (:mod:`lockstep_station`), streaming sticks and setpoints on
+    simulated time and keeping the true height."""
 
     def __init__(self, port: int) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", port))
-        self.sock.settimeout(0.02)
-        self.codec = make_codec(255, 190)
-        self.peer: tuple[str, int] | None = None
-        self.t_us = -1
         self.truth: list[tuple[int, float, tuple[float, ...]]] = []  # t, height, q
-        self.heard: list[tuple[int, Any]] = []
-        self.texts: list[str] = []
         self.sticks: tuple[int, int, int, int] | None = None
         self.setpoint: tuple[tuple[float, ...], float, int] | None = None
         self._next_us = 0
-        self._beat = 0.0
-        self._assembler = StatusTextAssembler()
-        self._lock = threading.Lock()
-        self._changed = threading.Condition()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-        self.wait(lambda: self.peer, "a HEARTBEAT")
-        ack = self.command(_M.MAV_CMD_SET_MESSAGE_INTERVAL,
-                           _M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 1000)
-        assert ack.result == _M.MAV_RESULT_ACCEPTED
+        super().__init__(port)
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            if self.peer is not None and time.monotonic() >= self._beat:
-                self.send(_M.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
-                self._beat = time.monotonic() + 1.0
-            try:
-                data, addr = self.sock.recvfrom(65536)
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            for msg in self.codec.parse_buffer(data) or ():
-                if self.peer is None and msg.get_type() == "HEARTBEAT":
-                    self.peer = addr
-                self._take(msg)
-            with self._changed:
-                self._changed.notify_all()
-
-    def _take(self, msg: Any) -> None:
-        kind = msg.get_type()
-        if kind == "HIL_STATE_QUATERNION":
-            self.t_us = int(msg.time_usec)
-            self.truth.append((self.t_us, (msg.alt - HOME_ALT_MM) / 1000.0,
-                               tuple(msg.attitude_quaternion)))
-            if self.t_us >= self._next_us:
-                self._next_us = self.t_us + STREAM_PERIOD_US
-                if self.sticks is not None:
-                    self.send(_M.MAVLink_manual_control_message(1, *self.sticks, 0))
-                if self.setpoint is not None:
-                    q, thrust, mask = self.setpoint
-                    self.send(_M.MAVLink_set_attitude_target_message(
-                        0, 1, 1, mask, list(q), 0.0, 0.0, 0.0, thrust))
-            return
-        self.heard.append((self.t_us, msg))
-        if kind == "STATUSTEXT" and (got := self._assembler.add(msg)) is not None:
-            self.texts.append(got[1])
-
-    def send(self, msg: Any) -> None:
-        assert self.peer is not None
-        with self._lock:
-            self.sock.sendto(msg.pack(self.codec), self.peer)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(5.0)
-        self.sock.close()
-
-    def wait(self, cond: Callable[[], Any], what: str) -> Any:
-        deadline = time.monotonic() + WAIT_S
-        with self._changed:
-            while not (got := cond()):
-                assert time.monotonic() < deadline, f"no {what} within {WAIT_S} s"
-                self._changed.wait(0.1)
-            return got
-
-    def sleep_sim(self, seconds: float) -> int:
-        end = self.wait(lambda: self.t_us if self.t_us >= 0 else None, "truth") \
-            + round(seconds * 1e6)
-        self.wait(lambda: self.t_us >= end, f"simulated time {end} us")
-        return self.t_us
-
-    def find(self, kind: str, start: int, pred: Callable[[Any], bool]) -> tuple[int, Any]:
-        def look() -> tuple[int, Any] | None:
-            return next(((t, m) for t, m in self.heard[start:]
-                         if m.get_type() == kind and pred(m)), None)
-        return self.wait(look, kind)
-
-    def command(self, command: int, *params: float) -> Any:
-        start = len(self.heard)
-        p = [*(float(x) for x in params), *[0.0] * 7][:7]
-        self.send(_M.MAVLink_command_long_message(1, 1, command, 0, *p))
-        return self.find("COMMAND_ACK", start, lambda m: m.command == command)[1]
-
-    def set_param(self, name: str, value: float) -> None:
-        start = len(self.heard)
-        self.send(_M.MAVLink_param_set_message(1, 1, name.encode(), value,
-                                               _M.MAV_PARAM_TYPE_REAL32))
-        self.find("PARAM_VALUE", start, lambda m: m.param_id == name)
+    def on_truth(self, msg: Any) -> None:
+        """Keep the true height; send the sticks and the setpoint at 25 Hz of sim time."""
+        self.truth.append((self.t_us, (msg.alt - HOME_ALT_MM) / 1000.0,
+                           tuple(msg.attitude_quaternion)))
+        if self.t_us >= self._next_us:
+            self._next_us = self.t_us + STREAM_PERIOD_US
+            if self.sticks is not None:
+                self.send(_M.MAVLink_manual_control_message(1, *self.sticks, 0))
+            if self.setpoint is not None:
+                q, thrust, mask = self.setpoint
+                self.send(_M.MAVLink_set_attitude_target_message(
+                    0, 1, 1, mask, list(q), 0.0, 0.0, 0.0, thrust))
 
     def take_off(self, main_mode: int) -> int:
         """Mode (SET_MODE, as QGroundControl), arm; the simulated time of the arming ACK."""

@@ -53,3 +53,23 @@ def test_waiting_connected_and_lost_lines(child_process: Callable[..., subproces
     _wait_for(lines, f"autopilot: lost the simulator at {where}")
     _wait_for(lines, f"autopilot: waiting for the simulator at {where}", count=2)
     assert ap.poll() is None
+
+
+def test_a_lockstep_autopilot_on_a_real_time_simulator_is_told_so(
+        child_process: Callable[..., subprocess.Popen[Any]], free_udp_port: int) -> None:
+    port = free_tcp_port()
+    sim = child_process([sys.executable, "-m", "sitl", "serve", "--port", str(port)],
+                        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    sim_lines = _lines(sim.stderr)
+    ap = child_process([sys.executable, "-m", "autopilot", "--lockstep", "--sim",
+                        f"tcp:127.0.0.1:{port}", "--no-log",
+                        "--gcs-port", str(free_udp_port), "--gcs-local-port", "0",
+                        "--api-port", str(free_udp_port), "--api-local-port", "0"],
+                       stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    lines = _lines(ap.stderr)
+    _wait_for(lines, "simulator: sim: the autopilot runs in lockstep but this simulator runs "
+                     "in real time")
+    _wait_for(sim_lines, "sitl serve: the autopilot runs in lockstep but this simulator")
+    time.sleep(0.5)
+    assert sum("runs in lockstep" in line for line in lines) == 1, lines  # said once
+    assert ap.poll() is None and sim.poll() is None

@@ -12,22 +12,17 @@ flight on the truth, the rotor speeds the simulator reports (NAMED_VALUE_FLOAT
 from __future__ import annotations
 
 import math
-import socket
 import sys
-import threading
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import pytest
 from live_stack import LiveStack
+from lockstep_station import LockstepStation
 
 from mavlink_dialect import mavlink as _M
 from mavlink_dialect.constants import SIM_COMPONENT_ID
 from mavlink_dialect.fields import text_of
-from mavlink_dialect.links import make_codec
-from mavlink_dialect.params_wire import ParamType, encode_wire
-from mavlink_dialect.statustext import StatusTextAssembler
 
 pytestmark = pytest.mark.timeout(150)
 
@@ -37,7 +32,6 @@ MOTOR, GYRO, BARO = (_M.FAILURE_UNIT_SYSTEM_MOTOR, _M.FAILURE_UNIT_SENSOR_GYRO,
                      _M.FAILURE_UNIT_SENSOR_BARO)
 OFF, OK = _M.FAILURE_TYPE_OFF, _M.FAILURE_TYPE_OK
 STABILIZED, ALTCTL = 7, 2
-WAIT_S = 40.0  # wall-clock failsafe of a wait, never a speed assertion
 
 
 def note(key: str, value: Any) -> None:
@@ -45,110 +39,8 @@ def note(key: str, value: Any) -> None:
     print(f"[figure] {key} = {value}", file=sys.stderr)
 
 
-class Station:
-    """A ground station: a reader thread keeps the simulated time, the texts, every message."""
-
-    def __init__(self, port: int) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-        self.sock.bind(("127.0.0.1", port))
-        self.sock.settimeout(0.02)
-        self.codec = make_codec(255, 190)
-        self.peer: tuple[str, int] | None = None
-        self.t_us = -1
-        self.heard: list[tuple[int, Any]] = []  # (simulated time, message), truth excluded
-        self.texts: list[tuple[int, str]] = []
-        self._assembler = StatusTextAssembler()
-        self._beat = 0.0
-        self._changed = threading.Condition()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-        self.wait(lambda: self.peer, "a HEARTBEAT")
-        ack = self.command(_M.MAV_CMD_SET_MESSAGE_INTERVAL,
-                           _M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 1000)
-        assert ack.result == _M.MAV_RESULT_ACCEPTED
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            if self.peer is not None and time.monotonic() >= self._beat:
-                self.send(_M.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
-                self._beat = time.monotonic() + 1.0
-            try:
-                data, addr = self.sock.recvfrom(65536)
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            with self._changed:
-                for msg in self.codec.parse_buffer(data) or ():
-                    if self.peer is None and msg.get_type() == "HEARTBEAT":
-                        self.peer = addr
-                    self._take(msg)
-                self._changed.notify_all()
-
-    def _take(self, msg: Any) -> None:
-        kind = msg.get_type()
-        if kind == "HIL_STATE_QUATERNION":
-            self.t_us = int(msg.time_usec)
-            return
-        self.heard.append((self.t_us, msg))
-        if kind == "STATUSTEXT" and (got := self._assembler.add(msg)) is not None:
-            self.texts.append((self.t_us, got[1]))
-
-    def send(self, msg: Any) -> None:
-        assert self.peer is not None
-        self.sock.sendto(msg.pack(self.codec), self.peer)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(5.0)
-        self.sock.close()
-
-    def wait(self, cond: Callable[[], Any], what: str) -> Any:
-        deadline = time.monotonic() + WAIT_S
-        with self._changed:
-            while not (got := cond()):
-                assert time.monotonic() < deadline, f"no {what} within {WAIT_S} s"
-                self._changed.wait(0.1)
-            return got
-
-    def sleep_sim(self, seconds: float) -> int:
-        end = self.wait(lambda: self.t_us if self.t_us >= 0 else None, "truth") \
-            + round(seconds * 1e6)
-        self.wait(lambda: self.t_us >= end, f"simulated time {end} us")
-        return self.t_us
-
-    def find(self, kind: str, start: int, pred: Callable[[Any], bool] = lambda m: True,
-             ) -> tuple[int, Any]:
-        def look() -> tuple[int, Any] | None:
-            return next(((t, m) for t, m in self.heard[start:]
-                         if m.get_type() == kind and pred(m)), None)
-        return self.wait(look, kind)
-
-    def command(self, command: int, *params: float) -> Any:
-        start = len(self.heard)
-        p = [*(float(x) for x in params), *[0.0] * 7][:7]
-        self.send(_M.MAVLink_command_long_message(1, 1, command, 0, *p))
-        return self.find("COMMAND_ACK", start, lambda m: m.command == command)[1]
-
-    def text_after(self, start_us: int, words: str) -> int:
-        """The simulated time of the first text with ``words`` heard after ``start_us``."""
-        return self.wait(lambda: next((t for t, s in self.texts if t >= start_us
-                                       and words in s), None), repr(words))
-
-    def set_int_param(self, name: str, value: int) -> None:
-        """An INT32 parameter, as QGroundControl sends it (the int's bytes in the float)."""
-        start = len(self.heard)
-        self.send(_M.MAVLink_param_set_message(
-            1, 1, name.encode(), encode_wire(value, ParamType.INT32), _M.MAV_PARAM_TYPE_INT32))
-        self.find("PARAM_VALUE", start, lambda m: m.param_id == name)
-
-    def get_param(self, name: str) -> float:
-        start = len(self.heard)
-        self.send(_M.MAVLink_param_request_read_message(1, 1, name.encode(), -1))
-        return float(self.find("PARAM_VALUE", start, lambda m: m.param_id == name)[1]
-                     .param_value)
+class Station(LockstepStation):
+    """The lockstep station (:mod:`lockstep_station`), arming and reading rotor speeds."""
 
     def take_off(self, main_mode: int) -> int:
         """Mode (DO_SET_MODE), arm; the simulated time of the arming ACK."""
