@@ -13,7 +13,7 @@ import math
 from typing import Any
 
 import pytest
-from vehicle_core import from_gcs
+from vehicle_core import KeptLink, from_gcs
 
 from airframe.vehicle import load_vehicle
 from autopilot import atmosphere
@@ -32,7 +32,7 @@ from autopilot.streams import LinkKind, StreamTable
 from autopilot.telemetry_source import build
 from mavlink_dialect import mavlink as M
 from mavlink_dialect.constants import HOME_ALT_MM, SIM_COMPONENT_ID
-from mavlink_dialect.links import BatchedLink, encode_frame, make_codec
+from mavlink_dialect.links import encode_frame, make_codec
 
 PERIOD_US = 13_158
 CENTRED = Sticks(0.0, 0.0, 0.5, 0.0)
@@ -347,28 +347,6 @@ def test_reset_clears_the_flight_and_forwards_to_the_simulator(
     result, effects = command(services, RESET, *[math.nan] * 7)
     assert result == M.MAV_RESULT_TEMPORARILY_REJECTED  # one at a time
     assert core.pending_reset is not None
-
-
-class KeptLink(BatchedLink):
-    """A transport double that keeps every frame (a ground station or the simulator)."""
-
-    def __init__(self, name: str) -> None:
-        super().__init__(name, 1, 1)
-        self.frames: list[bytes] = []
-
-    def send_batch(self, frames: list[bytes]) -> None:
-        self.frames.extend(frames)
-
-    def send_bytes(self, frame: bytes) -> None:
-        self.frames.append(frame)
-
-    @property
-    def connected(self) -> bool:
-        return True
-
-    def messages(self) -> list[Any]:
-        codec = make_codec(255, 190)
-        return [m for f in self.frames for m in codec.parse_buffer(f) or ()]
 
 
 SIM = make_codec(1, SIM_COMPONENT_ID)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 import pytest
-from vehicle_core import from_gcs, make_core
+from vehicle_core import KeptLink, from_gcs, make_core
 
 from airframe.vehicle import load_vehicle
 from autopilot.app import Autopilot, AutopilotConfig
@@ -18,7 +18,7 @@ from autopilot.state import Sample
 from autopilot.streams import LinkKind, StreamTable
 from mavlink_dialect import mavlink as M
 from mavlink_dialect.constants import SIM_COMPONENT_ID
-from mavlink_dialect.links import BatchedLink, encode_frame, make_codec
+from mavlink_dialect.links import encode_frame, make_codec
 
 INJECT = M.MAV_CMD_INJECT_FAILURE
 MOTOR, OFF = M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_OFF
@@ -83,28 +83,6 @@ def test_enabled_it_is_forwarded_and_acked_later_one_at_a_time() -> None:
 
 
 # ---------------------------------------------------------------- through the process
-class KeptLink(BatchedLink):
-    """A transport double that keeps every frame."""
-
-    def __init__(self, name: str) -> None:
-        super().__init__(name, 1, 1)
-        self.frames: list[bytes] = []
-
-    def send_batch(self, frames: list[bytes]) -> None:
-        self.frames.extend(frames)
-
-    def send_bytes(self, frame: bytes) -> None:
-        self.frames.append(frame)
-
-    @property
-    def connected(self) -> bool:
-        return True
-
-    def messages(self) -> list[Any]:
-        codec = make_codec(255, 190)
-        return [m for f in self.frames for m in codec.parse_buffer(f) or ()]
-
-
 def from_sim(msg: Any) -> Any:
     return make_codec(1, 1).parse_buffer(encode_frame(SIM, msg))[0]
 

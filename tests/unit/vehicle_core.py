@@ -9,7 +9,7 @@ from autopilot.clock import SampleClock
 from autopilot.core import FlightCore
 from autopilot.params import ParamStore
 from autopilot.state import Sample
-from mavlink_dialect.links import encode_frame, make_codec
+from mavlink_dialect.links import BatchedLink, encode_frame, make_codec
 
 GCS = make_codec(255, 190)
 
@@ -32,3 +32,23 @@ def with_sample(core: FlightCore, q: tuple[float, float, float, float] = (1.0, 0
     core.state.sim_connected = True
 
 
+class KeptLink(BatchedLink):
+    """A transport double that keeps every frame (a ground station or the simulator)."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name, 1, 1)
+        self.frames: list[bytes] = []
+
+    def send_batch(self, frames: list[bytes]) -> None:
+        self.frames.extend(frames)
+
+    def send_bytes(self, frame: bytes) -> None:
+        self.frames.append(frame)
+
+    @property
+    def connected(self) -> bool:
+        return True
+
+    def messages(self) -> list[Any]:
+        codec = make_codec(255, 190)
+        return [m for f in self.frames for m in codec.parse_buffer(f) or ()]
