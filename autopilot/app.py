@@ -134,10 +134,13 @@ class Autopilot:
         """Run the law on the latest sample, answer the simulator, send telemetry."""
         wall0 = time.perf_counter()
         core, st = self.core, self.core.state
+        mode = core.mode
         out, text = core.step()
         now = core.now_us
         if text:
             self.ground.statustext(_M.MAV_SEVERITY_WARNING, text)
+        if core.mode is not mode:  # a failsafe's change: CURRENT_MODE as on a request's
+            self.ground.broadcast(self.build(_M.MAVLINK_MSG_ID_CURRENT_MODE))
         self.sim.send_actuators(st.commands, st.sample.sim_time_us)
         step: dict[int, Any] = {}
         if self.flight_log.active:

@@ -9,6 +9,7 @@ Time comes from the injected clock: the samples' time in lockstep
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from airframe.vehicle import Vehicle
@@ -76,6 +77,8 @@ class FlightCore:
         self.sim_system_id: int | None = None
         """The simulator's system id, as its HIL messages carry it (None before one)."""
         self.step_config = self._step_config()
+        self.on_reset: list[Callable[[], None]] = []
+        """Called by :meth:`reset_flight` (a service's own state, e.g. RC overrides)."""
         params.on_change(self._param_changed)
 
     @property
@@ -146,6 +149,20 @@ class FlightCore:
         st.target = AttitudeTarget(thrust=self.hover_thrust)
         st.last_setpoint_us = None
         st.thrust_ignore = False
+        st.sticks = st.sticks_us = st.rc_lost_us = None
+        self.modes.intended = None
+        self.reset_estimates()
+        for hook in self.on_reset:
+            hook()
+
+    def forget_times(self) -> None:
+        """The clock starts again (a new simulator in lockstep): drop what is timed by it.
+
+        The setpoint and stick times, the stick-loss timer, the estimates and the land
+        detector; the reference and arming stay.
+        """
+        st = self.state
+        st.last_setpoint_us = None
         st.sticks = st.sticks_us = st.rc_lost_us = None
         self.reset_estimates()
 

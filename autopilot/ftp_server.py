@@ -26,15 +26,16 @@ What this server does, as PX4's ``MavlinkFTP`` does for a read-only tree:
   any other opcode: NAK UnknownCommand.
 
 Every answer's ``seq_number`` is the request's plus one (the packets of a burst count on
-from there, as PX4's do).  A request repeated with the same
-sequence number (its answer was lost) gets the same answer again, without doing it twice.
+from there, as PX4's do).  A request repeated byte for byte (its answer was lost) gets the
+same answer again, without doing it twice.  Sessions and that memory are per client (the
+requester's system and component ids).
 """
 
 from __future__ import annotations
 
 import struct
 import zlib
-from collections.abc import Mapping
+from collections.abc import Hashable, Mapping
 from enum import IntEnum
 
 PAYLOAD_LEN = 251
@@ -119,16 +120,24 @@ class FtpServer:
 
     def __init__(self, files: Mapping[str, bytes]) -> None:
         self.files = {normalise_path(p): bytes(c) for p, c in files.items()}
-        self._sessions: dict[int, str] = {}
-        self._last: tuple[int, int, bytes, list[bytes]] | None = None
+        self._sessions: dict[tuple[Hashable, int], str] = {}
+        self._last: dict[Hashable, tuple[bytes, list[bytes]]] = {}
+        self._client: Hashable = None
 
-    def handle(self, raw: bytes) -> list[bytes]:
-        """The answer payloads (one, or several for a burst) to one request payload."""
-        req = Request(raw)
-        if self._last is not None and self._last[:3] == (req.seq, req.opcode, req.data):
-            return list(self._last[3])
-        answers = self._answer(req)
-        self._last = (req.seq, req.opcode, req.data, answers)
+    def handle(self, raw: bytes, client: Hashable = None) -> list[bytes]:
+        """The answer payloads (one, or several for a burst) to one request payload.
+
+        ``client`` names the requester (its system and component ids): each client has its
+        own sessions and its own repeated-request memory, so QGroundControl and MAVSDK,
+        which both open session 0, can read at once.
+        """
+        raw = bytes(raw[:PAYLOAD_LEN]).ljust(PAYLOAD_LEN, b"\0")
+        last = self._last.get(client)
+        if last is not None and last[0] == raw:  # the same request again: its answer was lost
+            return list(last[1])
+        self._client = client
+        answers = self._answer(Request(raw))
+        self._last[client] = (raw, answers)
         return answers
 
     # ------------------------------------------------------------------------ opcodes
@@ -148,11 +157,12 @@ class FtpServer:
                 return [self._nak(req, Err.FILE_NOT_FOUND)]
             return [self._ack(req, struct.pack("<I", zlib.crc32(content)))]
         if op == Op.TERMINATE_SESSION:
-            if self._sessions.pop(req.session, None) is None:
+            if self._sessions.pop((self._client, req.session), None) is None:
                 return [self._nak(req, Err.INVALID_SESSION)]
             return [self._ack(req)]
         if op == Op.RESET_SESSIONS:
-            self._sessions.clear()
+            for key in [k for k in self._sessions if k[0] == self._client]:
+                del self._sessions[key]
             return [self._ack(req)]
         if op in _WRITES:
             return [self._nak(req, Err.FILE_PROTECTED)]
@@ -195,13 +205,14 @@ class FtpServer:
         path = req.path
         if path not in self.files:
             return self._nak(req, Err.FILE_NOT_FOUND)
-        if req.session not in self._sessions and len(self._sessions) >= MAX_SESSIONS:
+        key = (self._client, req.session)
+        if key not in self._sessions and len(self._sessions) >= MAX_SESSIONS:
             return self._nak(req, Err.NO_SESSIONS_AVAILABLE)
-        self._sessions[req.session] = path
+        self._sessions[key] = path
         return self._ack(req, struct.pack("<I", len(self.files[path])))
 
     def _read(self, req: Request, offset: int, *, burst: bool) -> bytes:
-        path = self._sessions.get(req.session)
+        path = self._sessions.get((self._client, req.session))
         if path is None:
             return self._nak(req, Err.INVALID_SESSION)
         content = self.files[path]
@@ -213,7 +224,7 @@ class FtpServer:
                          burst_complete=burst and offset + size >= len(content))
 
     def _burst(self, req: Request) -> list[bytes]:
-        path = self._sessions.get(req.session)
+        path = self._sessions.get((self._client, req.session))
         if path is None or req.offset >= len(self.files[path]):
             return [self._read(req, req.offset, burst=True)]
         step = min(req.size or DATA_LEN, DATA_LEN)

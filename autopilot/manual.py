@@ -160,9 +160,10 @@ def manual_setpoint(sticks: Sticks, yaw_sp_rad: float, dt_s: float,
 def sticks_fresh(sticks_us: int | None, now_us: int, loss_s: float) -> bool:
     """True when the last stick input is younger than ``loss_s`` (``COM_RC_LOSS_T``).
 
-    False when there was none (``sticks_us`` None).
+    False when there was none (``sticks_us`` None), and when its time is after ``now_us``
+    (the clock started again: a new simulator in lockstep).
     """
-    return sticks_us is not None and now_us - sticks_us < loss_s * 1e6
+    return sticks_us is not None and 0 <= now_us - sticks_us < loss_s * 1e6
 
 
 # ----------------------------------------------------------------------------- RC channels

@@ -330,8 +330,9 @@ class ModeManager:
         self.yaw_sp_rad = 0.0
         """The heading setpoint (rad) of the stick modes: the hold heading, then integrated."""
         self.intended: FlightMode | None = None
-        """The mode last requested (None before any): it differs from :attr:`mode` after
-        a failsafe or a refusal, as CURRENT_MODE's ``intended_custom_mode`` reports."""
+        """The mode last granted to a request (None before any, and after a reset): it
+        differs from :attr:`mode` after a failsafe, as CURRENT_MODE's
+        ``intended_custom_mode`` reports."""
         self.capture_heading(initial_q)
 
     def set_offboard_timeout_s(self, seconds: float) -> None:
@@ -370,8 +371,8 @@ class ModeManager:
         OFFBOARD needs a setpoint stream (:meth:`setpoint_fresh`), ALTCTL a height estimate
         (``height_valid``); STABILIZED, ALTCTL and HOLD capture the heading of ``current_q``.
         """
-        self.intended = mode  # what the user asked for, granted or not (CURRENT_MODE)
         if mode is self.mode:
+            self.intended = mode  # what the user asked for and got (CURRENT_MODE)
             return Transition(True, None)
         if mode is FlightMode.OFFBOARD and not self.setpoint_fresh(now_us, last_setpoint_us):
             return Transition(False, "OFFBOARD needs SET_ATTITUDE_TARGET streaming first "
@@ -381,7 +382,7 @@ class ModeManager:
                                      "(HIL_SENSOR) from the simulator")
         if mode is not FlightMode.OFFBOARD:
             self.capture_heading(current_q)
-        self.mode = mode
+        self.mode = self.intended = mode
         return Transition(True, None)
 
     def tick(self, now_us: int, last_setpoint_us: int | None,

@@ -164,7 +164,7 @@ class SimSession:
         if isinstance(core.clock, SampleClock):  # its time may start again from 0
             core.timing.skip_period()
             core.clock.reset()
-            core.state.last_setpoint_us = None
+            core.forget_times()  # every time of the old clock
             self._sim_time_us = 0
             self.ground.restart_streams()
 

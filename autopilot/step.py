@@ -149,6 +149,8 @@ def _fresh_sticks(st: VehicleState, now_us: int, cfg: StepConfig, mode: FlightMo
     if fresh and st.rc_lost_us is not None:
         st.rc_lost_us = None
         texts.append("manual control regained")
+    elif not st.armed:
+        st.rc_lost_us = None  # a failsafe of the flight: none on the ground, disarmed
     elif not fresh and st.rc_lost_us is None:
         st.rc_lost_us = now_us
         texts.append(f"manual control lost: level, height held; descent in "

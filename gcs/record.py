@@ -81,19 +81,21 @@ async def record_link(args: argparse.Namespace) -> int:
     recorder = LinkRecorder(writer, args.system_id)
     t0 = time.monotonic()
     try:
-        async with vehicle_link(args, tap=recorder) as client:
-            # as QGroundControl on connection: the parameters, so the log has the gains
-            client.send(mavlink.MAVLink_param_request_list_message(client.target_system,
-                                                                   client.target_component))
-            progress = Progress()
-            with stop_signals() as stop:
+        # The signals are a clean stop from the first frame recorded (while the vehicle's
+        # heartbeat is awaited too): the log is then closed whole.
+        with stop_signals() as stop:
+            async with vehicle_link(args, tap=recorder) as client:
+                # as QGroundControl on connection: the parameters, so the log has the gains
+                client.send(mavlink.MAVLink_param_request_list_message(
+                    client.target_system, client.target_component))
+                progress = Progress()
                 waiter = asyncio.create_task(wait_stop(stop, args.duration))
                 while not waiter.done():
                     progress.update(f"recording {time.monotonic() - t0:5.1f} s: "
                                     f"{recorder.frames} frames; {recorder.clock.text()}")
                     await asyncio.wait({waiter}, timeout=0.25)
                 await waiter
-            progress.done()
+                progress.done()
     finally:
         writer.close()
     print(f"recorded {recorder.frames} frames in {time.monotonic() - t0:.1f} s to {args.out}")

@@ -13,6 +13,29 @@ from __future__ import annotations
 
 AUTOPILOT_COMPONENT_ID = 1
 SIM_COMPONENT_ID = 25
+SIM_RESET_ANGLES_DEG = (("roll", 180.0), ("pitch", 90.0), ("yaw", 180.0))
+"""MAV_CMD_BA_SIM_RESET param1-3: the largest |angle| of each ZYX Euler angle (deg)."""
+SIM_RESET_MAX_HEIGHT_M = 10_000.0
+"""MAV_CMD_BA_SIM_RESET param7: the highest height (m); the ISA troposphere ends at 11 km."""
+
+
+def sim_reset_reason(params: tuple[float, ...] | list[float]) -> str | None:
+    """Why MAV_CMD_BA_SIM_RESET's angles or height (NaN: keep) cannot be, None if they can.
+
+    The rates (param4-6) are checked by the simulator, which knows its gyro range.
+    """
+    for i, v in enumerate(params[:7]):
+        if v in (float("inf"), float("-inf")):
+            return f"param{i + 1} is infinite ({v})"
+    for (name, top), v in zip(SIM_RESET_ANGLES_DEG, params[0:3], strict=False):
+        if v == v and abs(v) > top:  # v == v: not NaN
+            return f"{name} {v:g} deg outside +-{top:g} deg"
+    height = params[6] if len(params) > 6 else float("nan")
+    if height == height and not 0.0 <= height <= SIM_RESET_MAX_HEIGHT_M:
+        return f"height {height:g} m outside 0..{SIM_RESET_MAX_HEIGHT_M:g} m"
+    return None
+
+
 HIL_LOCKSTEP_FLAG = 1
 """HIL_ACTUATOR_CONTROLS ``flags`` bit 0: the autopilot runs in lockstep (as PX4's
 ``HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP``)."""

@@ -15,11 +15,12 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from mavlink_dialect.constants import SIM_RESET_ANGLES_DEG, SIM_RESET_MAX_HEIGHT_M
+
 Vec3 = tuple[float, float, float]
 
-MAX_HEIGHT_M = 10_000.0
-"""Highest reset height (m): the top of the ISA troposphere model is 11 km."""
-_ANGLES = (("roll", 180.0), ("pitch", 90.0), ("yaw", 180.0))
+MAX_HEIGHT_M = SIM_RESET_MAX_HEIGHT_M
+_ANGLES = SIM_RESET_ANGLES_DEG
 _RATES = ("roll rate", "pitch rate", "yaw rate")
 
 

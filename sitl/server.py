@@ -182,6 +182,7 @@ class Server:
         if old is not None:
             old.abort()
         self.connections += 1
+        self._clock_said = False  # a clock mismatch is said once per connection
         assert self._connected is not None
         self._connected.set()
         self._send(link, [], self.core.messages())
@@ -194,6 +195,9 @@ class Server:
     def _on_link_closed(self, link: TcpLink) -> None:
         if self.link is link:
             self.link = None
+            if self._silent is not None:  # no period advances without an autopilot
+                self._silent.cancel()
+                self._silent = None
 
     def _on_message(self, link: TcpLink, msg: Any) -> None:
         kind = msg.get_type()

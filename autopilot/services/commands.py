@@ -41,15 +41,20 @@ from autopilot.component_metadata import (
     metadata_files,
 )
 from autopilot.core import RESET_TIMEOUT_US, FlightCore, PendingReset
+from autopilot.manual import sticks_fresh
 from autopilot.modes import FlightMode, from_do_set_mode
 from autopilot.services import failure_injection
-from autopilot.services.effects import Effect, Reply, Text, ToSim
+from autopilot.services.effects import Broadcast, Effect, Reply, Text, ToSim
 from autopilot.services.manual_control import arming_denied
 from autopilot.services.mode_requests import request_mode
 from autopilot.streams import StreamTable
 from autopilot.telemetry_source import build
 from mavlink_dialect import mavlink
-from mavlink_dialect.constants import FORCE_ARM_DISARM_MAGIC, SIM_COMPONENT_ID
+from mavlink_dialect.constants import (
+    FORCE_ARM_DISARM_MAGIC,
+    SIM_COMPONENT_ID,
+    sim_reset_reason,
+)
 from mavlink_dialect.params_wire import as_integer
 
 _M = mavlink
@@ -117,6 +122,9 @@ class CommandService:
                 return _M.MAV_RESULT_TEMPORARILY_REJECTED
             if not st.armed:
                 st.armed = True
+                st.rc_lost_us = None
+                if not sticks_fresh(st.sticks_us, core.now_us, core.step_config.rc_loss_us / 1e6):
+                    st.sticks = st.sticks_us = None  # stale: not a stick flight to lose
                 if core.mode is not FlightMode.OFFBOARD:
                     core.modes.capture_heading(st.sample.q)
                 effects.append(Text(_M.MAV_SEVERITY_INFO, "armed"))
@@ -219,7 +227,9 @@ class CommandService:
         """MAV_CMD_BA_SIM_RESET: roll, pitch, yaw (deg), rates (deg/s), height (m); NaN keeps.
 
         Refused at once without a simulator link or with a second reset pending
-        (TEMPORARILY_REJECTED), or with an infinite param (DENIED); else the flight is
+        (TEMPORARILY_REJECTED), or with an infinite param, an angle or a height the
+        simulator would refuse (DENIED, :func:`mavlink_dialect.constants.sim_reset_reason`:
+        the vehicle stays armed); else the flight is
         reset (:meth:`~autopilot.core.FlightCore.reset_flight`) and the command forwarded
         to the simulator; the ACK comes later (:mod:`autopilot.sim_session`): one COMMAND_ACK
         to the sender, ACCEPTED with the first sample of the new state, the simulator's
@@ -231,13 +241,16 @@ class CommandService:
             why, result = "no simulator link", _M.MAV_RESULT_TEMPORARILY_REJECTED
         elif core.pending_reset is not None:
             why, result = "a reset is in progress", _M.MAV_RESULT_TEMPORARILY_REJECTED
-        elif any(math.isinf(v) for v in p):
-            why, result = "a parameter is infinite (NaN keeps a value)", _M.MAV_RESULT_DENIED
+        elif (bad := sim_reset_reason(p)) is not None:  # before disarming: the sim would too
+            why, result = f"{bad} (NaN keeps a value)", _M.MAV_RESULT_DENIED
         if why is not None:
             effects.append(Text(_M.MAV_SEVERITY_WARNING, f"reset refused: {why}",
                                 to_sender=True))
             return result
+        before = core.mode
         core.reset_flight()
+        if core.mode is not before:  # the standard modes protocol: CURRENT_MODE on a change
+            effects.append(Broadcast(standard_modes.current_mode(core.mode, None)))
         core.pending_reset = PendingReset(_M.MAV_CMD_BA_SIM_RESET, self._sender,
                                           core.now_us + RESET_TIMEOUT_US)
         shown = ", ".join("keep" if math.isnan(v) else f"{v:g}" for v in p)

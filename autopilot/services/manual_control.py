@@ -132,6 +132,12 @@ class ManualControlService:
         """The overridden pulse (us) of each channel, None where not overridden."""
         self._bad_text_us: int | None = None
         """Time of the last refusal text of the current run of bad messages; None: none."""
+        core.on_reset.append(self.forget)
+
+    def forget(self) -> None:
+        """A reset: no channel is overridden any more (as at start)."""
+        self.channels = [None] * RC_CHANNELS
+        self._bad_text_us = None
 
     def manual_control(self, msg: Any) -> list[Effect]:
         """One MANUAL_CONTROL."""

@@ -49,7 +49,8 @@ class FtpService:
             return []
         return [Reply(_M.MAVLink_file_transfer_protocol_message(
             0, msg.get_srcSystem(), msg.get_srcComponent(), list(answer)))
-            for answer in self.server.handle(bytes(msg.payload))]
+            for answer in self.server.handle(bytes(msg.payload),
+                                             (msg.get_srcSystem(), msg.get_srcComponent()))]
 
 
 def disturbance(core: FlightCore, msg: Any) -> list[Effect]:

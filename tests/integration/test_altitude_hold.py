@@ -188,7 +188,10 @@ def test_reset_refusals(vehicle: tuple[LiveStack, Gcs]) -> None:
     _, ack = reset(gcs, math.inf, 0.0, 0.0)
     assert ack.result == _M.MAV_RESULT_DENIED
     gcs.wait(lambda: [t for t in gcs.texts[n:] if "reset refused" in t], "the refusal's text")
-    _, ack = reset(gcs, 0.0, 95.0, 0.0)  # the simulator refuses: its result, its text
+    _, ack = reset(gcs, 0.0, 95.0, 0.0)  # refused before disarming, as the sim would
+    assert ack.result == _M.MAV_RESULT_DENIED
+    gcs.wait(lambda: [t for t in gcs.texts[n:] if "reset refused: pitch 95" in t], "its text")
+    _, ack = reset(gcs, 0.0, 0.0, 0.0, 5000.0)  # the simulator refuses: its result, its text
     assert ack.result == _M.MAV_RESULT_DENIED
     gcs.wait(lambda: [t for t in gcs.texts[n:] if "sim: reset rejected" in t], "sim text")
     # a second reset while one is pending: TEMPORARILY_REJECTED, the first goes through

@@ -491,11 +491,14 @@ class TestOneStack:
     def test_reset_refusals_are_denied_with_a_reason(
             self, vehicle: tuple[LiveStack, Station]) -> None:
         _, st = vehicle
-        cases = [((200.0, 0.0, 0.0), r"sim: reset rejected"),  # |roll| > 180: the simulator
-                 ((0.0, 95.0, 0.0), r"sim: reset rejected"),  # |pitch| > 90
-                 ((*[math.nan] * 6, -5.0), r"sim: reset rejected"),  # below the ground
-                 ((math.inf, 0.0, 0.0), r"reset (refused|rejected|denied)"),  # the autopilot
-                 ((*[math.nan] * 6, -math.inf), r"reset (refused|rejected|denied)")]
+        # The autopilot refuses what it can see is impossible before it disarms; the
+        # simulator refuses a rate beyond its gyro range (which only it knows).
+        cases = [((200.0, 0.0, 0.0), r"reset refused: roll 200 deg"),  # |roll| > 180
+                 ((0.0, 95.0, 0.0), r"reset refused: pitch 95 deg"),  # |pitch| > 90
+                 ((*[math.nan] * 6, -5.0), r"reset refused: height -5 m"),  # below ground
+                 ((math.inf, 0.0, 0.0), r"reset refused: param1 is infinite"),
+                 ((*[math.nan] * 6, -math.inf), r"reset refused: param7 is infinite"),
+                 ((0.0, 0.0, 0.0, 5000.0), r"sim: reset rejected: roll rate 5000")]
         for params, pattern in cases:
             n = len(st.texts)
             ack = reset(st, *params)

@@ -417,3 +417,45 @@ def test_reset_acks_once_when_the_simulator_answers(outcome: str) -> None:
     assert [a.result for a in acks] == [expected]
     assert (acks[0].target_system, acks[0].target_component) == (255, 190)
     assert autopilot.core.pending_reset is None
+
+
+def test_a_reset_the_simulator_would_refuse_leaves_the_vehicle_armed(
+        core: FlightCore, services: Services) -> None:
+    fly(core, 0.5)
+    arm(services)
+    result, effects = command(services, RESET, 200.0, 0.0, 0.0, *[math.nan] * 4)
+    assert result == M.MAV_RESULT_DENIED and core.state.armed
+    assert any("roll 200 deg outside +-180 deg" in t for t in texts_of(effects))
+    assert not [e for e in effects if isinstance(e, ToSim)]
+
+
+def test_stale_sticks_neither_disarm_nor_trip_the_stick_loss_after_arming(
+        core: FlightCore, services: Services) -> None:
+    fly(core, 0.5, sticks=Sticks(0.0, 0.0, 0.05, 0.0))  # sticks on the ground, throttle low
+    fly(core, 7.0)  # then none for 7 s, disarmed: no failsafe
+    assert core.state.rc_lost_us is None
+    arm(services)
+    assert core.state.sticks is None  # stale sticks are forgotten at arming
+    texts = fly(core, 1.0)
+    assert core.state.armed and not [t for t in texts if "disarmed" in t or "lost" in t]
+
+
+def test_a_failsafe_mode_change_is_sent_as_current_mode() -> None:
+    autopilot = Autopilot(AutopilotConfig(vehicle=load_vehicle(), lockstep=True))
+    gcs, sim_link = KeptLink("gcs"), KeptLink("sim")
+    autopilot.ground.add(gcs, StreamTable(LinkKind.NORMAL, loop_period_us=PERIOD_US))
+    autopilot.sim.link = sim_link  # type: ignore[assignment]
+    autopilot.core.state.sim_connected = True
+    t = 1_000_000
+    sim_period(autopilot, t + PERIOD_US)
+    core = autopilot.core
+    core.state.last_setpoint_us = core.now_us  # a setpoint stream, then none
+    assert core.modes.request(FlightMode.OFFBOARD, core.now_us, core.now_us, quat.IDENTITY,
+                              height_valid=True).accepted
+    for k in range(2, 2 + round(0.6e6 / PERIOD_US)):  # COM_OF_LOSS_T 0.5 s passes
+        sim_period(autopilot, t + k * PERIOD_US)
+    assert core.mode is FlightMode.STABILIZED
+    changes = [m for m in gcs.messages() if m.get_type() == "CURRENT_MODE"
+               and m.custom_mode == FlightMode.STABILIZED.custom_mode]
+    # the change itself (the 0.5 Hz stream sent STABILIZED at the start, nothing intended)
+    assert [m.intended_custom_mode for m in changes][-1] == FlightMode.OFFBOARD.custom_mode

@@ -147,3 +147,24 @@ def test_parameter_metadata_describes_every_parameter() -> None:
 def test_paths_are_normalised(path: str) -> None:
     [a] = answer(FtpServer(FILES), 1, Op.OPEN_FILE_RO, path.encode())
     assert a["op"] == Op.ACK
+
+
+def test_two_clients_on_session_0_read_their_own_files() -> None:
+    server = FtpServer(FILES)
+    qgc, mavsdk = (255, 190), (245, 190)
+
+    def reply(client: tuple[int, int], seq: int, op: int, data: bytes = b"",
+              **fields: int) -> bytes:
+        [raw] = server.handle(payload(seq, 0, op, data, **fields), client)
+        return raw
+
+    assert reply(qgc, 1, Op.OPEN_FILE_RO, b"/general.json")[3] == Op.ACK
+    assert reply(mavsdk, 1, Op.OPEN_FILE_RO, b"/sub/inner.txt")[3] == Op.ACK  # same seq too
+    raw = bytearray(payload(3, 0, Op.READ_FILE))
+    raw[4] = 100
+    [a] = server.handle(bytes(raw), qgc)
+    [b] = server.handle(bytes(raw), mavsdk)
+    assert a[12:12 + a[4]] == FILES["/general.json"] and b[12:12 + b[4]] == b"inner"
+    assert reply(qgc, 5, Op.TERMINATE_SESSION)[3] == Op.ACK
+    [still] = server.handle(bytes(bytearray(payload(7, 0, Op.READ_FILE))), mavsdk)
+    assert still[3] == Op.ACK  # the other client's session is not closed

@@ -60,3 +60,22 @@ def test_component_metadata_points_at_the_files_the_ftp_server_has() -> None:
         path = getattr(meta, field).removeprefix("mftp://")
         general = json.loads(services.ftp.files[path])
         assert general["metadataTypes"][0]["uri"] == "mftp:///parameters.json"
+
+
+def test_a_reset_reports_the_mode_it_returns_to_and_forgets_the_intended_one() -> None:
+    core = make_core()
+    services = Services(core, persistent_params=False)
+    command(services, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3)
+    assert core.mode is FlightMode.HOLD and core.modes.intended is FlightMode.HOLD
+    core.state.sim_connected = True
+    effects = command(services, M.MAV_CMD_BA_SIM_RESET, *[float("nan")] * 7)
+    [change] = [m for m in replies(effects) if m.get_type() == "CURRENT_MODE"]
+    assert change.custom_mode == FlightMode.STABILIZED.custom_mode
+    assert change.intended_custom_mode == 0 and core.modes.intended is None
+
+
+def test_a_refused_request_is_not_the_intended_mode() -> None:
+    core = make_core()
+    services = Services(core, persistent_params=False)
+    command(services, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
+    assert core.mode is FlightMode.STABILIZED and core.modes.intended is None  # no setpoints
