@@ -79,7 +79,11 @@ def gains_from_args(args: argparse.Namespace) -> Gains:
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """The named scenario with the initial-state and duration overrides."""
-    scenario = SCENARIOS[args.scenario]
+    return with_overrides(SCENARIOS[args.scenario], args)
+
+
+def with_overrides(scenario: Scenario, args: argparse.Namespace) -> Scenario:
+    """``scenario`` with the command line's initial state, duration and altitude, if given."""
     changes: dict[str, Any] = {}
     if args.init_euler_deg is not None:
         changes["init_euler_deg"] = args.init_euler_deg
@@ -137,17 +141,7 @@ def run_simulate_file(args: argparse.Namespace) -> int:
     from sitl.scenario_files import load_scenario_file, scenario_gains
 
     spec = load_scenario_file(args.scenario)
-    scenario = spec.scenario
-    changes: dict[str, Any] = {}
-    if args.init_euler_deg is not None:
-        changes["init_euler_deg"] = args.init_euler_deg
-    if args.init_rates_deg_s is not None:
-        changes["init_rates_deg_s"] = args.init_rates_deg_s
-    if args.duration is not None:
-        changes["duration_s"] = args.duration
-    if args.altitude_m is not None:
-        changes["altitude_m"] = args.altitude_m
-    scenario = dataclasses.replace(scenario, **changes) if changes else scenario
+    scenario = with_overrides(spec.scenario, args)
     law_name = args.law or spec.law or "bounded"
     sign = not args.no_sign_selection and law_name != "no-sign-selection"
     gains = scenario_gains(spec.gains, args.kappa, args.rho, args.gamma_max)
