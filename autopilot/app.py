@@ -64,6 +64,7 @@ IDLE_HEARTBEAT_S = 1.0
 _M = mavlink
 _TARGET = _M.MAVLINK_MSG_ID_ATTITUDE_TARGET
 _STATUS = _M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS
+_FAST = telemetry_source.FAST
 
 
 @dataclass(slots=True)
@@ -129,6 +130,10 @@ class Autopilot:
         """The current value of a telemetry message, or None if it cannot be sent now."""
         return telemetry_source.build(self.core, msg_id)
 
+    def build_fast(self, msg_id: int) -> Any:
+        """:meth:`build` for the streams: the hot messages as payloads packed once."""
+        return telemetry_source.build(self.core, msg_id, fast=True)
+
     # ----------------------------------------------------------------- control step
     def control_step(self) -> ControlOutput:
         """Run the law on the latest sample, answer the simulator, send telemetry."""
@@ -145,11 +150,12 @@ class Autopilot:
         step: dict[int, Any] = {}
         if self.flight_log.active:
             # Logged every step (whatever the stream rates) for gcs check-replay.
-            step = {_TARGET: tm.attitude_target(core.time_boot_ms, st.q_ref, st.thrust),
-                    _STATUS: telemetry_source.controller_status(core)}
+            step = {_TARGET: tm.attitude_target(core.time_boot_ms, st.q_ref, st.thrust,
+                                                _FAST[_TARGET]),
+                    _STATUS: telemetry_source.controller_status(core, _FAST[_STATUS])}
             self.flight_log.write_message(now, step[_TARGET])
             self.flight_log.write_message(now, step[_STATUS])
-        self.ground.send_streams(now, self.build, step)
+        self.ground.send_streams(now, self.build_fast, step)
         self._last_step_wall = time.monotonic()
         st.load = (time.perf_counter() - wall0) / self.period_s
         return out
@@ -169,7 +175,7 @@ class Autopilot:
             if st.fault_watchdog:
                 st.commands = ZERO4
                 self.sim.send_actuators(ZERO4, st.sample.sim_time_us)
-                self.ground.send_streams(now, self.build)  # HEARTBEAT (CRITICAL) goes on
+                self.ground.send_streams(now, self.build_fast)  # HEARTBEAT (CRITICAL) goes on
 
     async def _idle(self) -> None:
         """While no sample drives the loop: heartbeat and streams on the wall clock."""
@@ -181,8 +187,14 @@ class Autopilot:
                 self.ground.broadcast(self.build(_M.MAVLINK_MSG_ID_SYS_STATUS))
 
     # ----------------------------------------------------------------- GCS side
+    def greet(self, link: Link, address: Address) -> None:
+        """A new peer (its first HEARTBEAT) gets ours at once, not at the next 1 Hz one."""
+        self.ground.reply(self.build(_M.MAVLINK_MSG_ID_HEARTBEAT), link, address)
+
     def on_gcs_message(self, msg: Any, link: Link, address: Address | None) -> None:
         """Handle one message from a ground station: its service, then its effects."""
+        if self.sim.gate.from_gcs(msg, link, address):  # BA_LOCKSTEP: the gate's answer
+            return
         if not self.services.handles(msg.get_type()):
             return
         self.flight_log.write(self.core.now_us, msg.get_msgbuf())
@@ -215,6 +227,7 @@ class Autopilot:
                 ("api", LinkKind.ONBOARD, cfg.api_local, cfg.api_remote))):
             link = UdpLink(name, cfg.system_id, cfg.component_id, self.on_gcs_message,
                            local=local, remote=remote, signing=link_signing(cfg.signing, link_id))
+            link.on_new_peer = self.greet
             await link.open()
             self.ground.add(link, StreamTable(kind, loop_period_us=loop_us))
         for factory in cfg.extra_links:

@@ -71,6 +71,8 @@ class FlightCore:
         self.law = BoundedLaw(params.gains(), sign_selection=params.sign_selection)
         self.controller = AttitudeController(self.law, vehicle.geometry)
         self.pending_reset: PendingReset | None = None
+        self.pending_setup: PendingReset | None = None
+        """A MAV_CMD_BA_SIM_SETUP forwarded to the simulator, not yet ACKed."""
         self.pending_failure: PendingReset | None = None
         """A MAV_CMD_INJECT_FAILURE forwarded to the simulator, not yet ACKed
         (:mod:`autopilot.services.failure_injection`)."""

@@ -135,6 +135,11 @@ def default_params(
                  "offboard setpoint loss timeout: OFFBOARD falls back to STABILIZED", "s",
                  0.01, 60.0,
                  reason="PX4's range: from about one control period to a minute"),
+        ParamDef("COM_LS_GCS_T", real, 5.0,
+                 "lockstep gate timeout: a joined ground station that does not answer a "
+                 "step (BA_LOCKSTEP) within this wall time is dropped", "s", 0.1, 60.0,
+                 reason="wall time, the only wait of the lockstep gate: from a few steps of a "
+                        "busy machine to a minute (autopilot.services.lockstep_gate)"),
         ParamDef("MPC_THR_HOVER", real, hover_thrust,
                  "hover thrust, normalised (0..1 of the maximum)", "", 0.0, 1.0,
                  reason="a fraction of the maximum thrust"),

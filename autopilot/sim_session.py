@@ -1,9 +1,10 @@
 """The simulator session: the TCP link to the simulator (PX4's port 4560) and its messages.
 
-- The connection is retried every :data:`SIM_RETRY_S` until the simulator is there, and
-  again after it closes.  A new connection restarts the lockstep clock (a new simulator
-  may start its time from 0) and the stream schedules; the loop timing skips the one
-  period across it (in lockstep; in real time that period is counted, as any stall).
+- The connection is retried (after 10, 20, 40 .. ms, then every :data:`SIM_RETRY_S`)
+  until the simulator is there, and again after it closes.  A new connection restarts the
+  lockstep clock (a new simulator may start its time from 0) and the stream schedules; the
+  loop timing skips the one period across it (in lockstep; in real time that period is
+  counted, as any stall).
 - HIL_STATE_QUATERNION (the ground truth) gives the simulated time of the sample that
   follows it, the truth for telemetry on request, and the home position (the first one).
 - ATTITUDE_QUATERNION is the AHRS sample: it runs one control step (``on_sample``).  Its
@@ -20,6 +21,9 @@
   closes.  The final COMMAND_ACK goes to every ground station (targeted at the sender, as
   COMMAND_ACK's target fields say) and into the flight log, with the forwarded command and
   the simulator's ACK.
+- The setup (MAV_CMD_BA_SIM_SETUP, forwarded by :mod:`autopilot.services.commands`): the
+  simulator's COMMAND_ACK for it is the one final ACK to the sender (every ground station),
+  FAILED after :data:`~autopilot.core.RESET_TIMEOUT_US` without one or when the link closes.
 - Failure injection (MAV_CMD_INJECT_FAILURE, :mod:`autopilot.services.failure_injection`):
   the simulator's COMMAND_ACK for it is the one final ACK to the sender (every ground
   station), FAILED after 5 s without one or when the link closes.
@@ -28,6 +32,8 @@
 - A simulator that refuses us (it already serves an autopilot: its STATUSTEXT, then the
   close) is said once (logged, and its STATUSTEXT forwarded) and retried every
   :data:`SIM_REFUSED_RETRY_S`, silently, until it accepts.
+- While a ground station is in the lockstep gate (:mod:`autopilot.gcs_lockstep`), the
+  simulator's next period is held, in order, until that station answered the last step.
 Every message is logged once the clock has its time.
 """
 
@@ -43,6 +49,7 @@ from autopilot.altitude import baro_height_m
 from autopilot.clock import SampleClock
 from autopilot.core import FlightCore
 from autopilot.flight_log import FlightLog
+from autopilot.gcs_lockstep import GcsLockstep
 from autopilot.ground_stations import GroundStations
 from autopilot.services import failure_injection
 from autopilot.state import Sample
@@ -54,6 +61,9 @@ from mavlink_dialect.statustext import StatusTextAssembler
 
 log = logging.getLogger("autopilot")
 SIM_RETRY_S = 0.2
+SIM_FIRST_RETRY_S = 0.01
+"""A new session retries after 10, 20, 40 .. ms, then every :data:`SIM_RETRY_S`: the
+simulator a stack starts beside it listens within a fraction of a second."""
 #: After the simulator refused us (it serves another autopilot), retry this much slower (s).
 SIM_REFUSED_RETRY_S = 2.0
 #: The simulator's STATUSTEXT on a refused connection (sitl.server.REFUSED_TEXT).
@@ -84,6 +94,8 @@ class SimSession:
         self._texts = StatusTextAssembler()  # the simulator's warnings, whole, on stderr
         self._refused_now = False  # this connection was refused by the simulator
         self._refusals = 0  # consecutive refused connections (said once, at the first)
+        # the lockstep gate: a joined ground station's turn between two control steps
+        self.gate = GcsLockstep(core, ground, flight_log, self.on_message)
 
     def send(self, msg: Any) -> bool:
         """Send a message to the simulator and log it; False when it is not connected."""
@@ -116,7 +128,7 @@ class SimSession:
         host, port = self.address
         core = self.core
         loop = asyncio.get_running_loop()
-        waiting = False
+        waiting, attempts = False, 0
         while not stopping.is_set():
             try:
                 # on_open: the simulator's first sample may arrive before this task resumes.
@@ -127,9 +139,10 @@ class SimSession:
             except OSError:
                 if not waiting:  # once per outage, on stderr whatever the log level
                     waiting = _status(f"waiting for the simulator at tcp:{host}:{port}")
-                await asyncio.sleep(SIM_RETRY_S)
+                await asyncio.sleep(min(SIM_RETRY_S, SIM_FIRST_RETRY_S * 2 ** attempts))
+                attempts += 1
                 continue
-            waiting = False
+            waiting, attempts = False, 0
             if not self._refusals:
                 _status(f"connected to the simulator at tcp:{host}:{port}")
             await link.wait_closed()
@@ -144,6 +157,7 @@ class SimSession:
                 continue
             self._refusals = 0
             self.finish_reset(mavlink.MAV_RESULT_FAILED, "reset failed: simulator link lost")
+            self.finish_setup(mavlink.MAV_RESULT_FAILED, "setup failed: simulator link lost")
             if core.pending_failure is not None:
                 self.ground.statustext(mavlink.MAV_SEVERITY_WARNING,
                                        "failure injection failed: simulator link lost")
@@ -167,20 +181,38 @@ class SimSession:
             core.forget_times()  # every time of the old clock
             self._sim_time_us = 0
             self.ground.restart_streams()
+        self.gate.restart()  # what the old link sent is not flown
 
     def _on_link_message(self, msg: Any, link: Link, peer: Address | None) -> None:
         self.on_message(msg)
 
     def finish_reset(self, result: int, text: str | None = None) -> None:
         """The one COMMAND_ACK of a pending reset, to every ground station (and the log)."""
-        pending = self.core.pending_reset
+        self._finish("pending_reset", result, text)
+
+    def finish_setup(self, result: int, text: str | None = None) -> None:
+        """The one COMMAND_ACK of a pending setup, to every ground station (and the log)."""
+        self._finish("pending_setup", result, text)
+
+    def _finish(self, slot: str, result: int, text: str | None) -> None:
+        pending = getattr(self.core, slot)
         if pending is None:
             return
-        self.core.pending_reset = None
+        setattr(self.core, slot, None)
         if text:
             self.ground.statustext(mavlink.MAV_SEVERITY_WARNING, text)
         self.ground.broadcast(mavlink.MAVLink_command_ack_message(
             pending.command, result, 0, 0, *pending.requester))
+
+    def _setup_progress(self, msg: Any, kind: str) -> None:
+        pending = self.core.pending_setup
+        if pending is None:
+            return
+        if kind == "COMMAND_ACK" and msg.command == pending.command:
+            self.finish_setup(msg.result)
+        elif self.core.now_us > pending.deadline_us:
+            self.finish_setup(mavlink.MAV_RESULT_FAILED,
+                              "setup failed: no answer from the simulator in 5 s")
 
     def _reset_progress(self, msg: Any, kind: str) -> None:
         pending = self.core.pending_reset
@@ -200,6 +232,8 @@ class SimSession:
 
     def on_message(self, msg: Any) -> None:
         """Handle one message from the simulator."""
+        if self.gate.hold(msg):  # the lockstep gate: until the ground station's answer
+            return
         core, st = self.core, self.core.state
         clock = core.clock if isinstance(core.clock, SampleClock) else None
         kind = msg.get_type()
@@ -209,6 +243,7 @@ class SimSession:
             if answer[1]:
                 self.ground.statustext(mavlink.MAV_SEVERITY_WARNING, answer[1])
             self.ground.broadcast(answer[0])
+        self._setup_progress(msg, kind)
         if kind == "HIL_SENSOR":
             self.flight_log.write(core.now_us, msg.get_msgbuf())
             if msg.fields_updated & mavlink.HIL_SENSOR_UPDATED_ABS_PRESSURE:
@@ -239,6 +274,7 @@ class SimSession:
                 self.ground.statustext(mavlink.MAV_SEVERITY_NOTICE, "AHRS: samples resumed")
             self._reset_progress(msg, kind)
             self.on_sample()
+            self.gate.stepped(sim_us)  # owed to a joined ground station
         else:
             self.flight_log.write(core.now_us, msg.get_msgbuf())
             self._reset_progress(msg, kind)

@@ -164,6 +164,7 @@ class StreamTable:
         self._next_us: dict[int, int] = {}
         self._last_us: dict[int, int] = {}
         self._enabled: list[int] = []
+        self._every_loop: list[int] = []  # the enabled streams sent at every step
         self._quiet_until: int | None = None  # no timed stream is due before this
         self._quiet_from = 0
         self._reindex()
@@ -171,6 +172,8 @@ class StreamTable:
     def _reindex(self) -> None:
         """Refresh the list of enabled streams (after a change of interval)."""
         self._enabled = [m for m, i in self._interval_us.items() if i != DISABLED]
+        self._every_loop = [m for m in self._enabled
+                            if self._interval_us[m] <= self.loop_period_us]
         self._quiet_until = None
 
     # ------------------------------------------------------------------ configuration
@@ -265,15 +268,36 @@ class StreamTable:
         loop = self.loop_period_us
         quiet = self._quiet_until
         if quiet is not None and self._quiet_from <= now_us < quiet:
-            out = [m for m in self._enabled if self._interval_us[m] <= loop]
+            out = self._every_loop
+            last = self._last_us
             for m in out:
-                self._last_us[m] = now_us
-            return out
-        out = [m for m in self._enabled if self.due(m, now_us)]
-        # The earliest time a timed stream can be due again: next - loop/2.
-        nexts = [self._next_us[m] - loop // 2 for m in self._enabled
-                 if self._interval_us[m] > loop and m in self._next_us]
-        self._quiet_until = min(nexts) if nexts else None
+                last[m] = now_us
+            return out[:]
+        # :meth:`due` on each enabled stream, inlined (this runs at every control step).
+        half = loop // 2
+        intervals, nexts, lasts = self._interval_us, self._next_us, self._last_us
+        out: list[int] = []
+        quiet = None  # the earliest time a timed stream can be due again: next - loop/2
+        for m in self._enabled:
+            interval = intervals[m]
+            if interval > loop:
+                next_us = nexts.get(m)
+                last_us = lasts.get(m)
+                if next_us is None or last_us is None or now_us < last_us:
+                    next_us = now_us + interval
+                elif now_us >= next_us - half:
+                    next_us = next_us + interval if 2 * (now_us - next_us) < interval \
+                        else now_us + interval
+                else:
+                    if quiet is None or next_us - half < quiet:
+                        quiet = next_us - half
+                    continue
+                nexts[m] = next_us
+                if quiet is None or next_us - half < quiet:
+                    quiet = next_us - half
+            lasts[m] = now_us
+            out.append(m)
+        self._quiet_until = quiet
         self._quiet_from = now_us
         return out
 

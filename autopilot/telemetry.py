@@ -2,6 +2,9 @@
 
 Each function returns one pymavlink message object of our dialect; the autopilot decides
 when to send it (:mod:`autopilot.streams`).  Units: SI inside, MAVLink's on the wire.
+Those of the control step's streams take ``make``: what builds the message from its fields
+(None: the pymavlink class; the streams pass the fast codec's
+:func:`~mavlink_dialect.fastcodec.payload_packer`, the same frame without the object).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ CAPABILITIES = (_M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 COMMAND_INT, SET_ATTITUDE_TARGET; fence and rally (empty) as PX4, so QGroundControl asks
 for their counts; MAVLink FTP (the component metadata, read-only)."""
 
+_ZERO28 = (0.0,) * 28
 SENSORS = (_M.MAV_SYS_STATUS_SENSOR_3D_GYRO | _M.MAV_SYS_STATUS_AHRS
            | _M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
            | _M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
@@ -42,15 +46,15 @@ def flight_sw_version() -> int:
     return major << 24 | minor << 16 | patch << 8 | FIRMWARE_VERSION_TYPE_OFFICIAL
 
 
-def heartbeat(mode: FlightMode, *, armed: bool, critical: bool) -> Any:
+def heartbeat(mode: FlightMode, *, armed: bool, critical: bool, make: Any = None) -> Any:
     """HEARTBEAT as PX4 sends it: quadrotor, autopilot PX4, PX4 custom mode."""
     if critical:
         status = _M.MAV_STATE_CRITICAL
     else:
         status = _M.MAV_STATE_ACTIVE if armed else _M.MAV_STATE_STANDBY
-    return _M.MAVLink_heartbeat_message(_M.MAV_TYPE_QUADROTOR, _M.MAV_AUTOPILOT_PX4,
-                                        base_mode_flags(mode, armed=armed), encode(mode),
-                                        status, 3)
+    return (make or _M.MAVLink_heartbeat_message)(
+        _M.MAV_TYPE_QUADROTOR, _M.MAV_AUTOPILOT_PX4, base_mode_flags(mode, armed=armed),
+        encode(mode), status, 3)
 
 
 def autopilot_version(system_id: int) -> Any:
@@ -66,25 +70,29 @@ def protocol_version() -> Any:
     return _M.MAVLink_protocol_version_message(200, 100, 200, [0] * 8, [0] * 8)
 
 
-def attitude(time_boot_ms: int, q: Sequence[float], omega_rad_s: Sequence[float]) -> Any:
+def attitude(time_boot_ms: int, q: Sequence[float], omega_rad_s: Sequence[float],
+             make: Any = None) -> Any:
     """ATTITUDE (ZYX Euler, rad) of the AHRS attitude."""
     roll, pitch, yaw = quat.euler_zyx(q)
-    return _M.MAVLink_attitude_message(time_boot_ms, roll, pitch, yaw, *omega_rad_s)
+    return (make or _M.MAVLink_attitude_message)(time_boot_ms, roll, pitch, yaw, *omega_rad_s)
 
 
 def attitude_quaternion(time_boot_ms: int, q: Sequence[float],
-                        omega_rad_s: Sequence[float]) -> Any:
+                        omega_rad_s: Sequence[float], make: Any = None) -> Any:
     """ATTITUDE_QUATERNION of the AHRS attitude."""
-    return _M.MAVLink_attitude_quaternion_message(time_boot_ms, *q, *omega_rad_s, [0.0] * 4)
+    return (make or _M.MAVLink_attitude_quaternion_message)(time_boot_ms, *q, *omega_rad_s,
+                                                            [0.0] * 4)
 
 
-def attitude_target(time_boot_ms: int, q_ref: Sequence[float], thrust: float) -> Any:
+def attitude_target(time_boot_ms: int, q_ref: Sequence[float], thrust: float,
+                    make: Any = None) -> Any:
     """ATTITUDE_TARGET: the reference the law tracked in this step (rates ignored)."""
-    return _M.MAVLink_attitude_target_message(time_boot_ms, 7, list(q_ref), 0.0, 0.0, 0.0,
-                                              thrust)
+    return (make or _M.MAVLink_attitude_target_message)(time_boot_ms, 7, list(q_ref), 0.0, 0.0,
+                                                        0.0, thrust)
 
 
-def sys_status(*, load: float, ahrs_healthy: bool, logging: bool | None = None) -> Any:
+def sys_status(*, load: float, ahrs_healthy: bool, logging: bool | None = None,
+               make: Any = None) -> Any:
     """SYS_STATUS with the loop load (fraction of the period spent computing).
 
     ``logging``: the flight log (MAV_SYS_STATUS_LOGGING, as PX4): None without one (bit
@@ -96,16 +104,17 @@ def sys_status(*, load: float, ahrs_healthy: bool, logging: bool | None = None) 
     if logging:
         health |= _M.MAV_SYS_STATUS_LOGGING
     per_mille = max(0, min(1000, round(load * 1000.0))) if math.isfinite(load) else 0
-    return _M.MAVLink_sys_status_message(present, present, health, per_mille, 65535, -1, -1,
-                                         0, 0, 0, 0, 0, 0)
+    return (make or _M.MAVLink_sys_status_message)(present, present, health, per_mille, 65535,
+                                                   -1, -1, 0, 0, 0, 0, 0, 0)
 
 
-def extended_sys_state(landed_state: int) -> Any:
+def extended_sys_state(landed_state: int, make: Any = None) -> Any:
     """EXTENDED_SYS_STATE: multicopter (no VTOL state), the land detector's landed state."""
-    return _M.MAVLink_extended_sys_state_message(_M.MAV_VTOL_STATE_UNDEFINED, landed_state)
+    return (make or _M.MAVLink_extended_sys_state_message)(_M.MAV_VTOL_STATE_UNDEFINED,
+                                                           landed_state)
 
 
-def altitude(time_usec: int, height_m: float, home_amsl_m: float) -> Any:
+def altitude(time_usec: int, height_m: float, home_amsl_m: float, make: Any = None) -> Any:
     """ALTITUDE of the baro height estimate (m, up positive; as PX4 fills it).
 
     ``altitude_monotonic`` and ``altitude_amsl`` the estimate above mean sea level,
@@ -113,18 +122,19 @@ def altitude(time_usec: int, height_m: float, home_amsl_m: float) -> Any:
     ``altitude_terrain`` and ``bottom_clearance`` NaN (no terrain estimate, no range finder).
     """
     amsl = home_amsl_m + height_m
-    return _M.MAVLink_altitude_message(time_usec, amsl, amsl, height_m, height_m,
-                                       math.nan, math.nan)
+    return (make or _M.MAVLink_altitude_message)(time_usec, amsl, amsl, height_m, height_m,
+                                                 math.nan, math.nan)
 
 
-def vfr_hud(q: Sequence[float], thrust: float, amsl_m: float, climb_m_s: float) -> Any:
+def vfr_hud(q: Sequence[float], thrust: float, amsl_m: float, climb_m_s: float,
+            make: Any = None) -> Any:
     """VFR_HUD: heading (deg, 0..359) of the AHRS, throttle (%), AMSL altitude, climb (up).
 
     Air and ground speeds are 0: the vehicle has no horizontal estimate (as PX4 without one).
     """
     heading = round(math.degrees(quat.euler_zyx(q)[2])) % 360
     throttle = round(100.0 * min(max(thrust, 0.0), 1.0)) if math.isfinite(thrust) else 0
-    return _M.MAVLink_vfr_hud_message(0.0, 0.0, heading, throttle, amsl_m, climb_m_s)
+    return (make or _M.MAVLink_vfr_hud_message)(0.0, 0.0, heading, throttle, amsl_m, climb_m_s)
 
 
 def home_position(lat_e7: int, lon_e7: int, alt_mm: int) -> Any:
@@ -133,9 +143,10 @@ def home_position(lat_e7: int, lon_e7: int, alt_mm: int) -> Any:
                                             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
 
 
-def actuator_output_status(time_usec: int, commands: Sequence[float]) -> Any:
+def actuator_output_status(time_usec: int, commands: Sequence[float], make: Any = None) -> Any:
     """ACTUATOR_OUTPUT_STATUS: the four normalised motor commands."""
-    return _M.MAVLink_actuator_output_status_message(time_usec, 4, [*commands, *[0.0] * 28])
+    return (make or _M.MAVLink_actuator_output_status_message)(time_usec, 4,
+                                                               [*commands, *_ZERO28])
 
 
 def servo_output_raw(time_usec: int, commands: Sequence[float]) -> Any:

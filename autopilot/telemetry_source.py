@@ -7,6 +7,10 @@ MAV_CMD_REQUEST_MESSAGE and for the flight log.  For the ids of :data:`MULTI` it
 list: NAMED_VALUE_FLOAT and DEBUG_VECT carry the law's internals under several names
 (:data:`~autopilot.telemetry.NAMED_VALUES`, :data:`~autopilot.telemetry.DEBUG_VECTS`), one
 message per name, all sent whenever the stream is due.
+
+``build(core, msg_id, fast=True)`` gives the hot messages of the streams
+(:data:`FAST`) as :class:`~mavlink_dialect.fastcodec.Payload`: the same fields packed once,
+without the pymavlink object, framed per link in the same bytes.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from autopilot.altitude import HOME_ALT_M
 from autopilot.core import FlightCore
 from autopilot.law import lyapunov_w_scalar
 from autopilot.manual import stick_pulses, sticks_fresh
-from mavlink_dialect import mavlink
+from mavlink_dialect import fastcodec, mavlink
 
 _M = mavlink
 NEEDS_SAMPLE = frozenset({_M.MAVLINK_MSG_ID_ATTITUDE, _M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
@@ -35,69 +39,132 @@ data: a simulator without HIL_SENSOR, or none for a second), and UNSUPPORTED on 
 LOCAL_POSITION_NED is not sent: with no horizontal estimate its x, y would be invented."""
 MULTI = frozenset({_M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, _M.MAVLINK_MSG_ID_DEBUG_VECT})
 """Ids for which :func:`build` gives a list of messages (one per name)."""
+FAST: dict[int, Any] = {
+    getattr(_M, f"MAVLINK_MSG_ID_{name}"): fastcodec.payload_packer(name)
+    for name in ("HEARTBEAT", "ATTITUDE_QUATERNION", "ATTITUDE", "ATTITUDE_TARGET",
+                 "BA_CONTROLLER_STATUS", "SYS_STATUS", "EXTENDED_SYS_STATE", "ALTITUDE",
+                 "VFR_HUD", "ACTUATOR_OUTPUT_STATUS", "RC_CHANNELS")}
+"""Message id -> the payload packer :func:`build` uses with ``fast``."""
 
 
-def build(core: FlightCore, msg_id: int) -> Any:
+def build(core: FlightCore, msg_id: int, fast: bool = False) -> Any:
     """The current value of telemetry message ``msg_id``, or None if it cannot be sent now.
 
-    A list of messages for the ids of :data:`MULTI`.
+    A list of messages for the ids of :data:`MULTI`; with ``fast``, a
+    :class:`~mavlink_dialect.fastcodec.Payload` for those of :data:`FAST`.
     """
-    now_ms = core.time_boot_ms
-    st = core.state
-    s = st.sample
-    if not st.has_sample and msg_id in NEEDS_SAMPLE:
+    builder = _BUILDERS.get(msg_id)
+    if builder is None or (msg_id in NEEDS_SAMPLE and not core.state.has_sample):
         return None
-    if msg_id == _M.MAVLINK_MSG_ID_HEARTBEAT:
-        return tm.heartbeat(core.mode, armed=st.armed, critical=st.fault_watchdog)
-    if msg_id == _M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
-        return tm.attitude_quaternion(now_ms, s.q, s.omega_rad_s)
-    if msg_id == _M.MAVLINK_MSG_ID_ATTITUDE:
-        return tm.attitude(now_ms, s.q, s.omega_rad_s)
-    if msg_id == _M.MAVLINK_MSG_ID_ATTITUDE_TARGET:
-        return tm.attitude_target(now_ms, st.q_ref, st.thrust)
-    if msg_id == _M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS:
-        return controller_status(core) if st.last_output else None
-    if msg_id == _M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
-        return tm.named_values(controller_status(core)) if st.last_output else None
-    if msg_id == _M.MAVLINK_MSG_ID_DEBUG_VECT:
-        return tm.debug_vects(controller_status(core)) if st.last_output else None
-    if msg_id == _M.MAVLINK_MSG_ID_SYS_STATUS:
-        return tm.sys_status(load=st.load, ahrs_healthy=not st.fault_watchdog and st.has_sample,
-                             logging=st.logging)
-    if msg_id == _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
-        return tm.extended_sys_state(st.land.state)
-    if msg_id in HEIGHT:
-        if not st.height.valid(core.now_us):
-            return None
-        h = st.height.height_m
-        if msg_id == _M.MAVLINK_MSG_ID_ALTITUDE:
-            return tm.altitude(core.now_us, h, HOME_ALT_M)
-        return tm.vfr_hud(s.q, st.thrust, HOME_ALT_M + h, st.height.climb_m_s)
-    if msg_id == _M.MAVLINK_MSG_ID_HOME_POSITION:
-        return tm.home_position(*st.home) if st.home is not None else None
-    if msg_id == _M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS:
-        return tm.actuator_output_status(core.now_us, st.commands)
-    if msg_id == _M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW:
-        return tm.servo_output_raw(core.now_us, st.commands)
-    if msg_id == _M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
-        return st.truth
-    if msg_id == _M.MAVLINK_MSG_ID_RC_CHANNELS:
-        return rc_channels(core)
-    if msg_id == _M.MAVLINK_MSG_ID_SYSTEM_TIME:
-        return _M.MAVLink_system_time_message(int(time.time() * 1e6), now_ms % 2**32)
-    if msg_id == _M.MAVLINK_MSG_ID_CURRENT_MODE:
-        return standard_modes.current_mode(core.mode, core.modes.intended)
-    if msg_id == _M.MAVLINK_MSG_ID_AVAILABLE_MODES_MONITOR:
-        return standard_modes.monitor()
-    if msg_id == _M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-        return tm.autopilot_version(core.system_id)
-    if msg_id == _M.MAVLINK_MSG_ID_PROTOCOL_VERSION:
-        return tm.protocol_version()
-    return None
+    return builder(core, FAST.get(msg_id) if fast else None)
 
 
-def controller_status(core: FlightCore) -> Any:
-    """BA_CONTROLLER_STATUS of the last step: torques, saturation, faults, W, loop timing."""
+def _heartbeat(core: FlightCore, mk: Any) -> Any:
+    st = core.state
+    return tm.heartbeat(core.mode, armed=st.armed, critical=st.fault_watchdog, make=mk)
+
+
+def _attitude_quaternion(core: FlightCore, mk: Any) -> Any:
+    s = core.state.sample
+    return tm.attitude_quaternion(core.time_boot_ms, s.q, s.omega_rad_s, mk)
+
+
+def _attitude(core: FlightCore, mk: Any) -> Any:
+    s = core.state.sample
+    return tm.attitude(core.time_boot_ms, s.q, s.omega_rad_s, mk)
+
+
+def _attitude_target(core: FlightCore, mk: Any) -> Any:
+    st = core.state
+    return tm.attitude_target(core.time_boot_ms, st.q_ref, st.thrust, mk)
+
+
+def _controller_status(core: FlightCore, mk: Any) -> Any:
+    return controller_status(core, mk) if core.state.last_output else None
+
+
+def _named_values(core: FlightCore, mk: Any) -> Any:
+    return tm.named_values(controller_status(core)) if core.state.last_output else None
+
+
+def _debug_vects(core: FlightCore, mk: Any) -> Any:
+    return tm.debug_vects(controller_status(core)) if core.state.last_output else None
+
+
+def _sys_status(core: FlightCore, mk: Any) -> Any:
+    st = core.state
+    return tm.sys_status(load=st.load, ahrs_healthy=not st.fault_watchdog and st.has_sample,
+                         logging=st.logging, make=mk)
+
+
+def _extended_sys_state(core: FlightCore, mk: Any) -> Any:
+    return tm.extended_sys_state(core.state.land.state, mk)
+
+
+def _altitude(core: FlightCore, mk: Any) -> Any:
+    height = core.state.height
+    if not height.valid(core.now_us):
+        return None
+    return tm.altitude(core.now_us, height.height_m, HOME_ALT_M, mk)
+
+
+def _vfr_hud(core: FlightCore, mk: Any) -> Any:
+    st = core.state
+    if not st.height.valid(core.now_us):
+        return None
+    return tm.vfr_hud(st.sample.q, st.thrust, HOME_ALT_M + st.height.height_m,
+                      st.height.climb_m_s, mk)
+
+
+def _home_position(core: FlightCore, mk: Any) -> Any:
+    home = core.state.home
+    return tm.home_position(*home) if home is not None else None
+
+
+def _actuator_output_status(core: FlightCore, mk: Any) -> Any:
+    return tm.actuator_output_status(core.now_us, core.state.commands, mk)
+
+
+def _servo_output_raw(core: FlightCore, mk: Any) -> Any:
+    return tm.servo_output_raw(core.now_us, core.state.commands)
+
+
+def _system_time(core: FlightCore, mk: Any) -> Any:
+    return _M.MAVLink_system_time_message(int(time.time() * 1e6), core.time_boot_ms % 2**32)
+
+
+_BUILDERS: dict[int, Any] = {
+    _M.MAVLINK_MSG_ID_HEARTBEAT: _heartbeat,
+    _M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: _attitude_quaternion,
+    _M.MAVLINK_MSG_ID_ATTITUDE: _attitude,
+    _M.MAVLINK_MSG_ID_ATTITUDE_TARGET: _attitude_target,
+    _M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS: _controller_status,
+    _M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: _named_values,
+    _M.MAVLINK_MSG_ID_DEBUG_VECT: _debug_vects,
+    _M.MAVLINK_MSG_ID_SYS_STATUS: _sys_status,
+    _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: _extended_sys_state,
+    _M.MAVLINK_MSG_ID_ALTITUDE: _altitude,
+    _M.MAVLINK_MSG_ID_VFR_HUD: _vfr_hud,
+    _M.MAVLINK_MSG_ID_HOME_POSITION: _home_position,
+    _M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: _actuator_output_status,
+    _M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: _servo_output_raw,
+    _M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: lambda core, mk: core.state.truth,
+    _M.MAVLINK_MSG_ID_RC_CHANNELS: lambda core, mk: rc_channels(core, mk),
+    _M.MAVLINK_MSG_ID_SYSTEM_TIME: _system_time,
+    _M.MAVLINK_MSG_ID_CURRENT_MODE:
+        lambda core, mk: standard_modes.current_mode(core.mode, core.modes.intended),
+    _M.MAVLINK_MSG_ID_AVAILABLE_MODES_MONITOR: lambda core, mk: standard_modes.monitor(),
+    _M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: lambda core, mk: tm.autopilot_version(core.system_id),
+    _M.MAVLINK_MSG_ID_PROTOCOL_VERSION: lambda core, mk: tm.protocol_version(),
+}
+"""Message id -> ``builder(core, make)``: what :func:`build` dispatches to."""
+
+
+def controller_status(core: FlightCore, make: Any = None) -> Any:
+    """BA_CONTROLLER_STATUS of the last step: torques, saturation, faults, W, loop timing.
+
+    ``make``: what builds it from its fields (None: the pymavlink class).
+    """
     st = core.state
     out = st.last_output
     assert out is not None
@@ -112,14 +179,14 @@ def controller_status(core: FlightCore) -> Any:
     w = lyapunov_w_scalar(q_e, st.sample.omega_rad_s, core.vehicle.inertia_kg_m2,
                           gains.kappa, sign_selection=core.law.sign_selection)
     t = core.timing
-    return _M.MAVLink_ba_controller_status_message(
+    return (make or _M.MAVLink_ba_controller_status_message)(
         core.now_us, [0.0 if math.isnan(d) else d for d in demand], list(out.law.gamma_nm),
         saturated, fault, gains.kappa, w if math.isfinite(w) else 0.0, _finite(t.mean_s),
         _finite(t.min_s) if t.count else 0.0, t.max_s, _finite(t.rms_error_s), t.late_count,
         t.count, t.watchdog_trips)
 
 
-def rc_channels(core: FlightCore) -> Any:
+def rc_channels(core: FlightCore, make: Any = None) -> Any:
     """RC_CHANNELS: the sticks in use on their RC_MAP_* channels, while fresh, else None.
 
     (:func:`autopilot.manual.stick_pulses`; ``chancount`` the highest mapped channel,
@@ -130,8 +197,8 @@ def rc_channels(core: FlightCore) -> Any:
                                              float(p.value("COM_RC_LOSS_T"))):
         return None
     rc_map = [int(p.value(f"RC_MAP_{n}")) for n in ("ROLL", "PITCH", "THROTTLE", "YAW")]
-    return _M.MAVLink_rc_channels_message(core.time_boot_ms, max(rc_map),
-                                          *stick_pulses(st.sticks, rc_map), 255)
+    return (make or _M.MAVLink_rc_channels_message)(core.time_boot_ms, max(rc_map),
+                                                    *stick_pulses(st.sticks, rc_map), 255)
 
 
 def _finite(value: float) -> float:

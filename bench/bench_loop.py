@@ -21,23 +21,49 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import math
 import os
 import signal
+import statistics
 import time
 import timeit
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+import sitl.stack
 from airframe.vehicle import load_vehicle
 from autopilot.controller import AttitudeController
 from autopilot.law import BoundedLaw, Gains
+from autopilot.streams import LinkKind, StreamTable
 from gcs.client import GcsClient
 from mavlink_dialect import mavlink
-from mavlink_dialect.links import make_codec
+from mavlink_dialect.links import BatchedLink, encode_frame, make_codec
 from mavlink_dialect.statustext import StatusTextAssembler
 from sitl.plant import Plant
 from sitl.stack import Stack
+
+WATCHED = (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+           mavlink.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS,
+           mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS)
+"""What ``gcs fly`` asks for every loop (gcs/fly.py)."""
+
+
+def profile_children(directory: str) -> None:
+    """Run the children of every :class:`Stack` under cProfile, stats into ``directory``.
+
+    ``python -m cProfile -o DIR/NAME-PID.prof -m ...``: the stats are written when the
+    child exits on the SIGTERM of :meth:`Stack.stop`; read them with ``pstats``.
+    """
+    spawn = sitl.stack.spawn
+    os.makedirs(directory, exist_ok=True)
+
+    async def profiled(name: str, args: Sequence[str], **kw: Any) -> Any:
+        out = os.path.join(directory, f"{name}-{time.monotonic_ns()}.prof")
+        return await spawn(name, ["-m", "cProfile", "-o", out, *args], **kw)
+
+    sitl.stack.spawn = profiled  # type: ignore[assignment]
 
 
 def cpu_seconds(pid: int) -> float:
@@ -59,8 +85,9 @@ async def sim_time_s(client: GcsClient) -> float:
 async def lockstep(seconds: float, watch: bool) -> dict[str, Any]:
     """Fly armed in lockstep for ``seconds`` of wall time; return the measured figures.
 
-    With ``watch`` the ground station asks for what ``gcs fly`` asks for: ground truth,
-    attitude and controller status every loop.  Without, the default stream rates.
+    With ``watch`` the ground station asks for what ``gcs fly`` asks for (:data:`WATCHED`:
+    ground truth, attitude, controller status and motors every loop).  Without, the default
+    stream rates.
     """
     client = await GcsClient(("127.0.0.1", 0)).open()
     stack = Stack(gcs_port=client.local[1], lockstep=True,
@@ -69,9 +96,7 @@ async def lockstep(seconds: float, watch: bool) -> dict[str, Any]:
     try:
         await client.wait_heartbeat(20)
         if watch:
-            for msg_id in (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
-                           mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
-                           mavlink.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS):
+            for msg_id in WATCHED:
                 await client.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1000))
         while await client.arm() != mavlink.MAV_RESULT_ACCEPTED:
             await asyncio.sleep(0.1)
@@ -209,6 +234,133 @@ def cost_split() -> dict[str, float]:
     }
 
 
+class _Kept(BatchedLink):
+    """A transport double that counts what it is given (no socket)."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name, 1, 1)
+        self.frames = 0
+
+    def send_batch(self, frames: list[bytes]) -> None:
+        self.frames += len(frames)
+
+    def send_bytes(self, frame: bytes) -> None:
+        self.frames += 1
+
+    @property
+    def connected(self) -> bool:
+        return True
+
+
+def autopilot_step_split(steps: int = 3000) -> dict[str, float]:
+    """In-process cost (us) of the autopilot's lockstep step, without sockets.
+
+    The real :class:`~autopilot.app.Autopilot` (not started) with a GCS link taking
+    :data:`WATCHED` every loop and an offboard link at its default rates; each step feeds
+    the simulator's frames of one period (HIL_SENSOR every other one, HIL_STATE_QUATERNION,
+    ATTITUDE_QUATERNION) through the link's parser: decode, control step, actuators,
+    streams and their batches.  The best chunk of 100 steps (us per step).
+    """
+    from airframe.vehicle import load_vehicle as load
+    from autopilot.app import Autopilot, AutopilotConfig
+    from mavlink_dialect import fastcodec
+
+    async def run() -> dict[str, float]:
+        ap = Autopilot(AutopilotConfig(vehicle=load(), lockstep=True))
+        loop_us = round(ap.period_s * 1e6)
+        gcs, api = _Kept("gcs"), _Kept("api")
+        ap.ground.add(gcs, StreamTable(LinkKind.NORMAL, loop_period_us=loop_us))
+        ap.ground.add(api, StreamTable(LinkKind.ONBOARD, loop_period_us=loop_us))
+        for m in WATCHED:
+            ap.ground.table(gcs).set_rate_hz(m, math.inf)
+        sim = _Kept("sim")
+        ap.sim.link = sim  # type: ignore[assignment]
+        ap.core.state.armed = True
+        codec = make_codec(1, 25)
+        parser = fastcodec.StreamParser(make_codec(1, 1))
+        q = [0.99, 0.05, -0.08, 0.02]
+        frames = []
+        for k in range(steps):
+            t = 1_000_000 + k * loop_us
+            out = b""
+            if k % 2 == 0:
+                out += encode_frame(codec, mavlink.MAVLink_hil_sensor_message(
+                    t, 0, 0, 0, 0, 0, 0, 0, 0, 0, 955.98, 0.0, 498.0, 11.8, 0x1A00, 0))
+            out += encode_frame(codec, mavlink.MAVLink_hil_state_quaternion_message(
+                t, q, 0.1, -0.2, 0.3, 473977420, 85455940, 498_000, 12, -3, 4, 12, 12, 5, -7,
+                -998))
+            out += encode_frame(codec, mavlink.MAVLink_attitude_quaternion_message(
+                t // 1000, *q, 0.1, -0.2, 0.3, [0, 0, 0, 0]))
+            frames.append(out)
+        chunk = 100  # best chunk of steps: robust to a machine shared with other work
+        t_parse = t_step = math.inf
+        on = ap.sim.on_message
+        for start in range(0, steps, chunk):
+            t0 = time.perf_counter()
+            msgs = [parser.parse(f) for f in frames[start:start + chunk]]
+            t_parse = min(t_parse, (time.perf_counter() - t0) / len(msgs))
+            t0 = time.perf_counter()
+            for batch in msgs:
+                for m in batch:
+                    on(m)
+                gcs.flush()
+                api.flush()
+            t_step = min(t_step, (time.perf_counter() - t0) / len(msgs))
+        return {"decode the simulator's frames": t_parse * 1e6,
+                "sample -> step, actuators, streams": t_step * 1e6,
+                "frames sent per step": (gcs.frames + api.frames + sim.frames) / steps}
+
+    return asyncio.run(run())
+
+
+def payload_split(steps: int = 5000) -> dict[str, float]:
+    """Telemetry of one step on two links: pymavlink against payloads packed once (us).
+
+    The four messages ``gcs fly`` asks for plus ATTITUDE_TARGET, built from the same
+    fields, framed for a GCS link and an offboard link (each its own sequence numbers);
+    bytes checked identical.
+    """
+    from mavlink_dialect import fastcodec
+
+    q = [0.99, 0.05, -0.08, 0.02]
+    m = mavlink
+    msgs = [m.MAVLink_hil_state_quaternion_message(123_456_789, q, 0.1, -0.2, 0.3, 473977420,
+                                                   85455940, 498_000, 12, -3, 4, 12, 12, 5,
+                                                   -7, -998),
+            m.MAVLink_attitude_quaternion_message(123_456, *q, 0.1, -0.2, 0.3, [0, 0, 0, 0]),
+            m.MAVLink_attitude_target_message(123_456, 7, q, 0.0, 0.0, 0.0, 0.58),
+            m.MAVLink_ba_controller_status_message(123_456_789, [0.01, -0.02, 0.003],
+                                                   [0.01, -0.02, 0.003], 0, 0, 0.075, 0.0123,
+                                                   0.013158, 0.0131, 0.0133, 1e-5, 0, 760, 0),
+            m.MAVLink_actuator_output_status_message(123_456_789, 4, [0.7] * 4 + [0.0] * 28)]
+    fields = [(type(x), fastcodec.payload_packer(x.msgname), [getattr(x, f) for f in
+                                                              x.fieldnames]) for x in msgs]
+    links = [make_codec(1, 1), make_codec(1, 1)]
+    fast_links = [make_codec(1, 1), make_codec(1, 1)]
+    slow_frames = [encode_frame(c, cls(*v)) for c in links for cls, _, v in fields]
+    fast_frames = [encode_frame(c, p) for c in fast_links
+                   for p in [pk(*v) for _, pk, v in fields]]
+    assert slow_frames == fast_frames, "bytes differ"
+
+    def slow() -> None:
+        built = [cls(*v) for cls, _, v in fields]
+        for c in links:
+            for x in built:
+                encode_frame(c, x)
+
+    def fast() -> None:
+        built = [pk(*v) for _, pk, v in fields]
+        for c in fast_links:
+            for x in built:
+                encode_frame(c, x)
+
+    s_us = min(timeit.repeat(slow, number=steps, repeat=5)) / steps * 1e6
+    f_us = min(timeit.repeat(fast, number=steps, repeat=5)) / steps * 1e6
+    return {"5 messages x 2 links, pymavlink (build + encode)": s_us,
+            "5 messages x 2 links, payloads packed once": f_us,
+            "ratio": s_us / f_us}
+
+
 def main() -> None:
     """Run the benchmarks and print the figures."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -217,12 +369,38 @@ def main() -> None:
                         help="also fly S seconds in real time (60 for the issue's figure)")
     parser.add_argument("--watchdog", type=int, default=0, metavar="N",
                         help="also time the watchdog's detection of a stopped simulator N times")
+    parser.add_argument("--runs", type=int, default=1, metavar="N",
+                        help="lockstep runs of each configuration, alternating (median shown)")
+    parser.add_argument("--profile", metavar="DIR",
+                        help="run the children under cProfile, their stats into DIR")
+    parser.add_argument("--only", choices=["default", "watch"],
+                        help="one lockstep configuration only")
+    parser.add_argument("--split-only", action="store_true",
+                        help="only the in-process cost split (no processes)")
     args = parser.parse_args()
-    for watch in (False, True):
-        r = asyncio.run(lockstep(args.seconds, watch))
-        who = ("a ground station taking truth, attitude and status every loop" if watch
-               else "default stream rates")
-        print(f"lockstep, {who}: {r['rtf']:.1f}x real time ({r['sim_s']:.1f} s simulated in "
+    if args.split_only:
+        for name, us in (*cost_split().items(), *autopilot_step_split().items(),
+                         *payload_split().items()):
+            print(f"  {name:50s}: {us:6.1f}")
+        return
+    if args.profile:
+        profile_children(args.profile)
+    print(f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} "
+          f"{os.getloadavg()[2]:.2f}; {os.cpu_count()} CPUs")
+    configs = [w for w in (False, True) if args.only is None or args.only == ("watch" if w
+                                                                             else "default")]
+    results: dict[bool, list[dict[str, Any]]] = {w: [] for w in configs}
+    for _ in range(max(1, args.runs)):
+        for watch in configs:
+            results[watch].append(asyncio.run(lockstep(args.seconds, watch)))
+    for watch in configs:
+        runs = results[watch]
+        who = ("a ground station taking truth, attitude, status and motors every loop"
+               if watch else "default stream rates")
+        r = sorted(runs, key=lambda x: x["rtf"])[len(runs) // 2]
+        rtfs = ", ".join(f"{x['rtf']:.1f}x" for x in runs)
+        print(f"lockstep, {who}: median {statistics.median(x['rtf'] for x in runs):.1f}x real "
+              f"time (runs: {rtfs}; median run {r['sim_s']:.1f} s simulated in "
               f"{r['wall_s']:.1f} s); CPU s: " + ", ".join(f"{k} {v:.2f}"
                                                          for k, v in r["cpu"].items()))
         steps = r["sim_s"] * 76.0
@@ -230,6 +408,8 @@ def main() -> None:
             f"{k} {v / steps * 1e6:.0f} us" for k, v in r["cpu"].items()))
     for name, us in cost_split().items():
         print(f"  {name:36s}: {us:6.1f} us/step")
+    for name, us in (*autopilot_step_split().items(), *payload_split().items()):
+        print(f"  in process, {name:50s}: {us:6.1f}")
     if args.realtime > 0:
         r = asyncio.run(realtime(args.realtime))
         print(f"real time 1x, {args.realtime:g} s, {r['steps']} periods: |period - 1/76 s| "

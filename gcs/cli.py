@@ -12,6 +12,7 @@ see :mod:`gcs.shell`.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import shutil
 import sys
@@ -19,9 +20,9 @@ import tempfile
 import time
 from collections.abc import Callable, Coroutine, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from airframe.vehicle import VehicleError, load_vehicle
+from airframe.vehicle import VehicleError
 from autopilot.law import GainError
 from gcs import bridge, fleet_record, record, router, signing_tool
 from gcs.client import GcsClient, LinkTimeout
@@ -40,7 +41,9 @@ from gcs.fly import (
     START_TIMEOUT_S,
     FlightError,
     fly,
+    set_vehicle_gains,
     simulator_args,
+    vehicle_file_for,
     vehicle_gains,
 )
 from gcs.param_tool import cmd_param
@@ -58,50 +61,54 @@ from mavlink_dialect.cliargs import (
 from mavlink_dialect.constants import FORCE_ARM_DISARM_MAGIC
 from mavlink_dialect.links import run
 from mavlink_dialect.tlog import TlogError
-from sitl.cli import add_run_options, gains_from_args, scenario_from_args, write_outputs
+from sitl.cli import add_run_options, write_outputs
 from sitl.metrics import summarize
+from sitl.plant import Model
 from sitl.processes import ChildError, Stopped, stop_on_signals
 from sitl.stack import Stack
 
+if TYPE_CHECKING:
+    from gcs.fly_plan import FlyPlan
 
-def _stack_args(args: argparse.Namespace) -> tuple[list[str], list[str]]:
-    """Command-line options passed on to the simulator and the autopilot children."""
-    sim = simulator_args(scenario_from_args(args), seed=args.seed, noise=not args.no_noise)
+
+def _stack_args(args: argparse.Namespace, plan: FlyPlan | None = None,
+                vehicle_file: str | None = None) -> tuple[list[str], list[str]]:
+    """Command-line options passed on to the simulator and the autopilot children.
+
+    ``plan`` defaults to :func:`gcs.fly_plan.plan_flight` of ``args``; ``vehicle_file``
+    (default ``--vehicle``) is given to both children.
+    """
+    from gcs.fly_plan import plan_flight
+
+    plan = plan_flight(args) if plan is None else plan
+    sim = simulator_args(plan.scenario, seed=plan.seed, noise=plan.noise)
+    if plan.model is not Model.QUADROTOR:
+        sim += ["--model", plan.model.value]
     if args.speed is not None and args.speed != 1.0:
         sim += ["--speed", repr(args.speed)]
     ap: list[str] = []
-    gains = gains_from_args(args)
+    gains = plan.gains
     ap += ["--kappa", repr(gains.kappa), "--rho", ",".join(map(repr, gains.rho_rad_s)),
            "--gamma-max", ",".join(map(repr, gains.gamma_max_nm))]
-    if args.vehicle:
-        sim += ["--vehicle", args.vehicle]
-        ap += ["--vehicle", args.vehicle]
+    vehicle_file = vehicle_file if vehicle_file is not None else args.vehicle
+    if vehicle_file:
+        sim += ["--vehicle", vehicle_file]
+        ap += ["--vehicle", vehicle_file]
     return sim, ap
 
 
 async def _fly(args: argparse.Namespace) -> int:
-    if args.model != "quadrotor":
-        raise UsageError("gcs fly flies the quadrotor model only (the simulator process)")
-    if args.law != "bounded" or args.no_sign_selection:
-        raise UsageError("gcs fly runs the autopilot's law, eq. (26)/(28): no --law or "
-                         "--no-sign-selection")
+    from gcs.fly_plan import judge_flight, plan_flight
+
     if args.speed is not None and not args.realtime:
         raise UsageError("--speed needs --realtime (lockstep runs as fast as possible)")
-    vehicle = load_vehicle(args.vehicle)
-    gains = gains_from_args(args)
-    scenario = scenario_from_args(args)
+    plan = plan_flight(args)
+    vehicle, gains, scenario = plan.vehicle, plan.gains, plan.scenario
     lockstep = not args.realtime
     log_dir = tempfile.mkdtemp(prefix="gcs-fly-") if args.tlog else None
+    vehicle_dir = None
     recorder = None
-    if args.connect and scenario.rate_range_deg_s is not None:
-        raise UsageError(f"--connect: scenario {scenario.name} needs the simulator's rate-gyro "
-                         "range changed (sitl serve --rate-range-deg-s), which a reset cannot "
-                         "do: fly it without --connect")
     if args.connect:
-        if any(v is not None for v in (args.kappa, args.rho, args.gamma_max)):
-            raise UsageError("--kappa, --rho and --gamma-max start a stack with those gains; "
-                             "with --connect the vehicle flies its own ATT_* parameters "
-                             "(set them with gcs param set)")
         local, remote = connect_endpoint(args.connect)
         client = await VehicleClient(local, signing=signing_keys(args), remote=remote).open()
         stack = None
@@ -112,8 +119,12 @@ async def _fly(args: argparse.Namespace) -> int:
             client.subscribe("*", lambda m: recorder.write(time.time_ns() // 1000,
                                                            m.get_msgbuf()))
     else:
+        vehicle_file = args.vehicle
+        if plan.spec.vehicle_overrides:  # both children fly the merged airframe
+            vehicle_dir = tempfile.mkdtemp(prefix="gcs-fly-vehicle-")
+            vehicle_file = str(vehicle_file_for(plan.spec, args.vehicle, vehicle_dir))
         client = await GcsClient(("127.0.0.1", 0), signing=signing_keys(args)).open()
-        sim_args, ap_args = _stack_args(args)
+        sim_args, ap_args = _stack_args(args, plan, vehicle_file)
         if args.signing_key:  # the stack's autopilot signs with the same key
             ap_args += ["--signing-key", args.signing_key]
         stack = Stack(gcs_port=client.local[1], lockstep=lockstep, sim_args=sim_args,
@@ -126,24 +137,30 @@ async def _fly(args: argparse.Namespace) -> int:
                 await client.wait_heartbeat(START_TIMEOUT_S)
             except LinkTimeout as exc:
                 raise ToolError(str(exc)) from None
+            if plan.gains_given:
+                await set_vehicle_gains(client, gains)
             gains = await vehicle_gains(client)
-        traj = await fly(client, scenario, vehicle, gains, seed=args.seed,
-                         noise=not args.no_noise, lockstep=lockstep,
+        traj = await fly(client, scenario, vehicle, gains, seed=plan.seed,
+                         noise=plan.noise, lockstep=lockstep,
                          offboard_timeout_s=LOCKSTEP_OFFBOARD_TIMEOUT_S
                          if (lockstep and stack is not None) else None,
-                         reset=stack is None)
+                         setup=stack is None)
     finally:
         client.close()
         if recorder is not None:
             recorder.close()
         if stack is not None:
             await stack.stop()
+        if vehicle_dir is not None:
+            shutil.rmtree(vehicle_dir, ignore_errors=True)
         if log_dir is not None:
             logs = sorted(Path(log_dir).glob("*.tlog"))
             if logs and stack is not None:
                 Path(args.tlog).parent.mkdir(parents=True, exist_ok=True)
                 shutil.move(str(logs[-1]), args.tlog)
             shutil.rmtree(log_dir, ignore_errors=True)
+    if plan.model is not Model.QUADROTOR:  # the telemetry does not say which model flew
+        traj = dataclasses.replace(traj, model=plan.model)
     summary = summarize(traj)
     summary["transport"] = "mavlink"
     summary["lockstep"] = lockstep
@@ -151,8 +168,11 @@ async def _fly(args: argparse.Namespace) -> int:
         summary["lockstep"] = summary["real_time_factor"] >= LOCKSTEP_MIN_RATE
         summary["clock"] = (f"measured: {summary['real_time_factor']:.1f}x real time "
                             f"(lockstep when >= {LOCKSTEP_MIN_RATE:g}x)")
+    failed = judge_flight(plan, traj, summary)
     write_outputs(summary, traj, args)
-    return 0
+    for verdict in failed:
+        print(f"gcs fly: expectation failed: {verdict.text}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 def _lazy(target: str) -> Callable[[argparse.Namespace], Coroutine[Any, Any, int]]:
@@ -187,8 +207,9 @@ def _add_setpoint_options(p: argparse.ArgumentParser) -> None:
 
 
 def _add_fly(sub: Any) -> None:
-    fly_p = sub.add_parser("fly", help="fly a built-in scenario over MAVLink")
-    add_run_options(fly_p)
+    fly_p = sub.add_parser("fly", help="fly a built-in scenario or a scenario file over "
+                           "MAVLink, judging its [expect]")
+    add_run_options(fly_p, files=True)
     mode = fly_p.add_mutually_exclusive_group()
     mode.add_argument("--lockstep", action="store_true", default=True,
                       help="simulator and autopilot in lockstep, as fast as possible (default)")
@@ -198,10 +219,14 @@ def _add_fly(sub: Any) -> None:
     fly_p.add_argument("--connect", metavar="URL",
                        help="listen here for an already running stack (e.g. udp:127.0.0.1:14550,"
                        " or udpout:127.0.0.1:18570 beside another ground station) instead of "
-                       "starting one; the vehicle is first reset to the scenario's initial "
-                       "state (MAV_CMD_BA_SIM_RESET: attitude, rates, --altitude-m), so "
-                       "flights repeat on one stack; it flies its own ATT_* gains and the "
-                       "summary reports them and its clock as measured")
+                       "starting one; the simulator is first set up for the scenario "
+                       "(MAV_CMD_BA_SIM_SETUP: seed, noise, test stand, rate-gyro range) and "
+                       "the vehicle reset to its initial state (MAV_CMD_BA_SIM_RESET: "
+                       "attitude, rates, --altitude-m), so flights repeat on one stack; "
+                       "gains of the file or of --kappa/--rho/--gamma-max are set by "
+                       "PARAM_SET (and stay), else it flies its own ATT_* gains; the summary "
+                       "reports them and its clock as measured; a file's [vehicle] overrides "
+                       "are refused (a running airframe cannot change)")
     fly_p.add_argument("--tlog", metavar="PATH",
                        help="write the autopilot's flight log (.tlog) here; with --connect, "
                        "the telemetry this ground station received")
@@ -236,11 +261,21 @@ EXAMPLES = {
 }
 
 
+def _add_regress(sub: Any) -> None:
+    """``gcs regress PATH...`` (:mod:`gcs.regress`), with its example."""
+    from gcs import regress
+
+    regress.add_parser(sub)
+    EXAMPLES["regress"] = ("python -m gcs regress scenarios/ --jobs 2 --junit junit.xml "
+                           "--report report/")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Parser of ``python -m gcs``."""
     parser = CliParser(prog="gcs", description="Ground-station tools for the bounded autopilot.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=CliParser)
     _add_fly(sub)
+    _add_regress(sub)
 
     p = sub.add_parser("watch", help="live view of the vehicle (mode, attitude, torques, "
                        "motors, loop timing, messages)")

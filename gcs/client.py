@@ -5,6 +5,11 @@ talks to the first vehicle that sends it a HEARTBEAT, as QGroundControl does.  M
 are delivered to subscribers as they arrive (``subscribe``), never polled.  With a signing
 key file (``signing=``) every frame sent is signed, on a link id of its own (random, so
 that two tools at once are two streams), and unsigned frames received are dropped.
+
+In the vehicle's lockstep gate (:meth:`GcsClient.join_lockstep`, a lockstep stack only) the
+client answers each BA_LOCKSTEP of the vehicle after handing it to the subscribers: what a
+subscriber sends in reaction to a step's messages, synchronously, is applied at the next
+control step, whatever the machine's load (:mod:`autopilot.services.lockstep_gate`).
 """
 
 from __future__ import annotations
@@ -47,6 +52,8 @@ class GcsClient:
         self._subscribers: dict[str, list[Callable[[Any], None]]] = defaultdict(list)
         self._heartbeat = asyncio.Event()
         self.unsigned_to_signing = False
+        self.answering_lockstep = False
+        """True while the client answers the vehicle's BA_LOCKSTEP (in its lockstep gate)."""
 
     async def open(self) -> GcsClient:
         """Bind the local port."""
@@ -73,8 +80,20 @@ class GcsClient:
             self.target_system = msg.get_srcSystem()
             self._heartbeat.set()
             self._note_signing(msg)
-        for fn in (*self._subscribers.get(kind, ()), *self._subscribers.get("*", ())):
-            fn(msg)
+        self._dispatch(msg, kind)
+
+    def _dispatch(self, msg: Any, kind: str) -> None:
+        """Hand ``msg`` to its subscribers, then answer a lockstep turn addressed to us."""
+        try:
+            for fn in (*self._subscribers.get(kind, ()), *self._subscribers.get("*", ())):
+                fn(msg)
+        finally:  # a failing subscriber (logged by the link) does not stall the vehicle
+            if kind == "BA_LOCKSTEP" and self.answering_lockstep \
+                    and msg.target_system == self.link.codec.srcSystem \
+                    and msg.target_component == self.link.codec.srcComponent:
+                # after the subscribers: what they sent for this step goes before the answer
+                self.send(mavlink.MAVLink_ba_lockstep_message(
+                    msg.time_usec, msg.get_srcSystem(), msg.get_srcComponent()))
 
     def _note_signing(self, heartbeat: Any) -> None:
         """Remember that the vehicle signs while we do not (it then drops what we send)."""
@@ -149,6 +168,35 @@ class GcsClient:
             return int(ack.result)
         raise LinkTimeout(f"no COMMAND_ACK for command {command} after {retries} tries"
                           f"{self.silence_hint()}")
+
+    async def join_lockstep(self) -> int:
+        """Join the vehicle's lockstep gate (MAV_CMD_BA_GCS_LOCKSTEP 1); returns the ACK result.
+
+        ACCEPTED: from now on every control step waits for this client's answer (sent by
+        the client itself after the subscribers of each BA_LOCKSTEP).  DENIED for a vehicle
+        in real time, TEMPORARILY_REJECTED while another station is joined (the vehicle
+        says why in a STATUSTEXT).  Answering starts before the command goes out, so that
+        no turn given right after the ACK is missed.
+        """
+        self.answering_lockstep = True
+        try:
+            result = await self.command_long(mavlink.MAV_CMD_BA_GCS_LOCKSTEP, (1.0,))
+        except BaseException:
+            self.answering_lockstep = False
+            raise
+        self.answering_lockstep = result == mavlink.MAV_RESULT_ACCEPTED
+        return result
+
+    async def leave_lockstep(self) -> int:
+        """Leave the vehicle's lockstep gate (MAV_CMD_BA_GCS_LOCKSTEP 0); returns the ACK result.
+
+        The client goes on answering until the vehicle's ACK (a turn given meanwhile is
+        not left waiting).
+        """
+        try:
+            return await self.command_long(mavlink.MAV_CMD_BA_GCS_LOCKSTEP, (0.0,))
+        finally:
+            self.answering_lockstep = False
 
     async def arm(self, arm: bool = True, *, force: bool = False) -> int:
         """ARM_DISARM (400); returns the ACK result."""

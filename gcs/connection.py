@@ -82,9 +82,7 @@ class VehicleClient(GcsClient):
                 self._start_heartbeats()
         elif source != self.target_system:
             return
-        kind = msg.get_type()
-        for fn in (*self._subscribers.get(kind, ()), *self._subscribers.get("*", ())):
-            fn(msg)
+        self._dispatch(msg, msg.get_type())
 
     async def _heartbeats(self) -> None:
         while True:

@@ -1,31 +1,42 @@
-"""Fly a built-in scenario over MAVLink, as a ground station would.
+"""Fly a scenario over MAVLink, as a ground station would.
 
-References go out as SET_ATTITUDE_TARGET with the thrust of the paper's experiments,
-``T = m g`` (section 5; normalised, the value of ``MPC_THR_HOVER``: :func:`hover_thrust`),
-as ``sitl simulate`` flies them (with the thrust-ignore bit the autopilot's vertical
-controller would hold the height instead, and the flight would no longer be the paper's
-nor repeat exactly), disturbances as our BA_DISTURBANCE (the
-autopilot forwards them to the simulator, which applies them at the commanded simulated
-time), and the run is gathered from telemetry: the simulator's ground truth
+References go out as SET_ATTITUDE_TARGET, one per control period: the reference's
+attitude (a built-in :class:`~sitl.scenarios.Reference` or a scenario file's piecewise
+:class:`~sitl.reference_profile.Profile`) and its thrust: by default that of the paper's
+experiments, ``T = m g`` (section 5; normalised, the value of ``MPC_THR_HOVER``:
+:func:`hover_thrust`), as ``sitl simulate`` flies them; a profile's ``thrust`` (0..1) as
+given; its ``hold_height`` as the thrust-ignore bit (type_mask 64: the autopilot's vertical
+controller holds the height).  Disturbances go out as our BA_DISTURBANCE, in body or world
+axes (the autopilot forwards them to the simulator, which applies them at the commanded
+simulated time), and the run is gathered from telemetry: the simulator's ground truth
 (HIL_STATE_QUATERNION, forwarded by the autopilot), the AHRS attitude
 (ATTITUDE_QUATERNION) and the law's output (BA_CONTROLLER_STATUS).  The summary has the
 keys of ``sitl simulate``.
 
 Scenario time starts when the simulator releases the vehicle (its STATUSTEXT
-``sim: released at t=...``), i.e. at the first period flown armed.
+``sim: released at t=...``), i.e. at the first period flown armed.  In lockstep the flight
+is flown in the autopilot's lockstep gate (``MAV_CMD_BA_GCS_LOCKSTEP``,
+:mod:`autopilot.services.lockstep_gate`): each control step waits for this station's
+answer, and the setpoint sent on step ``k``'s state, the release and the disturbances
+(sent as the release's text arrives) reach the vehicle before step ``k + 1``, whatever the
+machine's load: a flight repeats to the bit.  A vehicle that refuses the gate (real time,
+another station in it) is flown outside it.
 
-On a running stack (``gcs fly --connect``) the vehicle is first reset to the scenario's
-initial state (:func:`reset_vehicle`: ``MAV_CMD_BA_SIM_RESET`` with its attitude, rates and
-height, one final ACK awaited), so that every flight starts as on a fresh stack and many
-flights run on one stack.
+On a running stack (``gcs fly --connect``, the regression runner) the simulator is first
+set up for the scenario (``MAV_CMD_BA_SIM_SETUP``: seed, noise, test stand, rate-gyro
+range, :mod:`gcs.flight_setup`) and the vehicle reset to its initial state
+(:func:`reset_vehicle`: ``MAV_CMD_BA_SIM_RESET`` with its attitude, rates and height, one
+final ACK awaited each), so that every flight repeats the flight of a fresh stack started
+with the scenario's options, and many flights run on one stack.
 """
-
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import re
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,17 +44,23 @@ import numpy as np
 
 from airframe.vehicle import Vehicle
 from autopilot import modes
-from autopilot.gain_params import ATT_GAIN_NAMES, gains_from
+from autopilot import quaternion as quat
 from autopilot.law import BoundedLaw, Gains
 from gcs.client import GcsClient, LinkTimeout
 from gcs.command_tools import do_set_mode_params
-from gcs.param_tool import read_param
+from gcs.flight_setup import RESET_TIMEOUT_S as RESET_TIMEOUT_S
+from gcs.flight_setup import FlightError as FlightError
+from gcs.flight_setup import reset_params as reset_params
+from gcs.flight_setup import reset_vehicle as reset_vehicle
+from gcs.flight_setup import set_param as _set_param
+from gcs.flight_setup import set_vehicle_gains as set_vehicle_gains
+from gcs.flight_setup import setup_simulator
+from gcs.flight_setup import vehicle_file_for as vehicle_file_for
+from gcs.flight_setup import vehicle_gains as vehicle_gains
 from gcs.progress import Progress
 from mavlink_dialect import mavlink
-from mavlink_dialect.constants import AUTOPILOT_COMPONENT_ID, height_above_home_m
+from mavlink_dialect.constants import height_above_home_m
 from mavlink_dialect.fields import text_of
-from mavlink_dialect.params_wire import param_name, shortest_float32
-from mavlink_dialect.statustext import StatusTextAssembler
 from sitl.disturbance import Frame
 from sitl.plant import Model
 from sitl.scenarios import Scenario
@@ -51,10 +68,11 @@ from sitl.simulation import Trajectory
 
 RELEASED = re.compile(r"released at t=([-\d.eE+]+)")
 START_TIMEOUT_S = 30.0
-RESET_TIMEOUT_S = 10.0
-"""Longest wait for the reset's one COMMAND_ACK (s): the autopilot gives its answer (or
-MAV_RESULT_FAILED) within 5 s of its own time."""
 ARM_TIMEOUT_S = 15.0
+RELEASE_TIMEOUT_S = 2.0
+RETRY_WAIT_S = 0.5
+"""A refused OFFBOARD or arming is asked again at the next state or sample, or after this."""
+"""Longest wait for the simulator's ``sim: released at t=...`` after the arming's ACK (s)."""
 LOCKSTEP_OFFBOARD_TIMEOUT_S = 60.0
 """``COM_OF_LOSS_T`` while flying a stack it started in lockstep: the table's maximum.
 
@@ -66,17 +84,6 @@ of wall time, and were seen to run out) does not lose OFFBOARD."""
 LOCKSTEP_MIN_RATE = 1.5
 """A vehicle whose time ran at least this many times the wall clock is taken as lockstep
 (a real-time simulator runs at ``--speed``, 1x unless asked)."""
-
-
-async def vehicle_gains(client: GcsClient) -> Gains:
-    """The gains the vehicle flies: its ATT_* parameters (PARAM_REQUEST_READ)."""
-    values = {name: shortest_float32(float((await read_param(client, name)).value))
-              for name in ATT_GAIN_NAMES}  # 0.075 as set, not its float32 0.07500000298
-    return gains_from(values)
-
-
-class FlightError(RuntimeError):
-    """The flight could not be flown (no vehicle, arming refused, telemetry stopped)."""
 
 
 @dataclass
@@ -103,6 +110,10 @@ class FlightTelemetry:
     fell_back: str | None = None
     latest_us: int = 0
     new_row: asyncio.Event = field(default_factory=asyncio.Event)
+    released: asyncio.Event = field(default_factory=asyncio.Event)
+    on_release: Callable[[int], None] | None = None
+    """Called with the scenario origin as the release's text arrives (in the lockstep
+    gate: before this station answers the step it names)."""
 
     def __call__(self, msg: Any) -> None:
         """Take one telemetry message."""
@@ -133,8 +144,14 @@ class FlightTelemetry:
         if "offboard setpoints lost" in text and self.t0_us is not None:
             self.fell_back = text
         match = RELEASED.search(text)
-        if match and self.released_us is None:
+        if match and self.released_us is None and self.rows:
             self.released_us = round(float(match.group(1)) * 1e6)
+            # The message prints the time rounded; take the period it names.
+            self.t0_us = min((r.t_us for r in self.rows),
+                             key=lambda t: abs(t - self.released_us))  # type: ignore[operator]
+            self.released.set()
+            if self.on_release is not None:
+                self.on_release(self.t0_us)
 
 
 def simulator_args(scenario: Scenario, *, seed: int, noise: bool = True) -> list[str]:
@@ -146,6 +163,8 @@ def simulator_args(scenario: Scenario, *, seed: int, noise: bool = True) -> list
         args += ["--rate-range-deg-s", ",".join(repr(v) for v in scenario.rate_range_deg_s)]
     if not noise:
         args.append("--no-noise")
+    if scenario.test_stand:
+        args.append("--test-stand")
     return args
 
 
@@ -160,21 +179,47 @@ async def fly(
     lockstep: bool,
     offboard_timeout_s: float | None = None,
     reset: bool = False,
+    setup: bool = False,
 ) -> Trajectory:
     """Fly ``scenario`` with the vehicle behind ``client``; returns the gathered trajectory.
 
-    With ``reset`` the vehicle is first reset to the scenario's initial state
-    (:func:`reset_vehicle`).  The vehicle is put in OFFBOARD, with setpoints streamed once
-    per control period in reaction to its state, then armed.  ``offboard_timeout_s`` sets
-    ``COM_OF_LOSS_T`` first (used in lockstep, :data:`LOCKSTEP_OFFBOARD_TIMEOUT_S`).
+    With ``setup`` (which implies ``reset``) the simulator is first given the scenario's
+    seed, noise, test stand and rate-gyro range (:func:`gcs.flight_setup.setup_simulator`),
+    in force from the reset that follows.  With ``reset`` the vehicle is first reset to the
+    scenario's initial state (:func:`reset_vehicle`).  The vehicle is put in OFFBOARD, with
+    setpoints streamed once per control period in reaction to its state (the reference's
+    attitude and thrust at that period; ``hold_height``: the thrust-ignore bit, the
+    vertical controller holds the height), then armed.  ``offboard_timeout_s`` sets
+    ``COM_OF_LOSS_T`` first (used in lockstep, :data:`LOCKSTEP_OFFBOARD_TIMEOUT_S`).  Every
+    subscription made on ``client`` is undone on return, so one client flies many flights.
     """
     rec = FlightTelemetry()
     await client.wait_heartbeat(START_TIMEOUT_S)
-    if reset:
+    if setup:
+        await setup_simulator(client, scenario, seed=seed, noise=noise)
+    if reset or setup:
         await reset_vehicle(client, scenario)
-    client.subscribe(("HIL_STATE_QUATERNION", "ATTITUDE_QUATERNION", "BA_CONTROLLER_STATUS",
-                      "ACTUATOR_OUTPUT_STATUS"), rec)
-    client.subscribe("STATUSTEXT", rec.on_statustext)
+    undo = [client.subscribe(("HIL_STATE_QUATERNION", "ATTITUDE_QUATERNION",
+                              "BA_CONTROLLER_STATUS", "ACTUATOR_OUTPUT_STATUS"), rec),
+            client.subscribe("STATUSTEXT", rec.on_statustext)]
+    # In the lockstep gate each step waits for this station's answer: every setpoint and
+    # push lands at the step it is meant for, whatever the load (a real-time vehicle, or
+    # one another station holds, says no: the flight goes on outside the gate).
+    joined = lockstep and await client.join_lockstep() == mavlink.MAV_RESULT_ACCEPTED
+    try:
+        return await _fly(client, rec, undo, scenario, vehicle, gains, seed=seed, noise=noise,
+                          lockstep=lockstep, offboard_timeout_s=offboard_timeout_s)
+    finally:
+        for u in undo:
+            u()
+        if joined:
+            with contextlib.suppress(LinkTimeout):
+                await client.leave_lockstep()
+
+
+async def _fly(client: GcsClient, rec: FlightTelemetry, undo: list[Any], scenario: Scenario,
+               vehicle: Vehicle, gains: Gains, *, seed: int, noise: bool, lockstep: bool,
+               offboard_timeout_s: float | None) -> Trajectory:
     reference = scenario.reference
     if offboard_timeout_s is not None:
         await _set_param(client, "COM_OF_LOSS_T", offboard_timeout_s)
@@ -194,29 +239,56 @@ async def fly(
         raise FlightError("the autopilot sends no simulator state (HIL_STATE_QUATERNION): "
                           "is the simulator running?") from None
     period_us = vehicle.control_period_s * 1e6
-    thrust = hover_thrust(vehicle)
+    hover = hover_thrust(vehicle)
+
+    def thrust_at(tau: float) -> float | None:
+        """The setpoint's thrust (0..1); None: thrust ignored, the height held."""
+        if reference.hold_height(tau):
+            return None
+        thrust = reference.thrust(tau)
+        return hover if thrust is None else thrust
+
+    # a constant setpoint: every other period is enough (the autopilot keeps the last one)
+    every_other = reference.is_identity and reference.constant_thrust
 
     def stream(msg: Any) -> None:
-        """One setpoint per control period, reacting to the vehicle's state (OFFBOARD)."""
-        t0 = rec.t0_us
-        tau = 0.0 if t0 is None else (msg.time_usec + period_us - t0) * 1e-6
-        if not reference.is_identity or len(rec.rows) % 2 == 0:
-            client.set_attitude_target(reference.quaternion(max(tau, 0.0)), thrust)
+        """One setpoint per control period, reacting to the vehicle's state (OFFBOARD).
 
-    client.subscribe("HIL_STATE_QUATERNION", stream)
-    await _offboard(client, reference.quaternion(0.0), thrust)
+        For the next period ``k + 1`` since the release, at ``(k + 1) T`` as ``sitl
+        simulate`` times it (not the wire's whole microseconds, which put a step at 1 s a
+        microsecond early or late depending on the release period).
+        """
+        t0 = rec.t0_us
+        tau = 0.0 if t0 is None else \
+            max(round((msg.time_usec - t0) / period_us) + 1, 0) * vehicle.control_period_s
+        if not every_other or len(rec.rows) % 2 == 0:
+            client.set_attitude_target(reference.quaternion(tau), thrust_at(tau))
+
+    pushed: list[int] = []
+
+    def push(t0_us: int) -> None:
+        """The disturbances, at their simulated times from the release (sent once)."""
+        if pushed:
+            return
+        pushed.append(t0_us)
+        # Times on the simulator's grid t_k = round(k T) us, from the exact k T: whole
+        # microseconds added to t0 would drift by one either way with the release period.
+        k0 = round(t0_us / period_us)
+        for d in scenario.disturbances:
+            client.disturbance(d.torque_nm, d.force_n, duration_s=d.duration_s,
+                               start_time_usec=round(k0 * period_us + d.start_s * 1e6),
+                               frame=int(d.frame))
+
+    rec.on_release = push  # as the release's text arrives, before the next step
+    undo.append(client.subscribe("HIL_STATE_QUATERNION", stream))
+    await _offboard(client, reference.quaternion(0.0), thrust_at(0.0))
     await _arm(client)
     armed_after = len(rec.rows)
     wall0 = time.perf_counter()
     t0_us = await _release_time(rec, armed_after)
     rec.t0_us = t0_us
-    # Times on the simulator's grid t_k = round(k T) us, from the exact k T: whole
-    # microseconds added to t0 would drift by one either way with the release period.
+    push(t0_us)  # no release text (a simulator without the hold): now
     k0 = round(t0_us / period_us)
-    for d in scenario.disturbances:
-        client.disturbance(d.torque_nm, d.force_n, duration_s=d.duration_s,
-                           start_time_usec=round(k0 * period_us + d.start_s * 1e6),
-                           frame=int(d.frame))
     end_us = round((k0 + round(scenario.duration_s / vehicle.control_period_s)) * period_us)
     stall_s = 5.0 if lockstep else 2.0
     progress = Progress()  # on a terminal: simulated time and real-time factor
@@ -240,74 +312,23 @@ async def fly(
     return _trajectory(rec, scenario, vehicle, gains, t0_us, end_us, seed, noise, wall)
 
 
-def reset_params(scenario: Scenario) -> tuple[float, ...]:
-    """``MAV_CMD_BA_SIM_RESET`` params of ``scenario``'s start (deg, deg/s, m)."""
-    return (*scenario.init_euler_deg, *scenario.init_rates_deg_s, scenario.altitude_m)
-
-
-async def reset_vehicle(client: GcsClient, scenario: Scenario) -> None:
-    """Reset the simulated vehicle to ``scenario``'s initial state; returns once ACCEPTED.
-
-    The autopilot disarms, returns to STABILIZED and forwards the reset to the simulator;
-    its one COMMAND_ACK comes once samples of the new state arrive.  A refusal raises
-    :class:`FlightError` with the result and the reason the vehicle gave (STATUSTEXT).
-    """
-    texts: list[str] = []
-    assembler = StatusTextAssembler()
-
-    def keep(msg: Any) -> None:
-        got = assembler.add(msg)
-        if got is not None:
-            texts.append(got[1])
-
-    undo = client.subscribe("STATUSTEXT", keep)
-    try:
-        result = await client.command_long(mavlink.MAV_CMD_BA_SIM_RESET, reset_params(scenario),
-                                           timeout_s=RESET_TIMEOUT_S, retries=1)
-    except LinkTimeout:
-        raise FlightError(f"no answer to the reset (MAV_CMD_BA_SIM_RESET) within "
-                          f"{RESET_TIMEOUT_S:g} s{client.silence_hint()}") from None
-    finally:
-        undo()
-    if result != mavlink.MAV_RESULT_ACCEPTED:
-        name = mavlink.enums["MAV_RESULT"].get(result)
-        why = [t for t in texts if "reset" in t]
-        raise FlightError(f"the vehicle refused the reset to the scenario's start (COMMAND_ACK "
-                          f"{name.name if name else result})"
-                          + (f": {why[-1]}" if why else ""))
-
-
-async def _set_param(client: GcsClient, name: str, value: float) -> None:
-    """PARAM_SET of a REAL32 parameter, checked against the PARAM_VALUE echo."""
-    waiter = asyncio.create_task(client.wait_message(
-        "PARAM_VALUE", 2.0, lambda m: param_name(m) == name))
-    await asyncio.sleep(0)
-    client.send(mavlink.MAVLink_param_set_message(client.target_system, AUTOPILOT_COMPONENT_ID,
-                                                  name.encode(), value,
-                                                  mavlink.MAV_PARAM_TYPE_REAL32))
-    echo = await waiter
-    if abs(echo.param_value - value) > 1e-6 * max(1.0, abs(value)):
-        raise FlightError(f"the autopilot refused {name} = {value}")
-
-
 def hover_thrust(vehicle: Vehicle) -> float:
     """``m g`` as a fraction of the maximum thrust (0..1): the autopilot's ``MPC_THR_HOVER``."""
     return min(1.0, vehicle.hover_thrust_n / vehicle.geometry.max_thrust_n)
 
 
-async def _offboard(client: GcsClient, q0: tuple[float, ...], thrust: float) -> None:
+async def _offboard(client: GcsClient, q0: tuple[float, ...], thrust: float | None) -> None:
     """Stream the first setpoint, then switch to OFFBOARD (as PX4 requires)."""
     deadline = time.monotonic() + ARM_TIMEOUT_S
     while True:
-        for _ in range(3):
-            client.set_attitude_target(q0, thrust)
-            await asyncio.sleep(0.01)
+        client.set_attitude_target(q0, thrust)  # arrives before the command (one socket)
         result = await client.command_long(
             mavlink.MAV_CMD_DO_SET_MODE, do_set_mode_params(modes.FlightMode.OFFBOARD))
         if result == mavlink.MAV_RESULT_ACCEPTED:
             return
         if time.monotonic() > deadline:
             raise FlightError(f"OFFBOARD refused (COMMAND_ACK result {result})")
+        await _next(client, "HIL_STATE_QUATERNION")  # the stream has sent another setpoint
 
 
 async def _arm(client: GcsClient) -> None:
@@ -318,16 +339,22 @@ async def _arm(client: GcsClient) -> None:
             return
         if result != mavlink.MAV_RESULT_TEMPORARILY_REJECTED or time.monotonic() > deadline:
             raise FlightError(f"arming refused (COMMAND_ACK result {result})")
-        await asyncio.sleep(0.1)
+        await _next(client, "ATTITUDE_QUATERNION")  # arming waits for an AHRS sample
+
+
+async def _next(client: GcsClient, kind: str) -> None:
+    """Until the next ``kind`` message (at most :data:`RETRY_WAIT_S`): no fixed sleep."""
+    with contextlib.suppress(LinkTimeout):
+        await client.wait_message(kind, RETRY_WAIT_S)
 
 
 async def _release_time(rec: FlightTelemetry, armed_after: int) -> int:
     """Scenario origin: the simulator's release time, else the first state after arming."""
-    for _ in range(100):
-        if rec.released_us is not None:
-            # The message prints the time rounded; take the period it names.
-            return min((r.t_us for r in rec.rows), key=lambda t: abs(t - rec.released_us))
-        await asyncio.sleep(0.02)
+    with contextlib.suppress(TimeoutError):
+        async with asyncio.timeout(RELEASE_TIMEOUT_S):
+            await rec.released.wait()
+    if rec.t0_us is not None:
+        return rec.t0_us
     if len(rec.rows) > armed_after:
         return rec.rows[armed_after].t_us
     raise FlightError("no telemetry after arming")
@@ -347,11 +374,14 @@ def _trajectory(rec: FlightTelemetry, scenario: Scenario, vehicle: Vehicle, gain
     q_ref = np.array([scenario.reference.quaternion(tt) for tt in t])
     n = len(rows)
     dist = np.zeros((n, 3))
-    for d in scenario.disturbances:
+    for d in scenario.disturbances:  # in body axes, as sitl simulate records it
+        active = np.flatnonzero([d.active(tt) for tt in t])
         if d.frame is Frame.BODY:
-            active = (t >= d.start_s) & (t < d.start_s + d.duration_s)
             dist[active] += np.array(d.torque_nm)
-    gamma = np.array([r.gamma for r in rows])
+        else:
+            for i in active:
+                dist[i] += quat.ned_to_body(q[i], d.torque_nm)
+    gamma = _at_bound(np.array([r.gamma for r in rows]), gains.gamma_max_nm)
     return Trajectory(
         scenario=scenario, model=Model.QUADROTOR, law=BoundedLaw(gains), vehicle=vehicle,
         seed=seed, noise=noise, t_s=t, q=q, omega_rad_s=np.array([r.omega for r in rows]),
@@ -366,3 +396,16 @@ def _trajectory(rec: FlightTelemetry, scenario: Scenario, vehicle: Vehicle, gain
                                     -np.array([r.alt_m for r in rows])]),
         wall_time_s=wall_s,
     )
+
+
+def _at_bound(gamma_nm: np.ndarray, gamma_max_nm: tuple[float, ...]) -> np.ndarray:
+    """The law's command as the law gave it: a saturated one is exactly +-gamma_max.
+
+    BA_CONTROLLER_STATUS carries float32: a command at its bound (0.15 N m) arrives as
+    float32(0.15) = 0.15000000596, above the bound; it is read back as the bound (a
+    command beyond it by one float32 step or more stays as received).
+    """
+    bound = np.array(gamma_max_nm)
+    wire = bound.astype(np.float32).astype(np.float64)
+    at = np.abs(gamma_nm) == wire
+    return np.where(at, np.sign(gamma_nm) * bound, gamma_nm)

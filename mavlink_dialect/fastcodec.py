@@ -14,6 +14,10 @@ XML), so one frame costs a ``struct`` call, ``bytes.rstrip`` and one CRC call:
 - :func:`decode` turns a whole unsigned frame of a hot type into the same message object
   pymavlink's ``MAVLink.decode`` builds (fields, header, CRC, buffer); anything else
   (signed, another type, a bad CRC or length) returns None, for pymavlink to handle.
+- :class:`Payload` (from :func:`payload_packer`) is one message packed once, without the
+  pymavlink object: its payload bytes, framed per link by :func:`encode` (header, the
+  link's sequence number, CRC) in the bytes ``msg.pack(codec)`` gives for the message built
+  from the same fields.  A message sent on several links and logged is packed once.
 - :class:`FrameSplitter` cuts a byte stream into whole frames and the bytes between them,
   so a link decodes hot frames here and hands everything else, in order, to pymavlink's
   parser (whose counts of bad data then stay what they were).
@@ -25,6 +29,7 @@ random field values (``tests/unit/test_fastcodec.py``).
 
 from __future__ import annotations
 
+import inspect
 import os
 import struct
 from collections.abc import Callable, Iterable
@@ -70,7 +75,7 @@ class Codec:
     """The compiled packer and unpacker of one message type."""
 
     __slots__ = ("cls", "msg_id", "crc_extra", "struct", "size", "values", "fill",
-                 "frame", "id_low", "id_high")
+                 "frame", "payload", "state", "id_low", "id_high")
 
     def __init__(self, cls: Any) -> None:
         self.cls = cls
@@ -79,14 +84,61 @@ class Codec:
         self.struct = cls.unpacker
         self.size = cls.unpacker.size
         self.id_low, self.id_high = cls.id & 0xFFFF, cls.id >> 16
-        self.values, self.fill, self.frame = _compile(self)
+        self.values, self.fill, self.frame, self.payload, self.state = _compile(self)
+
+    def message(self, t: tuple[Any, ...]) -> Any:
+        """The pymavlink message of the unpacked wire values ``t`` (no header)."""
+        cls = self.cls
+        m = cls.__new__(cls)
+        mavlink.MAVLink_message.__init__(m, cls.id, cls.msgname)  # as the class's __init__
+        m._fieldnames = cls.fieldnames
+        m._instance_field, m._instance_offset = cls.instance_field, cls.instance_offset
+        self.fill(m, t)
+        return m
 
 
-def _compile(c: Codec) -> tuple[Any, Any, Any]:
+class Payload:
+    """One message packed once: its type's :class:`Codec` and its payload (zeros cut).
+
+    :func:`encode` frames it for a link; :meth:`message` gives the pymavlink message of the
+    same fields (for signing, and for code that reads fields).
+    """
+
+    __slots__ = ("codec", "data")
+
+    def __init__(self, codec: Codec, data: bytes) -> None:
+        self.codec = codec
+        self.data = data
+
+    @property
+    def id(self) -> int:
+        """The message id (as a pymavlink message class's ``id``)."""
+        return self.codec.msg_id
+
+    def get_type(self) -> str:
+        """The message name, as pymavlink's ``get_type``."""
+        return str(self.codec.cls.msgname)
+
+    def pack(self, mav: Any) -> bytes:
+        """Pymavlink's frame of :meth:`message` (signed when ``mav`` signs), as ``msg.pack``."""
+        return bytes(self.message().pack(mav))
+
+    def message(self) -> Any:
+        """The pymavlink message of these fields (its frame is this payload's)."""
+        c = self.codec
+        data = self.data
+        if len(data) < c.size:
+            data = data + bytes(c.size - len(data))
+        return c.message(c.struct.unpack(data))
+
+
+def _compile(c: Codec) -> tuple[Any, Any, Any, Any, Any]:
     """The generated functions of one message type.
 
-    ``values(msg)`` (wire order, arrays expanded), ``fill(msg, t)`` and
-    ``frame(codec, *fields)`` (the fields as the message class takes them).
+    ``values(msg)`` (wire order, arrays expanded), ``fill(msg, t)``,
+    ``frame(codec, *fields)``, ``payload(*fields)`` (the fields as the message class
+    takes them; ``payload`` gives a :class:`Payload`) and ``state(t, header, buf, crc)``
+    (the ``__dict__`` pymavlink's decode gives a message of the unpacked values ``t``).
     """
     cls = c.cls
     lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))  # wire order
@@ -96,12 +148,16 @@ def _compile(c: Codec) -> tuple[Any, Any, Any]:
         n = lengths[name]
         position[name] = (len(wire), n)
         wire.extend([name] if n == 0 else [f"{name}[{i}]" for i in range(n)])
-    fills = []
+    fills, items = [], []
     for name in cls.fieldnames:
         start, n = position[name]
-        fills.append(f"m.{name} = t[{start}]" if n == 0
-                     else f"m.{name} = list(t[{start}:{start + n}])")
-    args = ", ".join(f"f_{name}" for name in cls.fieldnames)
+        value = f"t[{start}]" if n == 0 else f"list(t[{start}:{start + n}])"
+        fills.append(f"m.{name} = {value}")
+        items.append(f"{name!r}: {value}")
+    defaults = {name: p.default for name, p in inspect.signature(cls.__init__).parameters.items()
+                if p.default is not inspect.Parameter.empty}  # the extension fields
+    args = ", ".join(f"f_{name}" + (f"=DEFAULT_{name}" if name in defaults else "")
+                     for name in cls.fieldnames)
     source = (
         f"def values(m):\n    return ({', '.join('m.' + w for w in wire)},)\n"
         f"def fill(m, t):\n    " + "\n    ".join(fills) + "\n"
@@ -111,12 +167,24 @@ def _compile(c: Codec) -> tuple[Any, Any, Any]:
         f"    body = header(MAGIC, len(payload), 0, 0, seq, codec.srcSystem, "
         f"codec.srcComponent, {c.id_low}, {c.id_high}) + payload\n"
         f"    codec.seq = (seq + 1) % 256\n"
-        f"    return body + crc_pack(crc16(body[1:] + EXTRA))\n")
+        f"    return body + crc_pack(crc16(body[1:] + EXTRA))\n"
+        f"def payload({args}):\n"
+        f"    return Payload(CODEC, pack({', '.join('f_' + w for w in wire)}).rstrip(ZERO)"
+        f" or ZERO)\n"
+        f"def state(t, header, buf, crc):\n"
+        f"    return {{'_header': header, '_msgbuf': buf, '_payload': buf[6:-2], '_crc': crc, "
+        f"'_fieldnames': FIELDNAMES, '_type': TYPE, '_signed': False, '_link_id': None, "
+        f"'_instances': None, '_instance_field': INSTANCE_FIELD, "
+        f"'_instance_offset': INSTANCE_OFFSET, {', '.join(items)}}}\n")
     scope: dict[str, Any] = {"pack": c.struct.pack, "ZERO": b"\0", "header": _HEADER.pack,
                              "MAGIC": MAGIC_V2, "crc_pack": _CRC.pack, "crc16": crc16,
-                             "EXTRA": c.crc_extra}
+                             "EXTRA": c.crc_extra, "Payload": Payload, "CODEC": c,
+                             "FIELDNAMES": cls.fieldnames, "TYPE": cls.msgname,
+                             "INSTANCE_FIELD": cls.instance_field,
+                             "INSTANCE_OFFSET": cls.instance_offset,
+                             **{f"DEFAULT_{name}": d for name, d in defaults.items()}}
     exec(compile(source, f"<fastcodec {cls.msgname}>", "exec"), scope)  # noqa: S102
-    return scope["values"], scope["fill"], scope["frame"]
+    return scope["values"], scope["fill"], scope["frame"], scope["payload"], scope["state"]
 
 
 def packer(name: str) -> Callable[..., bytes]:
@@ -127,6 +195,17 @@ def packer(name: str) -> Callable[..., bytes]:
     """
     cls = getattr(mavlink, f"MAVLink_{name.lower()}_message")
     return CODECS[cls.id].frame
+
+
+def payload_packer(name: str) -> Callable[..., Any]:
+    """``payload(*fields)`` of message type ``name``: a :class:`Payload`, packed once.
+
+    Without the fast codec (``BA_FASTCODEC=0``, or a type that is not hot) the pymavlink
+    message class itself, so that callers get something :func:`encode` frames either way.
+    """
+    cls = getattr(mavlink, f"MAVLink_{name.lower()}_message")
+    c = CODECS.get(cls.id)
+    return cls if c is None else c.payload
 
 
 def _codecs(names: Iterable[str]) -> dict[int, Codec]:
@@ -147,13 +226,22 @@ CODECS: dict[int, Codec] = _codecs(HOT) if ENABLED else {}
 
 
 def encode(codec: Any, msg: Any) -> bytes:
-    """The frame ``msg.pack(codec)`` gives, with ``codec``'s sequence number then advanced."""
-    c = CODECS.get(type(msg).id)  # not msg.id: HIL_SENSOR has a field "id"
+    """The frame ``msg.pack(codec)`` gives, with ``codec``'s sequence number then advanced.
+
+    ``msg`` a pymavlink message or a :class:`Payload` (the frame of its message).
+    """
+    if type(msg) is Payload:
+        c = msg.codec
+        payload = msg.data
+    else:
+        c = CODECS.get(type(msg).id)  # not msg.id: HIL_SENSOR has a field "id"
+        payload = None
     if c is None or codec.signing.sign_outgoing:
         frame = msg.pack(codec)
         codec.seq = (codec.seq + 1) % 256
         return frame
-    payload = c.struct.pack(*c.values(msg)).rstrip(b"\0") or b"\0"
+    if payload is None:
+        payload = c.struct.pack(*c.values(msg)).rstrip(b"\0") or b"\0"
     header = _HEADER.pack(MAGIC_V2, len(payload), 0, 0, codec.seq, codec.srcSystem,
                           codec.srcComponent, c.id_low, c.id_high)
     body = header + payload
@@ -189,16 +277,11 @@ def decode(frame: bytes | bytearray) -> Any | None:
         t = c.struct.unpack(bytes(view[HEADER_LEN:HEADER_LEN + mlen]) + bytes(size - mlen))
     cls = c.cls
     m = cls.__new__(cls)
-    c.fill(m, t)
     header = _HeaderNew(_Header)
     header.__dict__ = {"mlen": mlen, "seq": frame[4], "srcSystem": frame[5],
                        "srcComponent": frame[6], "msgId": c.msg_id, "incompat_flags": 0,
                        "compat_flags": frame[3]}
-    buf = bytearray(frame)
-    m.__dict__.update(_header=header, _msgbuf=buf, _payload=buf[6:-2],  # as pymavlink sets it
-                      _crc=crc, _fieldnames=cls.fieldnames, _type=cls.msgname,
-                      _signed=False, _link_id=None, _instances=None,
-                      _instance_field=cls.instance_field, _instance_offset=cls.instance_offset)
+    m.__dict__ = c.state(t, header, bytearray(frame), crc)  # as pymavlink's decode sets it
     return m
 
 

@@ -1,9 +1,9 @@
 """MAVLink 2 over asyncio: a TCP stream link and a UDP link with a set of peers.
 
-Frames are parsed with pymavlink's parser of our dialect (``parse_buffer``), never by
-polling: the sockets are asyncio transports and every decoded message is handed to the
-caller as it arrives.  Each link owns one ``MAVLink`` object for its sequence numbers and
-one parser per peer stream.
+Frames are parsed by :class:`~mavlink_dialect.fastcodec.StreamParser` (pymavlink's parser
+of our dialect, the hot messages by the fast codec), never by polling: the sockets are
+asyncio transports and every decoded message is handed to the caller as it arrives.  Each
+link owns one ``MAVLink`` object for its sequence numbers and one parser per peer stream.
 
 With a :class:`~mavlink_dialect.signing.LinkSigning` (``signing=``), every frame sent is
 signed and every frame received is checked (:mod:`mavlink_dialect.signing`): unsigned,
@@ -50,11 +50,7 @@ GARBAGE_BUDGET_BYTES_PER_S = 32768
 
 
 def encode_frame(codec: Any, msg: Any) -> bytes:
-    """Pack ``msg`` with ``codec`` and advance its sequence number (``pack`` alone does not).
-
-    The messages of every control step take the fast codec (:mod:`mavlink_dialect.fastcodec`,
-    the same bytes); the others pymavlink.
-    """
+    """Pack ``msg`` with ``codec``, sequence number advanced (:func:`fastcodec.encode`)."""
     return fastcodec.encode(codec, msg)
 
 
@@ -81,7 +77,7 @@ class Link:
         """Frames or datagrams dropped by the link, by reason (signing: ``signing.dropped``)."""
 
     def encode(self, msg: Any) -> bytes:
-        """The MAVLink 2 frame of ``msg``, next sequence number (signed with a key)."""
+        """The MAVLink 2 frame of ``msg`` (or a ``Payload``), next sequence number, signed."""
         signing = self.signing
         if signing is not None and signing.keys.key is not None:
             return signing.encode(self.codec, msg)
@@ -285,6 +281,8 @@ class UdpLink(BatchedLink):
         self._component_id = component_id
         self._garbage_window_s = 0.0
         self._garbage_bytes = 0
+        #: Called as ``(link, address)`` when a sender becomes a peer (the autopilot greets it).
+        self.on_new_peer: Callable[[UdpLink, Address], None] | None = None
 
     async def open(self) -> UdpLink:
         """Bind the local port."""
@@ -314,8 +312,9 @@ class UdpLink(BatchedLink):
             self._garbage_window_s, self._garbage_bytes = now, 0
         parser = self._parsers.get(addr)
         if parser is None:
-            parser = self._parsers[addr] = make_codec(self._system_id, self._component_id)
-        msgs = parser.parse_buffer(data)
+            parser = self._parsers[addr] = fastcodec.StreamParser(
+                make_codec(self._system_id, self._component_id))
+        msgs = parser.parse(data)
         if not msgs:
             return
         if len(msgs) > MAX_FRAMES_PER_DATAGRAM:
@@ -334,10 +333,15 @@ class UdpLink(BatchedLink):
                 continue
             if verdict != LIVENESS and (peer or kind == "HEARTBEAT") \
                     and msg.get_msgId() >= 0:  # a CRC-checked frame (not UNKNOWN_*)
+                greet = addr not in self._seen and self.on_new_peer is not None
                 self._seen[addr] = time.monotonic()
                 peer = True
+            else:
+                greet = False
             self.received += 1
             try:
+                if greet:
+                    self.on_new_peer(self, addr)  # type: ignore[misc]
                 self._on_message(msg, self, addr)
             except Exception:  # a bad handler must not close the socket
                 log.exception("handler failed on %s from %s", kind, addr)
@@ -404,11 +408,9 @@ class UdpLink(BatchedLink):
 def run(main: Coroutine[Any, Any, T]) -> T:
     """``asyncio.run(main)``, on uvloop where it is installed (less event-loop overhead).
 
-    Measured on the two-process lockstep loop: a TCP round trip between two asyncio
-    processes takes about 90 us on uvloop against 130 us on the default loop.  What was
-    allocated at start-up (modules, the generated dialect) is moved out of the garbage
-    collector's view (``gc.freeze``), so that its full collections stay short and do not
-    show as loop jitter.
+    A TCP round trip between two asyncio processes: about 90 us on uvloop, 130 us on the
+    default loop.  What start-up allocated (the generated dialect) is moved out of the
+    garbage collector's view (``gc.freeze``): its full collections stay short.
     """
     gc.collect()
     gc.freeze()

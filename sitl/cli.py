@@ -40,7 +40,8 @@ def add_run_options(p: argparse.ArgumentParser, *, files: bool = False) -> None:
     if files:
         p.add_argument("scenario", metavar="SCENARIO|FILE",
                        help=f"built-in scenario ({', '.join(sorted(SCENARIOS))}) or a "
-                       "scenario file (.toml, as the Monte Carlo's worst cases)")
+                       "scenario file (.toml: docs/scenario_files.md); its [expect] is "
+                       "judged: exit code 1 when an expectation fails")
     else:
         p.add_argument("scenario", choices=sorted(SCENARIOS), help="built-in scenario")
     p.add_argument("--model", choices=[m.value for m in Model],
@@ -115,32 +116,32 @@ def run_simulate(args: argparse.Namespace) -> int:
     """``sitl simulate``: fly a scenario (built-in or file) in process."""
     from sitl.scenario_files import looks_like_file
 
-    if args.scenario not in SCENARIOS:
-        if not looks_like_file(args.scenario):
-            raise UsageError(f"argument SCENARIO|FILE: invalid choice: {args.scenario!r} "
-                             f"(choose from {', '.join(sorted(SCENARIOS))}, or give a "
-                             "scenario file)")
-        return run_simulate_file(args)
-    args.model = args.model or Model.QUADROTOR.value
-    args.law = args.law or "bounded"
-    args.seed = 0 if args.seed is None else args.seed
-    gains = gains_from_args(args)
-    vehicle = load_vehicle(args.vehicle)
-    law = make_law(args.law, gains, sign_selection=not args.no_sign_selection)
-    traj = simulate(scenario_from_args(args), law, vehicle, model=Model(args.model),
-                    seed=args.seed, noise=not args.no_noise)
-    write_outputs(summarize(traj), traj, args)
-    return 0
+    if args.scenario not in SCENARIOS and not looks_like_file(args.scenario):
+        raise UsageError(f"argument SCENARIO|FILE: invalid choice: {args.scenario!r} "
+                         f"(choose from {', '.join(sorted(SCENARIOS))}, or give a "
+                         "scenario file)")
+    return run_simulate_file(args)
+
+
+#: Options that change what is flown, so that a file's ``[expect]`` is not judged.
+_UNJUDGED = (("duration", "--duration"), ("init_euler_deg", "--init-euler-deg"),
+             ("init_rates_deg_s", "--init-rates-deg-s"), ("law", "--law"),
+             ("no_sign_selection", "--no-sign-selection"))
 
 
 def run_simulate_file(args: argparse.Namespace) -> int:
     """``sitl simulate FILE``: the file's scenario, model, law, seed, noise, gains, vehicle.
 
-    An option given on the command line wins over the file.
+    A built-in name flies its shipped file.  An option given on the command line wins over
+    the file.  The file's ``[expect]`` is judged (``expectations`` and ``passed`` in the
+    summary; exit code 1 and one line on stderr when one fails) unless an option changes
+    the scenario or the law (``_UNJUDGED``: ``expectations_skipped`` says which); the
+    gains, seed, noise, model, vehicle and altitude options keep it judged, for iterating.
     """
-    from sitl.scenario_files import load_scenario_file, scenario_gains
+    from sitl.expectations import judge, passed
+    from sitl.scenario_files import ScenarioFileError, resolve_scenario, scenario_gains
 
-    spec = load_scenario_file(args.scenario)
+    spec = resolve_scenario(args.scenario)
     scenario = with_overrides(spec.scenario, args)
     law_name = args.law or spec.law or "bounded"
     sign = not args.no_sign_selection and law_name != "no-sign-selection"
@@ -148,11 +149,30 @@ def run_simulate_file(args: argparse.Namespace) -> int:
     law = make_law("unbounded" if law_name == "unbounded" else "bounded", gains,
                    sign_selection=sign)
     model = Model(args.model or spec.model or Model.QUADROTOR.value)
+    if scenario.test_stand and model is not Model.QUADROTOR:
+        raise ScenarioFileError(f"{spec.path}: test_stand: locks the quadrotor's translation; "
+                                "the rigid body has none (give one of test_stand, --model "
+                                "rigid-body)")
     noise = not args.no_noise and (spec.noise if spec.noise is not None else True)
     seed = args.seed if args.seed is not None else (spec.seed or 0)
     traj = simulate(scenario, law, spec.vehicle(args.vehicle), model=model, seed=seed,
                     noise=noise)
-    write_outputs(summarize(traj), traj, args)
+    summary = summarize(traj)
+    failed: list[str] = []
+    if not spec.expect.is_empty:
+        changed = [flag for name, flag in _UNJUDGED if getattr(args, name, None)]
+        if changed:
+            summary["expectations_skipped"] = (f"{', '.join(changed)} changed the flight the "
+                                               "file's [expect] was written for")
+        else:
+            verdicts = judge(traj, spec.expect)
+            summary["expectations"] = [v.as_dict() for v in verdicts]
+            summary["passed"] = passed(verdicts)
+            failed = [v.text for v in verdicts if not v.passed]
+    write_outputs(summary, traj, args)
+    if failed:
+        print(f"sitl simulate: expectation failed: {'; '.join(failed)}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -75,16 +75,23 @@ def ned_to_geodetic(
 
     Inverse azimuthal equidistant projection, as PX4's ``MapProjection::reproject``.
     """
-    lat0, lon0 = math.radians(lat0_deg), math.radians(lon0_deg)
     x, y = north_m / EARTH_RADIUS_M, east_m / EARTH_RADIUS_M
     c = math.hypot(x, y)
     if c == 0.0 or not math.isfinite(c):
         return lat0_deg, lon0_deg
+    lon0 = math.radians(lon0_deg)
+    sin_lat0, cos_lat0 = _sin_cos_deg(lat0_deg)
     sin_c, cos_c = math.sin(c), math.cos(c)
-    sin_lat0, cos_lat0 = math.sin(lat0), math.cos(lat0)
     lat = math.asin(cos_c * sin_lat0 + x * sin_c * cos_lat0 / c)
     lon = lon0 + math.atan2(y * sin_c, c * cos_lat0 * cos_c - x * sin_lat0 * sin_c)
     return math.degrees(lat), math.degrees(lon)
+
+
+@functools.lru_cache(maxsize=8)
+def _sin_cos_deg(angle_deg: float) -> tuple[float, float]:
+    """``sin`` and ``cos`` of an angle in degrees (the home latitude: computed once)."""
+    a = math.radians(angle_deg)
+    return math.sin(a), math.cos(a)
 
 
 def specific_force_body(
@@ -115,7 +122,9 @@ def hil_state_quaternion(
     lat, lon = ned_to_geodetic(north, east)
     vx, vy, vz = velocity_m_s
     w1, w2, w3 = omega_rad_s
-    ax, ay, az = (a * 1000.0 / STANDARD_GRAVITY_M_S2 for a in specific_force_m_s2)
+    fx, fy, fz = specific_force_m_s2
+    g = STANDARD_GRAVITY_M_S2
+    ax, ay, az = fx * 1000.0 / g, fy * 1000.0 / g, fz * 1000.0 / g
     airspeed = clamp_int(100.0 * math.hypot(vx, vy), _UINT16)
     return mavlink.MAVLink_hil_state_quaternion_message(
         t_us, [float(c) for c in q], w1, w2, w3,

@@ -1,52 +1,65 @@
-"""Scenario files: the TOML subset of issue 13 that ``sitl simulate FILE`` flies.
+"""Scenario files (TOML): one format for ``sitl simulate``, ``gcs fly`` and ``gcs regress``.
 
-The Monte Carlo writes its worst cases in this form; ``sitl simulate FILE`` replays them
-(noise off: the batch law sees the true state).  Keys (every one optional but ``[initial]``
-values must have three numbers)::
+The five built-in scenarios are such files, shipped in ``sitl/scenario_library``.
 
-    name = "mc-rigid-body-bounded-case-17"
+Every key, its type, unit, default and rule: ``docs/scenario_files.md``.  In short::
+
+    name = "roll-step-with-push"      # default: the file's stem
     description = "..."
-    model = "rigid-body"            # or "quadrotor"
-    law = "bounded"                 # "no-sign-selection" (11) or "unbounded" (31)
-    duration_s = 10.0
-    seed = 0
-    noise = false
-    [gains]                         # Theorem 1 checked
-    kappa = 0.075
-    rho = [4.2, 4.2, 1.74]
-    gamma_max = [0.4, 0.4, 0.15]
-    [initial]
-    euler_deg = [-28.0, 13.0, -23.0]
-    rates_deg_s = [0.0, 0.0, 0.0]
-    height_m = 10.0
-    [vehicle.ahrs]                  # overrides of the vehicle TOML, checked as that file
-    float32 = false
+    model = "quadrotor"               # or "rigid-body"; default: the command line's
+    law = "bounded"                   # "no-sign-selection" (11) or "unbounded" (31)
+    duration_s = 12.0
+    seed = 3                          # 0 <= seed < 2**48
+    noise = true
+    test_stand = false                # true: translation locked (quadrotor only)
+    rate_range_deg_s = [250.0, 250.0, 250.0]   # rate-gyro range (Corollary 2)
+    [vehicle]                         # overrides of the vehicle TOML, checked as that file
+    [gains]                           # kappa, rho, gamma_max (Theorem 1 checked)
+    [initial]                         # euler_deg, rates_deg_s, height_m
+    [[reference]]                     # sitl.reference_profile
+    [[disturbance]]                   # at_s, duration_s, torque_nm, force_n, frame
+    [expect]                          # sitl.expectations
 
 An unknown key, a wrong type or an impossible value gives one line naming the file, the
-key and the rule (:class:`ScenarioFileError`, exit code 2).
+key and the rule (:class:`ScenarioFileError`, exit code 2).  The Monte Carlo writes its
+worst cases in this form (:func:`scenario_toml`).
 """
 
 from __future__ import annotations
 
-import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from airframe.capability import Capability
 from airframe.files import FileRefused, read_small_file
-from airframe.vehicle import DEFAULT_VEHICLE_FILE, Vehicle, VehicleError, vehicle_from_dict
+from airframe.vehicle import (
+    DEFAULT_VEHICLE_FILE,
+    Vehicle,
+    VehicleError,
+    load_vehicle,
+    vehicle_from_dict,
+)
 from autopilot.law import GainError, Gains
 from mavlink_dialect.cliargs import UsageError
+from sitl import scenario_tables as tables
 from sitl.batch import LAWS
+from sitl.expectations import Expect, ExpectError
+from sitl.scenario_tables import TableError
 from sitl.scenarios import Scenario
 
 Vec3 = tuple[float, float, float]
-_TOP = {"name", "description", "model", "law", "duration_s", "seed", "noise", "gains",
-        "initial", "vehicle"}
+_TOP = {"name", "description", "model", "law", "duration_s", "seed", "noise", "test_stand",
+        "rate_range_deg_s", "gains", "initial", "vehicle", "reference", "disturbance",
+        "expect"}
 _TABLES = {"gains": {"kappa", "rho", "gamma_max"},
            "initial": {"euler_deg", "rates_deg_s", "height_m"}}
 _MODELS = ("quadrotor", "rigid-body")
+SEED_LIMIT = 2**48
+"""Seeds in files are below this: the ground station sends one in two 24-bit halves."""
+LIBRARY = Path(__file__).resolve().parent / "scenario_library"
+"""The built-in scenario files, shipped as package data."""
 
 
 class ScenarioFileError(UsageError):
@@ -65,18 +78,32 @@ class ScenarioFile:
     gains: dict[str, Any]
     vehicle_overrides: dict[str, Any]
     path: Path
+    expect: Expect = Expect()
 
     def vehicle(self, base_file: str | Path | None = None) -> Vehicle:
-        """The vehicle of ``base_file`` (default the paper's) with the file's overrides."""
+        """The vehicle of ``base_file`` (default the paper's) with the file's overrides.
+
+        The disturbances are checked against it as ``sitl serve`` checks a BA_DISTURBANCE
+        (:meth:`airframe.capability.Capability.disturbance_reason`).
+        """
         file = Path(base_file) if base_file is not None else DEFAULT_VEHICLE_FILE
-        try:
-            data = tomllib.loads(read_small_file(file).decode("utf-8"))
-        except (OSError, FileRefused, UnicodeDecodeError, ValueError) as exc:
-            raise VehicleError(f"cannot read vehicle file {file}: {exc}") from None
-        try:
-            return vehicle_from_dict(_merge(data, self.vehicle_overrides))
-        except VehicleError as exc:
-            raise ScenarioFileError(f"{self.path}: vehicle: {exc}") from None
+        if not self.vehicle_overrides:
+            vehicle = load_vehicle(file)  # its errors name the vehicle file alone
+        else:
+            try:
+                data = tomllib.loads(read_small_file(file).decode("utf-8"))
+            except (OSError, FileRefused, UnicodeDecodeError, ValueError) as exc:
+                raise VehicleError(f"cannot read vehicle file {file}: {exc}") from None
+            try:
+                vehicle = vehicle_from_dict(_merge(data, self.vehicle_overrides))
+            except VehicleError as exc:
+                raise ScenarioFileError(f"{self.path}: vehicle: {exc}") from None
+        capability = Capability.of(vehicle)
+        for i, d in enumerate(self.scenario.disturbances):
+            reason = capability.disturbance_reason(d.torque_nm, d.force_n, d.duration_s)
+            if reason is not None:
+                raise ScenarioFileError(f"{self.path}: disturbance[{i + 1}]: {reason}")
+        return vehicle
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -94,24 +121,25 @@ def looks_like_file(text: str) -> bool:
     return text.endswith(".toml") or "/" in text or Path(text).is_file()
 
 
-def _number(path: Path, key: str, value: Any, *, positive: bool = False,
-            nonnegative: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) \
-            or not math.isfinite(float(value)):
-        raise ScenarioFileError(f"{path}: {key}: must be a finite number, got {value!r}")
-    v = float(value)
-    if positive and v <= 0.0:
-        raise ScenarioFileError(f"{path}: {key}: must be > 0, got {v:g}")
-    if nonnegative and v < 0.0:
-        raise ScenarioFileError(f"{path}: {key}: must be >= 0, got {v:g}")
-    return v
+def builtin_files() -> dict[str, Path]:
+    """The built-in scenarios: name -> shipped file (``sitl/scenario_library/NAME.toml``)."""
+    return {p.stem: p for p in sorted(LIBRARY.glob("*.toml"))}
 
 
-def _vec3(path: Path, key: str, value: Any) -> Vec3:
-    if not isinstance(value, list) or len(value) != 3:
-        raise ScenarioFileError(f"{path}: {key}: must be a list of 3 numbers, got {value!r}")
-    a, b, c = (_number(path, f"{key}[{i}]", v) for i, v in enumerate(value))
-    return (a, b, c)
+def builtin_scenarios() -> dict[str, Scenario]:
+    """The built-in scenarios by name, loaded from :func:`builtin_files`."""
+    return {name: load_scenario_file(path).scenario for name, path in builtin_files().items()}
+
+
+def resolve_scenario(text: str) -> ScenarioFile:
+    """A built-in scenario's name (e.g. ``paper-stabilization``) or a scenario file's path."""
+    files = builtin_files()
+    if text in files:
+        return load_scenario_file(files[text])
+    if not looks_like_file(text):
+        raise ScenarioFileError(f"{text}: neither a built-in scenario ({', '.join(files)}) "
+                                "nor a scenario file (.toml)")
+    return load_scenario_file(text)
 
 
 def load_scenario_file(file: str | Path) -> ScenarioFile:
@@ -129,15 +157,19 @@ def load_scenario_file(file: str | Path) -> ScenarioFile:
         raise ScenarioFileError(f"{path}: not UTF-8 text (byte {exc.start})") from None
     except (ValueError, RecursionError) as exc:
         raise ScenarioFileError(f"{path}: not valid TOML: {exc}") from None
+    try:
+        return _parse(path, data)
+    except TableError as exc:
+        raise ScenarioFileError(f"{path}: {exc}") from None
+    except ExpectError as exc:
+        raise ScenarioFileError(f"{path}: {exc}") from None
+
+
+def _parse(path: Path, data: dict[str, Any]) -> ScenarioFile:
     for key in sorted(set(data) - _TOP):
         raise ScenarioFileError(f"{path}: {key}: unknown key (known: {', '.join(sorted(_TOP))})")
-    for table, keys in _TABLES.items():
-        value = data.get(table, {})
-        if not isinstance(value, dict):
-            raise ScenarioFileError(f"{path}: {table}: must be a table [{table}]")
-        for key in sorted(set(value) - keys):
-            raise ScenarioFileError(f"{path}: {table}.{key}: unknown key "
-                                    f"(known: {', '.join(sorted(keys))})")
+    for name, keys in _TABLES.items():
+        tables.table(name, data.get(name, {}), keys)
     name = data.get("name", path.stem)
     description = data.get("description", f"scenario file {path.name}")
     for key, value in (("name", name), ("description", description)):
@@ -153,35 +185,54 @@ def load_scenario_file(file: str | Path) -> ScenarioFile:
         raise ScenarioFileError(f"{path}: law: must be one of {', '.join(LAWS)}, got {law!r}")
     seed = data.get("seed")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)
-                             or not 0 <= seed < 2**63):
-        raise ScenarioFileError(f"{path}: seed: must be an integer >= 0, got {seed!r}")
-    noise = data.get("noise")
-    if noise is not None and not isinstance(noise, bool):
-        raise ScenarioFileError(f"{path}: noise: must be true or false, got {noise!r}")
-    duration = _number(path, "duration_s", data.get("duration_s", 10.0), positive=True)
+                             or not 0 <= seed < SEED_LIMIT):
+        raise ScenarioFileError(f"{path}: seed: must be an integer 0 <= seed < 2**48, "
+                                f"got {seed!r}")
+    flags = {}
+    for key in ("noise", "test_stand"):
+        flags[key] = data.get(key)
+        if flags[key] is not None and not isinstance(flags[key], bool):
+            raise ScenarioFileError(f"{path}: {key}: must be true or false, got {flags[key]!r}")
+    if flags["test_stand"] and model == "rigid-body":
+        raise ScenarioFileError(f"{path}: test_stand: locks the quadrotor's translation; the "
+                                "rigid body has none (give one of test_stand, model = "
+                                "\"rigid-body\")")
+    duration = tables.number("duration_s", data.get("duration_s", 10.0), positive=True)
     if duration > 3600.0:
         raise ScenarioFileError(f"{path}: duration_s: at most 3600 s, got {duration:g}")
+    rate_range = None
+    if "rate_range_deg_s" in data:
+        rate_range = tables.vec3("rate_range_deg_s", data["rate_range_deg_s"], positive=True)
     gains_t = data.get("gains", {})
     gains: dict[str, Any] = {}
     if "kappa" in gains_t:
-        gains["kappa"] = _number(path, "gains.kappa", gains_t["kappa"])
+        gains["kappa"] = tables.number("gains.kappa", gains_t["kappa"])
     for key in ("rho", "gamma_max"):
         if key in gains_t:
-            gains[key] = _vec3(path, f"gains.{key}", gains_t[key])
+            gains[key] = tables.vec3(f"gains.{key}", gains_t[key])
     try:
         scenario_gains(gains)
     except GainError as exc:
         raise ScenarioFileError(f"{path}: gains: {exc}") from None
     init = data.get("initial", {})
-    euler = _vec3(path, "initial.euler_deg", init.get("euler_deg", [0.0, 0.0, 0.0]))
-    rates = _vec3(path, "initial.rates_deg_s", init.get("rates_deg_s", [0.0, 0.0, 0.0]))
-    height = _number(path, "initial.height_m", init.get("height_m", 10.0), nonnegative=True)
+    euler = tables.vec3("initial.euler_deg", init.get("euler_deg", [0.0, 0.0, 0.0]))
+    rates = tables.vec3("initial.rates_deg_s", init.get("rates_deg_s", [0.0, 0.0, 0.0]))
+    height = tables.number("initial.height_m", init.get("height_m", 10.0), nonnegative=True)
     vehicle = data.get("vehicle", {})
     if not isinstance(vehicle, dict):
         raise ScenarioFileError(f"{path}: vehicle: must be a table [vehicle]")
+    reference = tables.reference(data.get("reference", []), duration)
+    pushes = tables.disturbances(data.get("disturbance", []), duration)
+    expect_t = data.get("expect", {})
+    if not isinstance(expect_t, dict):
+        raise ScenarioFileError(f"{path}: expect: must be a table [expect]")
+    expect = Expect.from_table(expect_t)
     scenario = Scenario(name=name, description=description, duration_s=duration,
-                        init_euler_deg=euler, init_rates_deg_s=rates, altitude_m=height)
-    return ScenarioFile(scenario, model, law, seed, noise, gains, vehicle, path)
+                        init_euler_deg=euler, init_rates_deg_s=rates, reference=reference,
+                        disturbances=pushes, rate_range_deg_s=rate_range, altitude_m=height,
+                        test_stand=bool(flags["test_stand"]))
+    return ScenarioFile(scenario, model, law, seed, flags["noise"], gains, vehicle, path,
+                        expect)
 
 
 def scenario_gains(values: dict[str, Any], kappa: float | None = None,

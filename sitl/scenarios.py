@@ -1,17 +1,24 @@
-"""Built-in scenarios: the three experiments of section 5 and the two corollaries.
+"""Scenarios: what a flight starts from and what it is asked to do.
 
-A scenario is data: initial state, duration, reference profile, disturbances and the
-sensor changes it needs.  :func:`sitl.simulation.simulate` flies it in process; the MAVLink
-ground station flies the same data over the wire.
+A scenario is data: initial state, duration, reference (a :class:`Reference` or a piecewise
+:class:`~sitl.reference_profile.Profile`), disturbances and the sensor changes it needs.
+:func:`sitl.simulation.simulate` flies it in process; the MAVLink ground station flies the
+same data over the wire.  The five built-in scenarios (the three experiments of section 5
+and the two corollaries) are scenario files shipped in ``sitl/scenario_library``
+(:mod:`sitl.scenario_files`); :data:`SCENARIOS` loads them on first use.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 from autopilot import quaternion as quat
 from sitl.disturbance import Disturbance
+from sitl.reference_profile import Profile, Ramp, Segment, Sine
+
+__all__ = ["Profile", "Ramp", "Reference", "Scenario", "Segment", "Sine"]
 
 Vec3 = tuple[float, float, float]
 
@@ -46,6 +53,19 @@ class Reference:
         """True when the reference is level with zero yaw at all times."""
         return self.offset_deg == (0.0, 0.0, 0.0) and self.amplitude_deg == (0.0, 0.0, 0.0)
 
+    def thrust(self, t_s: float) -> float | None:
+        """Always None: the paper's hover thrust ``T = m g``."""
+        return None
+
+    def hold_height(self, t_s: float) -> bool:
+        """Always False: the thrust is not left to the vertical controller."""
+        return False
+
+    @property
+    def constant_thrust(self) -> bool:
+        """Always True: the thrust never changes."""
+        return True
+
 
 @dataclass(frozen=True, slots=True)
 class Scenario:
@@ -56,76 +76,27 @@ class Scenario:
     duration_s: float
     init_euler_deg: Vec3 = (0.0, 0.0, 0.0)
     init_rates_deg_s: Vec3 = (0.0, 0.0, 0.0)
-    reference: Reference = field(default_factory=Reference)
+    reference: Reference | Profile = field(default_factory=Reference)
     disturbances: tuple[Disturbance, ...] = ()
     rate_range_deg_s: Vec3 | None = None
     """Rate-gyro range that replaces the vehicle's (Corollary 2), deg/s."""
     altitude_m: float = 10.0
     """Initial height above the ground (m): high enough for the run not to reach it."""
+    test_stand: bool = False
+    """The quadrotor on an attitude test rig: translation locked (quadrotor only)."""
 
 
-def _paper_disturbances() -> tuple[Disturbance, ...]:
-    """Section 5.2: pulses along each axis, both signs, after the vehicle has settled.
+def __getattr__(name: str) -> Any:
+    """``SCENARIOS``: the built-in scenario files, loaded once on first use.
 
-    Roll and pitch pulses of 0.05 N m and yaw pulses of 0.3 N m, 0.25 s each, every 4 s
-    from t = 5 s: roll and pitch swing about 22 deg as in Figure 6, and the yaw pulses
-    drive Gamma3 to its 0.15 N m bound, as in Figure 8.
+    Loaded lazily because :mod:`sitl.scenario_files` (the loader) imports this module.
     """
-    pulses = [
-        (0.05, 0.0, 0.0), (-0.05, 0.0, 0.0),
-        (0.0, 0.05, 0.0), (0.0, -0.05, 0.0),
-        (0.0, 0.0, 0.3), (0.0, 0.0, -0.3),
-    ]
-    return tuple(
-        Disturbance(start_s=5.0 + 4.0 * i, duration_s=0.25, torque_nm=torque)
-        for i, torque in enumerate(pulses)
-    )
+    if name == "SCENARIOS":
+        from sitl.scenario_files import builtin_scenarios
+
+        scenarios = builtin_scenarios()
+        globals()["SCENARIOS"] = scenarios
+        return scenarios
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-SCENARIOS: dict[str, Scenario] = {
-    s.name: s
-    for s in (
-        Scenario(
-            name="paper-stabilization",
-            description="Section 5.1: stabilise from roll -28, pitch 13, yaw -23 deg (Figs. 3-5).",
-            duration_s=5.0,
-            init_euler_deg=(-28.0, 13.0, -23.0),
-        ),
-        Scenario(
-            name="paper-disturbance",
-            description="Section 5.2: torque pulses on each axis, both signs, after "
-            "stabilisation; the yaw torque reaches its bound (Figs. 6-8).",
-            duration_s=30.0,
-            init_euler_deg=(-28.0, 13.0, -23.0),
-            disturbances=_paper_disturbances(),
-            altitude_m=100.0,  # the pulses cost about 64 m of height at hover thrust
-        ),
-        Scenario(
-            name="paper-tracking",
-            description="Section 5.3: yaw reference 9 + 9 sin(pi t / 15) deg (Fig. 9).",
-            duration_s=60.0,
-            reference=Reference(offset_deg=(0.0, 0.0, 9.0), amplitude_deg=(0.0, 0.0, 9.0),
-                                period_s=30.0),
-        ),
-        Scenario(
-            name="gyro-saturation",
-            description="Corollary 2: initial rates of 400, -400, 300 deg/s beyond a 250 deg/s "
-            "rate-gyro range (rho_i below the range); the loop still converges.",
-            duration_s=8.0,
-            init_euler_deg=(-28.0, 13.0, -23.0),
-            init_rates_deg_s=(400.0, -400.0, 300.0),
-            rate_range_deg_s=(250.0, 250.0, 250.0),
-            altitude_m=50.0,  # the tumble costs about 33 m of height
-        ),
-        Scenario(
-            name="slew-limit",
-            description="Corollary 1: rates start at 90 % of rho_i, away from the target; "
-            "they stay within |omega_i| <= rho_i.",
-            duration_s=6.0,
-            init_euler_deg=(-28.0, 13.0, -23.0),
-            init_rates_deg_s=(-0.9 * math.degrees(4.2), 0.9 * math.degrees(4.2),
-                              -0.9 * math.degrees(1.74)),
-            altitude_m=60.0,  # about 45 m of height are lost
-        ),
-    )
-}

@@ -45,15 +45,9 @@ is due, sent before that period's other messages.  Its noise is a stream of its 
 Ground: :mod:`sitl.ground` after each period; ``STATUSTEXT`` WARNING
 ``sim: ground contact at V m/s`` on touchdown, INFO ``sim: lift-off``.
 
-Reset (``COMMAND_LONG`` ``MAV_CMD_BA_SIM_RESET`` for us, :meth:`SimCore.command_long`;
-the params are read by :func:`sitl.reset.reset_request`): refused with ``COMMAND_ACK`` DENIED
-and ``STATUSTEXT`` WARNING ``sim: reset rejected: <reason>``.  Else simulated time advances
-by one period (nothing is integrated), the vehicle is put in the new state
-(:meth:`~sitl.plant.Plant.reset`), the disturbances and the last command are cleared, the
-hold until armed is engaged again, the AHRS and barometer streams restart from the seed,
-and the answer is ``COMMAND_ACK`` ACCEPTED with ``STATUSTEXT`` INFO
-``sim: reset at t=... s to ...``; the new period's sample follows.  A flight after a reset
-thus repeats a flight after a start, shifted in time.  ``MAV_CMD_INJECT_FAILURE``:
+Reset and setup (``COMMAND_LONG`` ``MAV_CMD_BA_SIM_RESET`` and ``MAV_CMD_BA_SIM_SETUP``
+for us, :meth:`SimCore.command_long`): :mod:`sitl.reset` and :mod:`sitl.sim_setup`; a
+flight after a reset repeats a flight after a start.  ``MAV_CMD_INJECT_FAILURE``:
 :mod:`sitl.failures` (cleared by a reset).  Other commands are answered UNSUPPORTED.
 Rotor speeds: NAMED_VALUE_FLOAT ``ROT1_RAD_S``.. every :data:`ROTOR_REPORT_PERIODS` periods.
 """
@@ -86,6 +80,7 @@ from sitl.hil_messages import (
 )
 from sitl.plant import Model, Plant
 from sitl.reset import InitialState, reset_request
+from sitl.sim_setup import SimSetup, setup_request
 
 Vec3 = tuple[float, float, float]
 Vec4 = tuple[float, float, float, float]
@@ -201,24 +196,14 @@ class SimCore:
     """
 
     def __init__(self, vehicle: Vehicle, config: ServeConfig) -> None:
-        ahrs = vehicle.ahrs
-        if config.rate_range_deg_s is not None:
-            ahrs = replace(ahrs, rate_range_deg_s=config.rate_range_deg_s)
-        self.config = config
         self.vehicle = vehicle
         self.capability = Capability.of(vehicle)
-        self.plant = Plant(vehicle, model=config.model, init_euler_deg=config.init_euler_deg,
-                           init_rates_deg_s=config.init_rates_deg_s,
-                           altitude_m=config.altitude_m, ahrs=ahrs, seed=config.seed,
-                           noise=config.noise, locked_translation=config.test_stand)
-        # reset rates: within the gyro range in force or the airframe's own, the larger
-        self.rate_range_deg_s: Vec3 = tuple(  # type: ignore[assignment]
-            max(a, b) for a, b in zip(ahrs.rate_range_deg_s, vehicle.ahrs.rate_range_deg_s,
-                                      strict=True))
+        self._configure(config, 0)
         self.initial = InitialState(config.init_euler_deg, config.init_rates_deg_s,
                                     config.altitude_m)
         """The initial state in force: the serve options, or the last reset's."""
-        self.baro_params = vehicle.baro if config.noise else vehicle.baro.without_noise()
+        self.pending_setup: SimSetup | None = None
+        """A MAV_CMD_BA_SIM_SETUP stored for the next reset (:mod:`sitl.sim_setup`)."""
         self.baro = self._fresh_baro()
         self._hold_j = 0  # the current sample's period since the hold began
         self._sensor: Any | None = None
@@ -226,14 +211,27 @@ class SimCore:
         self.command: ActuatorCommand | None = None
         self.disturbances: list[Disturbance] = []
         self.stale = 0
-        self.failures = Failures(config.seed, tuple(  # type: ignore[arg-type]
-            math.radians(r) for r in ahrs.rate_range_deg_s))
         self.rotor_speeds_rad_s: Vec4 = self.plant.rotor_speeds_rad_s
         self.end_k = (None if config.duration_s is None
                       else max(1, round(config.duration_s / self.plant.period_s)))
         self._hold_sample = self._first_sample() if self.hold.held else None
         self._hold_baro = self._first_baro() if self.hold.held else None
         self._sample = self._make_sample()
+
+    def _configure(self, config: ServeConfig, k: int) -> None:
+        """Plant, barometer and failures of ``config``'s options, at period ``k``."""
+        vehicle = self.vehicle
+        ahrs = vehicle.ahrs if config.rate_range_deg_s is None \
+            else replace(vehicle.ahrs, rate_range_deg_s=config.rate_range_deg_s)
+        self.config = config
+        self.plant = Plant(vehicle, model=config.model, init_euler_deg=config.init_euler_deg,
+                           init_rates_deg_s=config.init_rates_deg_s,
+                           altitude_m=config.altitude_m, ahrs=ahrs, seed=config.seed,
+                           noise=config.noise, locked_translation=config.test_stand)
+        self.plant.k = k
+        self.baro_params = vehicle.baro if config.noise else vehicle.baro.without_noise()
+        self.failures = Failures(config.seed, tuple(  # type: ignore[arg-type]
+            math.radians(r) for r in ahrs.rate_range_deg_s))
 
     @property
     def done(self) -> bool:
@@ -293,8 +291,9 @@ class SimCore:
     def command_long(self, msg: Any) -> list[Any]:
         """Take a ``COMMAND_LONG``; returns the answer (none if it is not for us).
 
-        ``MAV_CMD_BA_SIM_RESET`` is applied (see the module docstring); the answer is
-        ``COMMAND_ACK`` and ``STATUSTEXT``, addressed to the sender.
+        ``MAV_CMD_BA_SIM_RESET`` is applied (see the module docstring), a
+        ``MAV_CMD_BA_SIM_SETUP`` stored for the next reset (:mod:`sitl.sim_setup`); the
+        answer is ``COMMAND_ACK`` and ``STATUSTEXT``, addressed to the sender.
         """
         if msg.target_system not in (0, self.config.system_id) or \
                 msg.target_component not in (0, SIM_COMPONENT_ID):
@@ -302,11 +301,20 @@ class SimCore:
         if msg.command == mavlink.MAV_CMD_INJECT_FAILURE:
             result, text = self.failures.command((msg.param1, msg.param2, msg.param3))
             return [_ack(msg, result), *statustext_messages(_WARNING, text)]
-        if msg.command != mavlink.MAV_CMD_BA_SIM_RESET:
-            return [_ack(msg, mavlink.MAV_RESULT_UNSUPPORTED)]
         params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
                   msg.param7)
-        request = reset_request(params, self.initial, self.rate_range_deg_s)
+        if msg.command == mavlink.MAV_CMD_BA_SIM_SETUP:
+            setup = setup_request(params, self.pending_setup or SimSetup.of(self.config),
+                                  self.config.model, self.vehicle.ahrs.rate_range_deg_s)
+            if isinstance(setup, str):
+                return [_ack(msg, mavlink.MAV_RESULT_DENIED),
+                        *statustext_messages(_WARNING, f"sim: setup rejected: {setup}")]
+            self.pending_setup = setup
+            return [_ack(msg, mavlink.MAV_RESULT_ACCEPTED), *statustext_messages(
+                _INFO, f"sim: setup for the next reset: {setup.describe()}")]
+        if msg.command != mavlink.MAV_CMD_BA_SIM_RESET:
+            return [_ack(msg, mavlink.MAV_RESULT_UNSUPPORTED)]
+        request = reset_request(params, self.initial)
         if isinstance(request, str):
             return [_ack(msg, mavlink.MAV_RESULT_DENIED),
                     *statustext_messages(_WARNING, f"sim: reset rejected: {request}")]
@@ -316,6 +324,9 @@ class SimCore:
 
     def reset(self, state: InitialState) -> None:
         """Put the vehicle in ``state`` one period later, as at a start (module docstring)."""
+        if self.pending_setup is not None:  # a fresh plant, barometer and failures
+            self._configure(self.pending_setup.config(self.config), self.plant.k)
+            self.pending_setup = None
         p = self.plant
         p.k += 1  # time keeps running forward; nothing is integrated
         p.reset(state.euler_deg, state.rates_deg_s, state.altitude_m)

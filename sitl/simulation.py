@@ -5,6 +5,17 @@ Each control period ``T = 1 / rate_hz`` (1/76 s): the AHRS samples the true stat
 alone on the rigid body) computes its command, and the :class:`~sitl.plant.Plant` is
 advanced over ``[t_k, t_k + T)`` with that command and the disturbances active at ``t_k``.
 Time is the simulated clock alone; wall time is only measured for the real-time factor.
+
+Collective thrust (quadrotor): the reference's ``thrust(t)`` (0..1) of the rotors' full
+thrust, ``None`` the paper's hover thrust ``T = m g``, as the autopilot scales an offboard
+thrust (``MPC_THR_HOVER`` is ``m g`` over the full thrust).  While ``hold_height(t)`` the
+vertical controller of the autopilot (:func:`autopilot.vertical.vertical_step`, PX4's
+defaults of :mod:`autopilot.param_table`) holds the height the vehicle had when the hold
+began; in process it reads the TRUE height and climb rate (the autopilot process reads its
+barometric estimate, :mod:`autopilot.altitude`: the heights differ by the barometer's noise,
+about 0.3 m, which the attitude hardly sees) and the AHRS's attitude for its tilt
+compensation.  ``scenario.test_stand`` locks the quadrotor's translation
+(:class:`~sitl.plant.Plant` ``locked_translation``, as ``sitl serve --test-stand``).
 """
 
 from __future__ import annotations
@@ -19,8 +30,9 @@ from airframe.vehicle import Vehicle
 from autopilot import quaternion as quat
 from autopilot.controller import AttitudeController
 from autopilot.law import AttitudeLaw
+from autopilot.vertical import VerticalConfig, VerticalState, cos_tilt, vertical_step
 from sitl.plant import Model, Plant
-from sitl.scenarios import Scenario
+from sitl.scenarios import Profile, Reference, Scenario
 
 Array = NDArray[np.float64]
 
@@ -74,19 +86,27 @@ def simulate(
     noise: bool = True,
     altitude_m: float | None = None,
 ) -> Trajectory:
-    """Fly ``scenario`` in process and return the sampled trajectory."""
+    """Fly ``scenario`` in process and return the sampled trajectory.
+
+    Raises ValueError for a test stand on the rigid body (it has no translation to lock).
+    """
+    if scenario.test_stand and model is not Model.QUADROTOR:
+        raise ValueError("test_stand locks the quadrotor's translation; the rigid body has "
+                         "none")
     ahrs = vehicle.ahrs
     if scenario.rate_range_deg_s is not None:
         ahrs = replace(ahrs, rate_range_deg_s=scenario.rate_range_deg_s)
     plant = Plant(vehicle, model=model, init_euler_deg=scenario.init_euler_deg,
                   init_rates_deg_s=scenario.init_rates_deg_s,
                   altitude_m=scenario.altitude_m if altitude_m is None else altitude_m,
-                  ahrs=ahrs, seed=seed, noise=noise)
+                  ahrs=ahrs, seed=seed, noise=noise, locked_translation=scenario.test_stand)
     steps = max(1, round(scenario.duration_s / plant.period_s))
     geometry = vehicle.geometry
     controller = AttitudeController(law, geometry)
-    thrust_n = vehicle.hover_thrust_n
     reference = scenario.reference
+    thrust_n = _thrust_n(vehicle, reference.thrust(0.0))
+    thrust = _Thrust(vehicle, reference, plant)
+    fixed_thrust = reference.constant_thrust and not reference.hold_height(0.0)
     constant_ref = reference.is_identity
     disturbances = scenario.disturbances
     quad = plant.quadrotor
@@ -102,6 +122,8 @@ def simulate(
         q_d = quat.IDENTITY if constant_ref else reference.quaternion(t)
         dist_torque, dist_force = plant.disturbance(disturbances)
         if quad:
+            if not fixed_thrust:
+                thrust_n = thrust.at(t, sample.q)
             out = controller.step(sample.q, sample.omega_rad_s, q_d, thrust_n)
             law_out = out.law
             commands = out.motor_commands
@@ -131,3 +153,36 @@ def simulate(
         disturbance_nm=part[9], fault=part[10][:, 0].astype(bool), motor_commands=part[11],
         rotor_speeds_rad_s=part[12], position_m=part[13], wall_time_s=wall,
     )
+
+
+def _thrust_n(vehicle: Vehicle, thrust: float | None) -> float:
+    """Collective thrust (N) of a normalised one (0..1); None: the hover thrust ``m g``."""
+    return vehicle.hover_thrust_n if thrust is None \
+        else thrust * vehicle.geometry.max_thrust_n
+
+
+class _Thrust:
+    """The collective thrust a profile asks for, with the vertical controller's memory."""
+
+    def __init__(self, vehicle: Vehicle, reference: Reference | Profile, plant: Plant) -> None:
+        self.vehicle = vehicle
+        self.reference = reference
+        self.plant = plant
+        hover = min(1.0, vehicle.hover_thrust_n / vehicle.geometry.max_thrust_n)
+        self.config = VerticalConfig(hover_thrust=hover, gravity_m_s2=vehicle.gravity_m_s2)
+        self.state: VerticalState | None = None  # None: not holding
+
+    def at(self, t_s: float, q_meas: tuple[float, float, float, float]) -> float:
+        """Thrust (N) for the period starting at ``t_s`` (``q_meas``: the AHRS attitude)."""
+        ref = self.reference
+        if not ref.hold_height(t_s):
+            self.state = None
+            return _thrust_n(self.vehicle, ref.thrust(t_s))
+        p = self.plant
+        height, climb = -p.position_m[2], -p.velocity_m_s[2]
+        if self.state is None:
+            self.state = VerticalState.holding(height)
+        self.state, out = vertical_step(self.state, self.config, climb_cmd_m_s=0.0,
+                                        height_m=height, climb_m_s=climb,
+                                        cos_tilt_=cos_tilt(q_meas), dt_s=p.period_s)
+        return out.thrust * self.vehicle.geometry.max_thrust_n

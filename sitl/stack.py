@@ -19,7 +19,7 @@ from collections.abc import Coroutine, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from sitl.processes import START_TIMEOUT_S, Child, free_udp_port, spawn
+from sitl.processes import START_TIMEOUT_S, Child, free_tcp_port, free_udp_port, spawn
 
 T = TypeVar("T")
 
@@ -48,24 +48,29 @@ class Stack:
         """
         try:
             lock = ["--lockstep"] if self.lockstep else []
-            self.sim = await spawn("simulator", [
-                "-m", "sitl", "serve", "--host", self.host, "--port", "0",
-                "--system-id", str(self.system_id), *lock, *self.sim_args], die_with_parent=True)
-            match = await self.sim.first_line(r"listening on tcp:([\d.]+):(\d+)")
-            self.sim_port = int(match.group(2))
-            self.sim.start_draining()
+            # Both children start at once (each process takes ~0.2-0.3 s to import): the
+            # simulator's port is picked here, and the autopilot retries its connection
+            # until the simulator listens.
+            port = free_tcp_port(self.host)
             self.api_port = free_udp_port(self.host)
             if self.log_dir is not None:
                 logging = ["--log-dir", self.log_dir]
             else:
                 logging = [] if "--log-dir" in self.autopilot_args else ["--no-log"]
+            self.sim = await spawn("simulator", [
+                "-m", "sitl", "serve", "--host", self.host, "--port", str(port),
+                "--system-id", str(self.system_id), *lock, *self.sim_args], die_with_parent=True)
             self.autopilot = await spawn("autopilot", [
-                "-m", "autopilot", "--sim", f"tcp:{self.host}:{self.sim_port}", "--host",
+                "-m", "autopilot", "--sim", f"tcp:{self.host}:{port}", "--host",
                 self.host, "--gcs-port", str(self.gcs_port), "--gcs-local-port", "0",
                 "--api-port", str(self.api_port), "--api-local-port", "0",
                 "--system-id", str(self.system_id), *lock, *logging, *self.autopilot_args],
                 die_with_parent=True)
-            await self.autopilot.first_line(r"^autopilot: system")
+            match, _ = await asyncio.gather(
+                self.sim.first_line(r"listening on tcp:([\d.]+):(\d+)"),
+                self.autopilot.first_line(r"^autopilot: system"))
+            self.sim_port = int(match.group(2))
+            self.sim.start_draining()
             self.autopilot.start_draining()
         except BaseException:
             await self.stop()

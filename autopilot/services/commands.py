@@ -19,6 +19,10 @@ AUTOPILOT_VERSION of REQUEST_AUTOPILOT_CAPABILITIES...), as PX4 does.
 - SET_MESSAGE_INTERVAL / GET_MESSAGE_INTERVAL: the stream table of the link it came on.
 - BA_SIM_RESET (the reset over MAVLink): :meth:`CommandService.sim_reset`; its ACK comes
   later, from :mod:`autopilot.sim_session`.
+- BA_SIM_SETUP (seed, noise, test stand, gyro range for the simulator's next reset):
+  :meth:`CommandService.sim_setup`; its ACK is the simulator's, later.
+- BA_GCS_LOCKSTEP (a ground station joins or leaves the lockstep gate):
+  :func:`autopilot.services.lockstep_gate.command`.
 - INJECT_FAILURE (PX4's failure injection, behind SYS_FAILURE_EN):
   :mod:`autopilot.services.failure_injection`; its ACK is the simulator's, later.
 - BA_DISTURBANCE: a body-frame torque and force for a duration, forwarded to the simulator;
@@ -43,7 +47,7 @@ from autopilot.component_metadata import (
 from autopilot.core import RESET_TIMEOUT_US, FlightCore, PendingReset
 from autopilot.manual import sticks_fresh
 from autopilot.modes import FlightMode, from_do_set_mode
-from autopilot.services import failure_injection
+from autopilot.services import failure_injection, lockstep_gate
 from autopilot.services.effects import Broadcast, Effect, Reply, Text, ToSim
 from autopilot.services.manual_control import arming_denied
 from autopilot.services.mode_requests import request_mode
@@ -54,6 +58,7 @@ from mavlink_dialect.constants import (
     FORCE_ARM_DISARM_MAGIC,
     SIM_COMPONENT_ID,
     sim_reset_reason,
+    sim_setup_reason,
 )
 from mavlink_dialect.params_wire import as_integer
 
@@ -262,6 +267,36 @@ class CommandService:
         return ACK_LATER
 
 
+    def sim_setup(self, p: Params, streams: StreamTable | None, effects: list[Effect],
+                  after: list[Any]) -> int:
+        """MAV_CMD_BA_SIM_SETUP: seed (two 24-bit halves), noise, test stand, gyro ranges.
+
+        For the simulator's next reset (nothing changes in flight).  Refused at once without
+        a simulator link or with a setup awaiting its answer (TEMPORARILY_REJECTED), or with
+        a value :func:`mavlink_dialect.constants.sim_setup_reason` refuses (DENIED, a
+        STATUSTEXT naming the param and the rule); else forwarded to the simulator, whose
+        COMMAND_ACK is the one final ACK to the sender (:mod:`autopilot.sim_session`;
+        FAILED after :data:`~autopilot.core.RESET_TIMEOUT_US` or when the link is lost).
+        """
+        core = self.core
+        why = None
+        if not core.state.sim_connected:
+            why, result = "no simulator link", _M.MAV_RESULT_TEMPORARILY_REJECTED
+        elif core.pending_setup is not None:
+            why, result = "a setup is in progress", _M.MAV_RESULT_TEMPORARILY_REJECTED
+        elif (bad := sim_setup_reason(p)) is not None:
+            why, result = f"{bad} (NaN keeps a value)", _M.MAV_RESULT_DENIED
+        if why is not None:
+            effects.append(Text(_M.MAV_SEVERITY_WARNING, f"setup refused: {why}",
+                                to_sender=True))
+            return result
+        core.pending_setup = PendingReset(_M.MAV_CMD_BA_SIM_SETUP, self._sender,
+                                          core.now_us + RESET_TIMEOUT_US)
+        sim = core.sim_system_id if core.sim_system_id is not None else 0
+        effects.append(ToSim(_M.MAVLink_command_long_message(
+            sim, SIM_COMPONENT_ID, _M.MAV_CMD_BA_SIM_SETUP, 0, *p)))
+        return ACK_LATER
+
     def inject_failure(self, p: Params, streams: StreamTable | None, effects: list[Effect],
                        after: list[Any]) -> int:
         """MAV_CMD_INJECT_FAILURE: :func:`autopilot.services.failure_injection.inject`."""
@@ -284,5 +319,7 @@ _HANDLERS: dict[int, Handler] = {
     _M.MAV_CMD_GET_HOME_POSITION: CommandService.home,
     _M.MAV_CMD_BA_DISTURBANCE: CommandService.disturbance,
     _M.MAV_CMD_BA_SIM_RESET: CommandService.sim_reset,
+    _M.MAV_CMD_BA_SIM_SETUP: CommandService.sim_setup,
     _M.MAV_CMD_INJECT_FAILURE: CommandService.inject_failure,
+    _M.MAV_CMD_BA_GCS_LOCKSTEP: lockstep_gate.command,
 }

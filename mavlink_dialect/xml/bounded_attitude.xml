@@ -44,6 +44,20 @@
         <param index="6" label="Yaw rate" units="deg/s">Initial body rate about z (deg/s), NaN: keep.</param>
         <param index="7" label="Height" units="m" minValue="0">Initial height above ground (m), NaN: keep.</param>
       </entry>
+      <entry value="61002" name="MAV_CMD_BA_SIM_SETUP" hasLocation="false" isDestination="false">
+        <description>Set up the simulator for the flights that follow, without restarting a process: its noise seed, the sensor noise on or off, the test stand (translation locked) and the rate-gyro range. Sent to the autopilot, which forwards it to the simulator (over the HIL link) and relays the simulator's one COMMAND_ACK. Nothing changes in flight: the setup is stored and takes effect at the next MAV_CMD_BA_SIM_RESET, after which a flight repeats, to the bit, a flight of a simulator started with the same options (sitl serve --seed S [--no-noise] [--test-stand] [--rate-range-deg-s X,Y,Z]). NaN in a param keeps what is in force. A bad value is DENIED with a STATUSTEXT naming the param and the rule; TEMPORARILY_REJECTED without a simulator. Command id 61002 (see MAV_CMD_BA_DISTURBANCE).</description>
+        <param index="1" label="Seed low" minValue="0" maxValue="16777215" increment="1">Noise seed, low 24 bits (an integer as a float; seed = low + high * 2^24), NaN: keep.</param>
+        <param index="2" label="Seed high" minValue="0" maxValue="16777215" increment="1">Noise seed, high 24 bits (an integer as a float), NaN: keep. With one of param1-2 NaN the other half is kept.</param>
+        <param index="3" label="Noise" minValue="0" maxValue="1" increment="1">Sensor noise (AHRS and barometer noise, bias and drift): 1 on, 0 off, NaN: keep.</param>
+        <param index="4" label="Test stand" minValue="0" maxValue="1" increment="1">Test stand: 1 translation locked (quadrotor only, DENIED on the rigid body), 0 free, NaN: keep.</param>
+        <param index="5" label="Roll rate range" units="deg/s" minValue="0">Rate-gyro range about x (deg/s, 10..5000); 0: the vehicle's own, NaN: keep.</param>
+        <param index="6" label="Pitch rate range" units="deg/s" minValue="0">Rate-gyro range about y (deg/s, 10..5000); 0: the vehicle's own, NaN: keep.</param>
+        <param index="7" label="Yaw rate range" units="deg/s" minValue="0">Rate-gyro range about z (deg/s, 10..5000); 0: the vehicle's own, NaN: keep.</param>
+      </entry>
+      <entry value="61003" name="MAV_CMD_BA_GCS_LOCKSTEP" hasLocation="false" isDestination="false">
+        <description>Join or leave the autopilot's lockstep with its simulator (the lockstep gate). While a ground station is joined, the autopilot runs control step k+1 only after that station answered the BA_LOCKSTEP of step k, so whatever it sends in reaction to a step's telemetry is applied at the next step, whatever the machine's load: scripted flights repeat to the bit. ACCEPTED; DENIED with a STATUSTEXT when the autopilot is not in lockstep with a simulator (in real time a ground station must never delay a control step); TEMPORARILY_REJECTED while another station holds the gate. The station leaves with param1 0, when its link times out, or when it does not answer a BA_LOCKSTEP within COM_LS_GCS_T seconds of wall time (a STATUSTEXT warning; the vehicle goes on). Command id 61003 (see MAV_CMD_BA_DISTURBANCE).</description>
+        <param index="1" label="Join" minValue="0" maxValue="1" increment="1">1: join the lockstep, 0: leave it.</param>
+      </entry>
     </enum>
     <enum name="BA_DISTURBANCE_FRAME">
       <description>Frame in which the torque and force of a BA_DISTURBANCE are expressed.</description>
@@ -104,6 +118,12 @@
       <field type="uint32_t" name="loop_count">Number of loops executed since the autopilot started.</field>
       <extensions/>
       <field type="uint32_t" name="watchdog_trips">Number of times the AHRS samples stopped for 3 control periods (the watchdog stopped the motors) since the autopilot started.</field>
+    </message>
+    <message id="61002" name="BA_LOCKSTEP">
+      <description>The turn of the lockstep gate (MAV_CMD_BA_GCS_LOCKSTEP). Autopilot to the joined ground station, once per control step, after every other message of that step and after what the simulator said in answer to it (its STATUSTEXT, e.g. the release): "step time_usec done, your turn". Ground station to autopilot: the same message with the time_usec it answers: "go on past time_usec"; the autopilot runs its next control step once the answered time is at least that of its last step. Private bounded_attitude dialect message (see the comment at the top of this file).</description>
+      <field type="uint64_t" name="time_usec" units="us">Simulated time of the control step (the time_usec of its HIL_ACTUATOR_CONTROLS).</field>
+      <field type="uint8_t" name="target_system">System ID</field>
+      <field type="uint8_t" name="target_component">Component ID</field>
     </message>
   </messages>
 </mavlink>

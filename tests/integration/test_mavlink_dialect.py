@@ -42,6 +42,11 @@ SAMPLES: dict[str, dict[str, object]] = {
         "loop_count": 4_000_000_000,
         "watchdog_trips": 3_000_000_001,
     },
+    "BA_LOCKSTEP": {
+        "time_usec": 2**63 + 13_158,
+        "target_system": 255,
+        "target_component": 190,
+    },
     "PROTOCOL_VERSION": {
         "version": 200,
         "min_version": 100,

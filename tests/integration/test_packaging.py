@@ -13,11 +13,14 @@ import base64
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
 import sysconfig
 import tarfile
+import textwrap
+import tomllib
 import venv
 import zipfile
 from importlib.metadata import entry_points
@@ -66,6 +69,15 @@ def _record_line(root: Path, path: Path) -> str:
     return f"{path.relative_to(root).as_posix()},sha256={digest},{len(data)}"
 
 
+def _entry_points_txt(pyproject: Path) -> str:
+    """The dist-info ``entry_points.txt`` of ``[project.entry-points.*]`` (the pytest plugin)."""
+    groups = tomllib.loads(pyproject.read_text())["project"].get("entry-points", {})
+    return "".join(
+        f"[{group}]\n" + "".join(f"{name} = {value}\n" for name, value in eps.items()) + "\n"
+        for group, eps in groups.items()
+    )
+
+
 def _build_wheel(src: Path, out: Path) -> Path:
     """Build the wheel offline; returns its path.
 
@@ -90,6 +102,7 @@ def _build_wheel(src: Path, out: Path) -> Path:
     (info / "WHEEL").write_text(
         "Wheel-Version: 1.0\nGenerator: test_packaging\nRoot-Is-Purelib: true\nTag: py3-none-any\n"
     )
+    (info / "entry_points.txt").write_text(_entry_points_txt(src / "pyproject.toml"))
     files = sorted(p for p in lib.rglob("*") if p.is_file())
     (info / "RECORD").write_text(
         "".join(f"{_record_line(lib, p)}\n" for p in files) + f"{info.name}/RECORD,,\n"
@@ -182,3 +195,56 @@ def test_cache_order_source_tree_and_installed(
     installed = tmp_path / "lib" / "python3.11" / "site-packages" / "mavlink_dialect" / "_generated"
     monkeypatch.setattr(_codegen, "_PACKAGE_CACHE", installed)
     assert _codegen.cache_dirs() == [tmp_path / "user", installed]
+
+
+PLUGIN_TESTS = """
+def test_stabilises(sitl_fly):
+    flight = sitl_fly("paper-stabilization", duration_s=2.0,
+                      expect={"final_error_deg_max": 10.0})
+    assert flight.passed, flight.report()
+    assert flight.tlog_path.stat().st_size > 1000
+
+
+def test_settles_too_slowly(sitl_fly):
+    flight = sitl_fly("paper-stabilization", duration_s=2.0,
+                      expect={"settle_time_s_max": 0.5})
+    assert flight.passed, flight.report()
+"""
+
+
+def test_wheel_pytest_plugin_in_a_fresh_venv(source_copy: Path, tmp_path: Path) -> None:
+    wheel = _build_wheel(source_copy, tmp_path / "dist")
+    with zipfile.ZipFile(wheel) as archive:
+        [info] = [n for n in archive.namelist() if n.endswith(".dist-info/entry_points.txt")]
+        assert "[pytest11]" in archive.read(info).decode()
+    env_dir = tmp_path / "venv"
+    venv.create(env_dir, with_pip=False)
+    python = env_dir / "bin" / "python"
+    _run([sys.executable, "-m", "pip", "--python", python, "install", "-q", "--no-deps",
+          "--no-index", wheel])
+    site = Path(_run([python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"]
+                     ).stdout.strip())
+    # The dependencies (pytest, numpy, pymavlink, ...) from this environment, put AFTER the
+    # venv's own site-packages by a .pth line: the wheel's metadata (its pytest11 entry
+    # point) is the one found, not this checkout's editable install.
+    (site / "zz_test_dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    env = {k: v for k, v in os.environ.items() if k not in (_codegen.CACHE_DIR_ENV, "PYTHONPATH")}
+    env["XDG_CACHE_HOME"] = str(tmp_path / "cache")
+    project = tmp_path / "project"
+    project.mkdir()
+    (project / "test_vehicle.py").write_text(textwrap.dedent(PLUGIN_TESTS))
+    where = _run([python, "-c", "from importlib.metadata import entry_points as e; "
+                  "import gcs.pytest_plugin as p; "
+                  "print(p.__file__, [x.value for x in e(group='pytest11', name='sitl')])"],
+                 cwd=project, env=env).stdout
+    assert str(site / "gcs" / "pytest_plugin.py") in where and "gcs.pytest_plugin" in where
+    proc = subprocess.run(
+        [python, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--basetemp",
+         project / "tmp"], cwd=project, env=env, capture_output=True, text=True, timeout=240)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 1, out
+    assert "1 failed, 1 passed" in out, out
+    assert "settle_time_s_max: 1.539 s > 0.5 s: FAIL" in out, out
+    plots = re.findall(r"plot: (\S+\.png)", out)
+    assert len(plots) == 1, out
+    assert Path(plots[0]).is_file() and Path(plots[0]).is_relative_to(project / "tmp")

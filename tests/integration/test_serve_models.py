@@ -268,22 +268,25 @@ def test_gcs_fly_connect_reports_the_vehicles_gains_and_clock(stack: LiveStack) 
     try:
         r = run_module("gcs", "fly", "paper-stabilization", "--json", "-", "--connect",
                        f"udp:127.0.0.1:{stack.gcs_port}", timeout_s=120.0)
-        assert r.returncode == 0, r.stderr
+        assert r.returncode in (0, 1), r.stderr  # 1: the file's [expect] is for kappa 0.075
         summary = json.loads(r.stdout)
         assert summary["kappa"] == pytest.approx(0.06, rel=1e-6)  # not our default 0.075
         assert summary["lockstep"] is True and summary["clock"].startswith("measured: ")
     finally:
         run_module("gcs", "param", "set", "ATT_KAPPA", "0.075", *stack.connect)
-    r = run_module("gcs", "fly", "paper-stabilization", "--kappa", "0.05", "--connect",
-                   f"udp:127.0.0.1:{stack.gcs_port}")
-    assert r.returncode == 2 and "its own ATT_* parameters" in r.stderr
+    try:  # given gains are set by PARAM_SET (gcs.flight_setup.set_vehicle_gains) and stay
+        r = run_module("gcs", "fly", "paper-stabilization", "--kappa", "0.05", "--json", "-",
+                       "--connect", f"udp:127.0.0.1:{stack.gcs_port}", timeout_s=120.0)
+        assert r.returncode in (0, 1), r.stderr
+        assert json.loads(r.stdout)["kappa"] == pytest.approx(0.05, rel=1e-6)
+        r = run_module("gcs", "param", "get", "ATT_KAPPA", *stack.connect)
+        assert "0.05" in r.stdout, r.stdout
+    finally:
+        run_module("gcs", "param", "set", "ATT_KAPPA", "0.075", *stack.connect)
 
 
 @pytest.mark.timeout(120)
-def test_gcs_fly_connect_refuses_what_a_reset_cannot_set(stack: LiveStack) -> None:
-    r = run_module("gcs", "fly", "gyro-saturation", "--connect",
-                   f"udp:127.0.0.1:{stack.gcs_port}")
-    assert r.returncode == 2 and "rate-gyro range" in r.stderr
+def test_gcs_fly_connect_refuses_what_a_reset_refuses(stack: LiveStack) -> None:
     r = run_module("gcs", "fly", "paper-stabilization", "--altitude-m", "20000", "--connect",
                    f"udp:127.0.0.1:{stack.gcs_port}", timeout_s=60.0)
     assert r.returncode != 0

@@ -277,3 +277,91 @@ def test_option_vehicle(tmp_path: Path) -> None:
     assert heavy["torque_bound_violations"] == 0
     assert heavy["final_error_deg"] != default["final_error_deg"]
     assert default == {**default, **{k: heavy[k] for k in ("kappa", "rho_rad_s")}}
+
+
+# --- scenario files with [[reference]], [[disturbance]] and [expect] --------------------------
+
+ROLL_STEP_WITH_PUSH = """
+name = "roll-step-with-push"
+duration_s = 10.0
+seed = 3
+
+[initial]
+euler_deg = [-28.0, 13.0, -23.0]
+height_m = 10.0
+
+[[reference]]
+at_s = 2.0
+euler_deg = [20.0, 0.0, 0.0]
+hold_height = true
+
+[[disturbance]]
+at_s = 5.0
+duration_s = 0.3
+torque_nm = [0.0, 0.0, 0.1]
+frame = "body"
+
+[expect]
+settle_time_s_max = SETTLE
+final_error_deg_max = 2.0
+torque_bound_violations = 0
+max_rate_over_rho = 1.0
+lyapunov_nonincreasing = true
+no_ground_contact = true
+"""
+
+
+def test_file_with_step_push_and_expect_passes(tmp_path: Path) -> None:
+    path = tmp_path / "roll-step-with-push.toml"
+    path.write_text(ROLL_STEP_WITH_PUSH.replace("SETTLE", "9.5"), encoding="utf-8")
+    out = simulate_json(str(path))
+    assert out["scenario"] == "roll-step-with-push" and out["passed"] is True
+    keys = [v["key"] for v in out["expectations"]]
+    assert keys == ["settle_time_s_max", "final_error_deg_max", "torque_bound_violations",
+                    "max_rate_over_rho", "lyapunov_nonincreasing", "no_ground_contact"]
+    settle = out["expectations"][0]
+    assert settle["measured"] == out["settle_time_euler_s"] > 5.0  # the push unsettles it
+    assert all(v["passed"] and v["text"].endswith(": pass") for v in out["expectations"])
+
+
+def test_failed_expectation_exits_1_naming_it(tmp_path: Path) -> None:
+    path = tmp_path / "too-strict.toml"
+    path.write_text(ROLL_STEP_WITH_PUSH.replace("SETTLE", "3.0"), encoding="utf-8")
+    proc = sitl("simulate", str(path))
+    assert proc.returncode == 1, proc.stderr
+    lines = proc.stderr.splitlines()
+    assert len(lines) == 1 and "settle_time_s_max" in lines[0] and "FAIL" in lines[0]
+    out = json.loads(proc.stdout)
+    assert out["passed"] is False
+    assert [v["key"] for v in out["expectations"] if not v["passed"]] == ["settle_time_s_max"]
+
+
+def test_bad_file_exits_2_naming_file_and_key(tmp_path: Path) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(ROLL_STEP_WITH_PUSH.replace("SETTLE", "9.5").replace(
+        "at_s = 5.0", "at_s = 11.0"), encoding="utf-8")
+    proc = sitl("simulate", str(path))
+    assert proc.returncode == 2 and proc.stdout == ""
+    lines = proc.stderr.splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert f"{path}: disturbance[1].at_s: 11 s is beyond duration_s = 10 s" in lines[0]
+
+
+def test_builtin_expectations_judged_unless_the_flight_is_changed() -> None:
+    out = simulate_json("paper-stabilization")
+    assert out["passed"] is True and out["settle_time_euler_s"] == pytest.approx(1.539474,
+                                                                                  abs=1e-6)
+    short = simulate_json("paper-stabilization", "--duration", "0.5")
+    assert "expectations" not in short and "--duration" in short["expectations_skipped"]
+    tuned = sitl("simulate", "paper-stabilization", "--kappa", "0.05")  # still judged
+    assert tuned.returncode == 1 and "settle_time_s_max" in tuned.stderr
+    assert json.loads(tuned.stdout)["kappa"] == 0.05
+
+
+def test_test_stand_file_on_the_rigid_body_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "stand.toml"
+    path.write_text("duration_s = 1.0\ntest_stand = true\n", encoding="utf-8")
+    proc = sitl("simulate", str(path), "--model", "rigid-body")
+    assert proc.returncode == 2
+    assert f"{path}: test_stand:" in proc.stderr and len(proc.stderr.splitlines()) == 1
+    assert sitl("simulate", str(path)).returncode == 0

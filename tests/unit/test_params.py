@@ -27,7 +27,8 @@ from mavlink_dialect.params_wire import (
 
 HOVER = 0.4321
 NAMES = ("ATT_KAPPA", "ATT_RHO_X", "ATT_RHO_Y", "ATT_RHO_Z", "ATT_GMAX_X", "ATT_GMAX_Y",
-         "ATT_GMAX_Z", "ATT_SIGN_SEL", "COM_OF_LOSS_T", "MPC_THR_HOVER",
+         "ATT_GMAX_Z", "ATT_SIGN_SEL", "COM_OF_LOSS_T", "COM_LS_GCS_T",
+         "MPC_THR_HOVER",
          # the vertical controller (autopilot.param_table.vertical_params)
          "MPC_Z_P", "MPC_Z_VEL_P_ACC", "MPC_Z_VEL_I_ACC", "MPC_Z_VEL_D_ACC",
          "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_THR_MIN", "MPC_THR_MAX", "MPC_HOLD_DZ",

@@ -6,6 +6,7 @@ values (seed 0) are quoted next to each bound.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from functools import cache
 
@@ -15,8 +16,9 @@ import pytest
 from airframe.vehicle import load_vehicle
 from autopilot import quaternion as quat
 from autopilot.law import BoundedLaw, Gains, UnboundedLaw
+from sitl.disturbance import Disturbance
 from sitl.metrics import euler_error_deg, geodesic_error_deg, settle_time_s, summarize
-from sitl.scenarios import SCENARIOS
+from sitl.scenarios import SCENARIOS, Reference, Scenario
 from sitl.simulation import Model, Trajectory, simulate
 
 VEHICLE = load_vehicle()
@@ -243,3 +245,129 @@ def test_error_metrics() -> None:
                               np.radians([-179.0, 0.0]))
     np.testing.assert_allclose(euler_error_deg(q, ref)[:, 2], [-2.0, 10.0], atol=1e-9)
     np.testing.assert_allclose(geodesic_error_deg(q, ref), [2.0, 10.0], atol=1e-6)
+
+
+# --- the built-ins as shipped files ----------------------------------------------------------
+
+
+def _todays_builtins() -> dict[str, Scenario]:
+    """The five scenarios as they were written in code before they became files."""
+    pulses = [(0.05, 0.0, 0.0), (-0.05, 0.0, 0.0), (0.0, 0.05, 0.0), (0.0, -0.05, 0.0),
+              (0.0, 0.0, 0.3), (0.0, 0.0, -0.3)]
+    tilt = (-28.0, 13.0, -23.0)
+    return {s.name: s for s in (
+        Scenario(name="paper-stabilization",
+                 description="Section 5.1: stabilise from roll -28, pitch 13, yaw -23 deg "
+                 "(Figs. 3-5).", duration_s=5.0, init_euler_deg=tilt),
+        Scenario(name="paper-disturbance",
+                 description="Section 5.2: torque pulses on each axis, both signs, after "
+                 "stabilisation; the yaw torque reaches its bound (Figs. 6-8).",
+                 duration_s=30.0, init_euler_deg=tilt,
+                 disturbances=tuple(Disturbance(start_s=5.0 + 4.0 * i, duration_s=0.25,
+                                                torque_nm=torque)
+                                    for i, torque in enumerate(pulses)),
+                 altitude_m=100.0),
+        Scenario(name="paper-tracking",
+                 description="Section 5.3: yaw reference 9 + 9 sin(pi t / 15) deg (Fig. 9).",
+                 duration_s=60.0,
+                 reference=Reference(offset_deg=(0.0, 0.0, 9.0),
+                                     amplitude_deg=(0.0, 0.0, 9.0), period_s=30.0)),
+        Scenario(name="gyro-saturation",
+                 description="Corollary 2: initial rates of 400, -400, 300 deg/s beyond a "
+                 "250 deg/s rate-gyro range (rho_i below the range); the loop still "
+                 "converges.", duration_s=8.0, init_euler_deg=tilt,
+                 init_rates_deg_s=(400.0, -400.0, 300.0),
+                 rate_range_deg_s=(250.0, 250.0, 250.0), altitude_m=50.0),
+        Scenario(name="slew-limit",
+                 description="Corollary 1: rates start at 90 % of rho_i, away from the "
+                 "target; they stay within |omega_i| <= rho_i.", duration_s=6.0,
+                 init_euler_deg=tilt,
+                 init_rates_deg_s=(-0.9 * math.degrees(4.2), 0.9 * math.degrees(4.2),
+                                   -0.9 * math.degrees(1.74)), altitude_m=60.0),
+    )}
+
+
+def test_builtin_files_are_todays_scenarios() -> None:
+    today = _todays_builtins()
+    assert set(SCENARIOS) == set(today)
+    for name, scenario in today.items():
+        assert SCENARIOS[name] == scenario, name
+        assert type(SCENARIOS[name].reference) is Reference
+
+
+@pytest.mark.parametrize("name", ["paper-stabilization", "paper-disturbance", "paper-tracking",
+                                  "gyro-saturation", "slew-limit"])
+def test_builtin_expectations_pass_on_both_models(name: str) -> None:
+    from sitl.expectations import judge, passed
+    from sitl.scenario_files import resolve_scenario
+
+    expect = resolve_scenario(name).expect
+    assert not expect.is_empty and expect.torque_bound_violations == 0
+    for model in MODELS:
+        traj, _ = run(name, model, True)
+        verdicts = judge(traj, expect)
+        assert passed(verdicts), [v.text for v in verdicts if not v.passed]
+
+
+def test_stabilization_still_settles_in_1_539_s() -> None:
+    _, s = run("paper-stabilization", Model.QUADROTOR, True)
+    assert s["settle_time_euler_s"] == pytest.approx(1.539474, abs=1e-6)
+
+
+# --- profiles, thrust, height hold and the test stand in process -----------------------------
+
+
+def _fly(scenario: Scenario, model: Model = Model.QUADROTOR) -> Trajectory:
+    return simulate(scenario, BoundedLaw(PAPER), VEHICLE, model=model, seed=0, noise=True)
+
+
+def _height(traj: Trajectory) -> np.ndarray:
+    return -traj.position_m[:, 2]
+
+
+def test_a_level_profile_flies_as_the_plain_reference() -> None:
+    from sitl.reference_profile import Profile, Segment
+
+    base = Scenario("level", "", 2.0, init_euler_deg=(-28.0, 13.0, -23.0))
+    a = _fly(base)
+    b = _fly(dataclasses.replace(base, reference=Profile((Segment(0.5, roll_deg=0.0),))))
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.position_m, b.position_m)
+
+
+def test_thrust_per_segment() -> None:
+    from sitl.reference_profile import Profile, Segment
+
+    hover = VEHICLE.hover_thrust_n / VEHICLE.geometry.max_thrust_n
+    up = Profile((Segment(1.0, thrust=hover + 0.1), Segment(3.0, thrust=hover - 0.1)))
+    traj = _fly(Scenario("thrust", "", 5.0, reference=up))
+    h = _height(traj)
+    at = {s: int(round(s * 76)) for s in (1.0, 3.0, 5.0)}
+    level = _height(_fly(Scenario("hover", "", 1.0)))
+    assert abs(level[-1] - 10.0) < 0.05  # hover thrust holds a level vehicle
+    assert abs(h[at[1.0]] - 10.0) < 0.05
+    assert h[at[3.0]] > h[at[1.0]] + 1.0  # climbs at +0.1 of full thrust
+    vz = np.diff(h) * 76.0
+    assert vz[at[5.0] - 1] < vz[at[3.0] + 30]  # then decelerates
+
+
+def test_hold_height_holds_a_tilted_vehicle_up() -> None:
+    from sitl.reference_profile import Profile, Segment
+
+    def tilt(hold: bool | None) -> Profile:
+        return Profile((Segment(1.0, roll_deg=25.0, hold_height=hold),))
+
+    held = _height(_fly(Scenario("hold", "", 8.0, reference=tilt(True))))
+    free = _height(_fly(Scenario("hover", "", 8.0, reference=tilt(None))))
+    assert np.abs(held[76:] - held[76]).max() < 0.5
+    assert free[-1] < free[76] - 3.0  # at hover thrust the tilted vehicle sinks
+
+
+def test_test_stand_locks_translation_not_attitude() -> None:
+    base = Scenario("stand", "", 3.0, init_euler_deg=(-28.0, 13.0, -23.0), altitude_m=0.0)
+    stand = _fly(dataclasses.replace(base, test_stand=True))
+    np.testing.assert_array_equal(stand.position_m, np.zeros_like(stand.position_m))
+    free = _fly(dataclasses.replace(base, altitude_m=50.0))  # the same turn in the air
+    np.testing.assert_allclose(stand.q, free.q, atol=1e-12)
+    with pytest.raises(ValueError, match="test_stand"):
+        _fly(dataclasses.replace(base, test_stand=True), Model.RIGID_BODY)

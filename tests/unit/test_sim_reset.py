@@ -150,7 +150,7 @@ def test_nan_keeps_the_initial_state_in_force() -> None:
     ((181.0,), "roll 181 deg outside +-180 deg"),
     ((0.0, 90.5), "pitch 90.5 deg outside +-90 deg"),
     ((0.0, 0.0, -200.0), "yaw -200 deg outside +-180 deg"),
-    ((0.0, 0.0, 0.0, 0.0, 301.0), "pitch rate 301 deg/s beyond the rate-gyro range +-300"),
+    ((0.0, 0.0, 0.0, 0.0, 2001.0), "pitch rate 2001 deg/s outside +-2000 deg/s"),
     ((0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0), "height -1 m outside 0..10000 m"),
     ((0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 2e4), "height 20000 m outside 0..10000 m"),
 ])
@@ -185,19 +185,17 @@ def test_reset_to_the_ground_rests_on_its_legs() -> None:
 
 def test_request_reading() -> None:
     cur = InitialState((1.0, 2.0, 3.0), (4.0, 5.0, 6.0), 7.0)
-    assert reset_request([NAN] * 7, cur, (300.0,) * 3) == cur
-    assert reset_request([0.0] * 6 + [NAN], cur, (300.0,) * 3) == InitialState(
+    assert reset_request([NAN] * 7, cur) == cur
+    assert reset_request([0.0] * 6 + [NAN], cur) == InitialState(
         (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 7.0)
-    assert reset_request([NAN] * 3, cur, (300.0,) * 3) == "7 params expected, got 3"
-    assert "yaw rate" in str(reset_request([0.0] * 5 + [-350.0, 1.0], cur, (300.0,) * 3))
+    assert reset_request([NAN] * 3, cur) == "7 params expected, got 3"
+    assert "yaw rate" in str(reset_request([0.0] * 5 + [-2350.0, 1.0], cur))
 
 
-def test_rate_bound_is_the_larger_gyro_range() -> None:
+def test_rate_bound_is_beyond_any_gyro_range() -> None:
+    """Corollary 2 starts beyond the gyro's range, as ``--init-rates-deg-s`` may."""
     narrow = SimCore(VEHICLE, ServeConfig(rate_range_deg_s=(250.0, 250.0, 250.0)))
-    ok = narrow.command_long(reset_msg(0.0, 0.0, 0.0, 280.0, 0.0, 0.0, 10.0))
-    assert ack_of(ok).result == mavlink.MAV_RESULT_ACCEPTED  # the airframe's own 300 deg/s
-    wide = SimCore(VEHICLE, ServeConfig(rate_range_deg_s=(500.0, 500.0, 500.0)))
-    ok = wide.command_long(reset_msg(0.0, 0.0, 0.0, 400.0, -400.0, 300.0, 50.0))
+    ok = narrow.command_long(reset_msg(0.0, 0.0, 0.0, 400.0, -400.0, 300.0, 50.0))
     assert ack_of(ok).result == mavlink.MAV_RESULT_ACCEPTED
-    assert ack_of(narrow.command_long(reset_msg(0.0, 0.0, 0.0, 400.0))).result == \
+    assert ack_of(narrow.command_long(reset_msg(0.0, 0.0, 0.0, 2001.0))).result == \
         mavlink.MAV_RESULT_DENIED

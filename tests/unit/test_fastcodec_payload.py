@@ -1,0 +1,63 @@
+"""Payloads packed once give pymavlink's frames on every link, signed or not (issue 15)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from test_fastcodec import message, same
+
+from mavlink_dialect import fastcodec, mavlink
+from mavlink_dialect.links import encode_frame, make_codec
+
+
+def fields(msg: Any) -> list[Any]:
+    """The arguments of the message's class, read back from the message."""
+    return [getattr(msg, name) for name in type(msg).fieldnames]
+
+
+@pytest.mark.parametrize("msg_id", sorted(fastcodec.CODECS))
+@settings(max_examples=15, deadline=None)
+@given(data=st.data(), seq=st.integers(0, 255), system=st.integers(1, 255),
+       component=st.integers(0, 255))
+def test_a_payload_frames_as_pymavlink_packs_the_message(msg_id: int, data: st.DataObject,
+                                                         seq: int, system: int,
+                                                         component: int) -> None:
+    c = fastcodec.CODECS[msg_id]
+    msg = data.draw(message(c))
+    payload = fastcodec.payload_packer(c.cls.msgname)(*fields(msg))
+    assert isinstance(payload, fastcodec.Payload) and payload.id == msg_id
+    assert payload.get_type() == c.cls.msgname
+    ours, theirs = make_codec(system, component), make_codec(system, component)
+    ours.seq = theirs.seq = seq
+    for _ in range(2):  # one payload, framed again with the next sequence number
+        assert fastcodec.encode(ours, payload) == msg.pack(theirs)
+        theirs.seq = (theirs.seq + 1) % 256
+    assert ours.seq == theirs.seq
+    back = payload.message()
+    for name in type(msg).fieldnames:
+        assert same(getattr(back, name), getattr(msg, name)), name
+    assert encode_frame(make_codec(system, component), back) == \
+        encode_frame(make_codec(system, component), msg)
+
+
+def test_a_signed_link_signs_the_payloads_message() -> None:
+    def signed_codec() -> Any:
+        codec = make_codec(1, 1)
+        codec.signing.sign_outgoing = True
+        codec.signing.secret_key = bytes(range(32))
+        codec.signing.link_id, codec.signing.timestamp = 1, 1000
+        return codec
+
+    args = (1234, 0.5, 0.5, 0.5, 0.5, 0.1, 0.2, 0.3, [0.0] * 4)
+    payload = fastcodec.payload_packer("ATTITUDE_QUATERNION")(*args)
+    msg = mavlink.MAVLink_attitude_quaternion_message(*args)
+    a, b = signed_codec(), signed_codec()
+    frame = fastcodec.encode(a, payload)
+    assert frame[2] & 1 and frame == encode_frame(b, msg) and a.seq == b.seq == 1
+
+
+def test_a_type_that_is_not_hot_gets_its_message_class() -> None:
+    assert fastcodec.payload_packer("STATUSTEXT") is mavlink.MAVLink_statustext_message
