@@ -50,6 +50,13 @@ class FlightError(RuntimeError):
     """The flight could not be flown (no vehicle, arming refused, telemetry stopped)."""
 
 
+class VehicleRefused(FlightError):
+    """The vehicle answered and said no (a command's ACK, a parameter kept).
+
+    It is in a known state: a persistent stack may fly again.
+    """
+
+
 def setup_params(scenario: Scenario, *, seed: int, noise: bool) -> tuple[float, ...]:
     """``MAV_CMD_BA_SIM_SETUP`` params of ``scenario`` flown with ``seed`` and ``noise``."""
     rates = scenario.rate_range_deg_s or (0.0, 0.0, 0.0)
@@ -84,7 +91,7 @@ async def vehicle_command(client: GcsClient, command: int, params: tuple[float, 
     if result != mavlink.MAV_RESULT_ACCEPTED:
         entry = mavlink.enums["MAV_RESULT"].get(result)
         why = [t for t in texts if what in t]
-        raise FlightError(f"the vehicle refused the {what} ({name}: COMMAND_ACK "
+        raise VehicleRefused(f"the vehicle refused the {what} ({name}: COMMAND_ACK "
                           f"{entry.name if entry else result})" + (f": {why[-1]}" if why else ""))
 
 
@@ -126,7 +133,7 @@ async def set_param(client: GcsClient, name: str, value: float) -> None:
         raise FlightError(f"no PARAM_VALUE echo of {name} within "
                           f"{PARAM_ECHO_TIMEOUT_S:g} s") from None
     if abs(echo.param_value - value) > 1e-6 * max(1.0, abs(value)):
-        raise FlightError(f"the autopilot refused {name} = {value:g} (it kept "
+        raise VehicleRefused(f"the autopilot refused {name} = {value:g} (it kept "
                           f"{shortest_float32(echo.param_value):g})")
 
 

@@ -275,6 +275,7 @@ class FlightStack:
 
     async def _fly_mavlink(self, spec: ScenarioFile, tlog: Path) -> tuple[Trajectory, int]:
         """The flight on the stack of ``spec``'s key, and that stack's simulator pid."""
+        from gcs.flight_setup import VehicleRefused, reset_vehicle
         from gcs.fly import LOCKSTEP_OFFBOARD_TIMEOUT_S, FlightError, fly, set_vehicle_gains
         from mavlink_dialect.tlog import TlogWriter
 
@@ -297,8 +298,14 @@ class FlightStack:
                              seed=spec.seed or 0,
                              noise=True if spec.noise is None else spec.noise,
                              lockstep=True, offboard_timeout_s=timeout, setup=True)
+            # Held at the start again: an idle stack's simulator then slows to real time
+            # (sitl.server.IDLE_HELD_AFTER_S) instead of flying on at full speed.
+            with contextlib.suppress(FlightError):  # the next flight resets it anyway
+                await reset_vehicle(client, spec.scenario)
             running.offboard_timeout_set = True
             running.flights += 1
+        except VehicleRefused:  # the vehicle said no to a setting: it is as it was
+            raise
         except Exception as exc:  # a stack in an unknown state is not flown again
             dead = [c for c in (running.stack.sim, running.stack.autopilot)
                     if c is not None and c.process.returncode is not None]

@@ -70,15 +70,16 @@ RELEASED = re.compile(r"released at t=([-\d.eE+]+)")
 START_TIMEOUT_S = 30.0
 ARM_TIMEOUT_S = 15.0
 RELEASE_TIMEOUT_S = 2.0
+"""Longest wait for the simulator's ``sim: released at t=...`` after the arming's ACK (s)."""
 RETRY_WAIT_S = 0.5
 """A refused OFFBOARD or arming is asked again at the next state or sample, or after this."""
-"""Longest wait for the simulator's ``sim: released at t=...`` after the arming's ACK (s)."""
 LOCKSTEP_OFFBOARD_TIMEOUT_S = 60.0
 """``COM_OF_LOSS_T`` while flying a stack it started in lockstep: the table's maximum.
 
-The ground station is not part of the lockstep: at 40x real time, 60 s of simulated time
-is 1.5 s of wall time, so a ground station held up by a busy machine (5 s were 0.13 s
-of wall time, and were seen to run out) does not lose OFFBOARD."""
+Outside the lockstep gate (a vehicle that refuses the join) the ground station is not part
+of the lockstep: at 40x real time, 60 s of simulated time is 1.5 s of wall time, so a
+ground station held up by a busy machine (5 s were 0.13 s of wall time, and were seen to
+run out) does not lose OFFBOARD."""
 
 
 LOCKSTEP_MIN_RATE = 1.5
@@ -108,6 +109,8 @@ class FlightTelemetry:
     released_us: int | None = None
     t0_us: int | None = None
     fell_back: str | None = None
+    gate_lost: str | None = None
+    """The vehicle's text when it dropped this station from its lockstep gate."""
     latest_us: int = 0
     new_row: asyncio.Event = field(default_factory=asyncio.Event)
     released: asyncio.Event = field(default_factory=asyncio.Event)
@@ -143,6 +146,8 @@ class FlightTelemetry:
         text = text_of(msg.text)
         if "offboard setpoints lost" in text and self.t0_us is not None:
             self.fell_back = text
+        if text.startswith("lockstep gate") and "dropped" in text:
+            self.gate_lost = text
         match = RELEASED.search(text)
         if match and self.released_us is None and self.rows:
             self.released_us = round(float(match.group(1)) * 1e6)
@@ -205,8 +210,9 @@ async def fly(
     # In the lockstep gate each step waits for this station's answer: every setpoint and
     # push lands at the step it is meant for, whatever the load (a real-time vehicle, or
     # one another station holds, says no: the flight goes on outside the gate).
-    joined = lockstep and await client.join_lockstep() == mavlink.MAV_RESULT_ACCEPTED
+    joined = False
     try:
+        joined = lockstep and await client.join_lockstep() == mavlink.MAV_RESULT_ACCEPTED
         return await _fly(client, rec, undo, scenario, vehicle, gains, seed=seed, noise=noise,
                           lockstep=lockstep, offboard_timeout_s=offboard_timeout_s)
     finally:
@@ -303,6 +309,10 @@ async def _fly(client: GcsClient, rec: FlightTelemetry, undo: list[Any], scenari
         if rec.fell_back:
             progress.done()
             raise FlightError(f"the vehicle left OFFBOARD: {rec.fell_back}")
+        if rec.gate_lost:  # the flight would go on, but no longer step for step
+            progress.done()
+            raise FlightError(f"the vehicle dropped this station from its lockstep: "
+                              f"{rec.gate_lost}")
         flown_s = (rec.latest_us - t0_us) * 1e-6
         elapsed = time.perf_counter() - wall0
         progress.update(f"{scenario.name}: {flown_s:5.1f} of {scenario.duration_s:g} s "

@@ -9,7 +9,8 @@ Installed with the package, it is active in any project:
   on that session, its tlog in the test's ``tmp_path``.  When the test fails, the plot
   of each of its flights is written there too, and both paths are printed in the test's
   report (section "sitl flights").
-- Scenario files as tests: every ``test_*.toml`` under the test paths is one test, which
+- Scenario files as tests: every ``test_*.scenario.toml`` under the test paths (the ini
+  option ``sitl_scenario_files`` sets other name patterns) is one test, which
   passes iff each of its ``[expect]`` keys passes; the failure names each failed key with
   the measured value and the limit, and gives the plot and tlog paths.
 - ``--sitl-in-process``: fly in process (:func:`sitl.simulation.simulate`, no MAVLink, no
@@ -21,6 +22,7 @@ pytest run that does not fly.
 
 from __future__ import annotations
 
+import fnmatch
 import re
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -35,6 +37,8 @@ _SESSION = pytest.StashKey["SitlSession"]()
 _FLIGHTS = pytest.StashKey[list[tuple["Flight", Path]]]()
 """The flights of a test, each with the folder of its artefacts."""
 SECTION = "sitl flights"
+SCENARIO_FILES = ("test_*.scenario.toml",)
+"""The default name patterns of scenario files collected as tests."""
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
@@ -44,6 +48,9 @@ def pytest_addoption(parser: pytest.Parser) -> None:
                     help="fly scenarios in process (no simulator or autopilot processes)")
     group.addoption("--sitl-vehicle", metavar="FILE", default=None,
                     help="base vehicle TOML of every flight (default: the paper's)")
+    parser.addini("sitl_scenario_files", type="args", default=list(SCENARIO_FILES),
+                  help="file name patterns of the scenario files that are tests by "
+                  f"themselves (default: {' '.join(SCENARIO_FILES)})")
 
 
 def _tmp_dir(config: pytest.Config, name: str) -> Path:
@@ -116,8 +123,16 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) ->
 
 
 def pytest_collect_file(file_path: Path, parent: pytest.Collector) -> pytest.Collector | None:
-    """``test_*.toml`` files are scenario tests."""
-    if file_path.suffix == ".toml" and file_path.name.startswith("test_"):
+    """Scenario files named as ``sitl_scenario_files`` says are tests.
+
+    The default, ``test_*.scenario.toml``, is a name no other tool's file has: the plugin is
+    active in every project of an environment with the package, whose other ``.toml`` files
+    (settings, fixtures) are not scenarios.
+    """
+    if file_path.suffix != ".toml":
+        return None
+    patterns = parent.config.getini("sitl_scenario_files")
+    if any(fnmatch.fnmatch(file_path.name, pattern) for pattern in patterns):
         return ScenarioFileNode.from_parent(parent, path=file_path)
     return None
 
@@ -127,7 +142,8 @@ class ScenarioFileNode(pytest.File):
 
     def collect(self) -> Iterator[pytest.Item]:
         """The one :class:`ScenarioItem` of the file."""
-        yield ScenarioItem.from_parent(self, name=self.path.stem)
+        name = self.path.name.removesuffix(".toml").removesuffix(".scenario")
+        yield ScenarioItem.from_parent(self, name=name)
 
 
 class ExpectationFailed(Exception):

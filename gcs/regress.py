@@ -25,11 +25,14 @@ import os
 import sys
 import time
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, TextIO
 
 from gcs.progress import Progress
 from gcs.regress_report import FlightResult, write_junit, write_report
+from gcs.shell import ToolError
 from mavlink_dialect.cliargs import UsageError
 
 _session: Any = None
@@ -152,36 +155,39 @@ async def regress(files: Sequence[Path], *, jobs: int, report: Path | None,
     order = sorted(range(len(files)), key=lambda i: (stack_key(specs[i]), i))
     options = {"report": None if report is None else str(report),
                "vehicle_file": vehicle_file, "in_process": in_process}
-    loop = asyncio.get_running_loop()
-    done: asyncio.Queue[FlightResult | BaseException] = asyncio.Queue()
-    context = multiprocessing.get_context("spawn")
-    pool = context.Pool(processes=max(1, min(jobs, len(files))), initializer=_init_worker,
-                        initargs=(options,))
+    executor = ProcessPoolExecutor(max_workers=max(1, min(jobs, len(files))),
+                                   mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_init_worker, initargs=(options,))
     results: dict[int, FlightResult] = {}
     t0 = time.monotonic()
     try:
-        for i in order:
-            pool.apply_async(fly_file, (i, str(files[i]), stems[i]),
-                             callback=lambda r: loop.call_soon_threadsafe(done.put_nowait, r),
-                             error_callback=lambda e: loop.call_soon_threadsafe(
-                                 done.put_nowait, e))
-        pool.close()
-        while len(results) < len(files):
-            got = await done.get()
-            if isinstance(got, BaseException):
-                raise got
+        pending = [asyncio.wrap_future(executor.submit(fly_file, i, str(files[i]), stems[i]))
+                   for i in order]
+        for next_done in asyncio.as_completed(pending):
+            try:
+                got = await next_done
+            except BrokenProcessPool:  # killed (out of memory, a signal): its flight is lost
+                raise ToolError("a worker process died while flying (out of memory or "
+                                f"killed): {len(results)} of {len(files)} files flown") from None
             results[got.index] = got
             if progress is not None:
                 failed = sum(r.passed is not True for r in results.values())
                 progress.update(f"regress: {len(results)} of {len(files)} flown, {failed} "
                                 f"failed, {jobs} jobs, {time.monotonic() - t0:.1f} s",
                                 force=True)
-        pool.join()
+        executor.shutdown(wait=True)  # each worker closes its session (Finalize) and exits
     finally:
         if progress is not None:
             progress.done()
-        pool.terminate()  # a cancel (SIGTERM, Ctrl-C): the workers and their stacks stop
-        pool.join()
+        # A cancel (SIGTERM, Ctrl-C) or a dead worker: stop the others now; their stacks'
+        # children get SIGTERM with them (PR_SET_PDEATHSIG).
+        workers = list((executor._processes or {}).values())
+        executor.shutdown(wait=False, cancel_futures=True)
+        for worker in workers:
+            if worker.is_alive():
+                worker.terminate()
+        for worker in workers:
+            worker.join(10.0)
     return [results[i] for i in range(len(files))]
 
 

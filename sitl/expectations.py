@@ -201,10 +201,15 @@ def judge(traj: Trajectory, expect: Expect) -> tuple[Verdict, ...]:
                             f"{_g(final)} deg", f"{_g(expect.final_error_deg_max)} deg"))
     if expect.max_error_after_s is not None and expect.max_error_deg_max is not None:
         after = t >= expect.max_error_after_s - _HALF_US
-        worst = float(geo[after].max()) if after.any() else 0.0
         lim = f"{_g(expect.max_error_deg_max)} deg after {_g(expect.max_error_after_s)} s"
-        out.append(_verdict("max_error_deg_after_s", worst <= expect.max_error_deg_max, worst,
-                            f"{_g(worst)} deg", lim))
+        if after.any():
+            worst = float(geo[after].max())
+            out.append(_verdict("max_error_deg_after_s", worst <= expect.max_error_deg_max,
+                                worst, f"{_g(worst)} deg", lim))
+        else:  # nothing to judge is not a pass
+            out.append(Verdict("max_error_deg_after_s", False, None, lim,
+                               f"max_error_deg_after_s: no sample to judge after "
+                               f"{_g(expect.max_error_after_s)} s: FAIL"))
     gains = traj.law.gains
     if expect.torque_bound_violations is not None:
         gmax = np.array(gains.gamma_max_nm)

@@ -43,6 +43,11 @@ from airframe.vehicle import (
 )
 from autopilot.law import GainError, Gains
 from mavlink_dialect.cliargs import UsageError
+from mavlink_dialect.constants import (
+    SIM_RESET_ANGLES_DEG,
+    SIM_RESET_MAX_HEIGHT_M,
+    SIM_RESET_MAX_RATE_DEG_S,
+)
 from sitl import scenario_tables as tables
 from sitl.batch import LAWS
 from sitl.expectations import Expect, ExpectError
@@ -218,6 +223,7 @@ def _parse(path: Path, data: dict[str, Any]) -> ScenarioFile:
     euler = tables.vec3("initial.euler_deg", init.get("euler_deg", [0.0, 0.0, 0.0]))
     rates = tables.vec3("initial.rates_deg_s", init.get("rates_deg_s", [0.0, 0.0, 0.0]))
     height = tables.number("initial.height_m", init.get("height_m", 10.0), nonnegative=True)
+    _check_initial(path, euler, rates, height)
     vehicle = data.get("vehicle", {})
     if not isinstance(vehicle, dict):
         raise ScenarioFileError(f"{path}: vehicle: must be a table [vehicle]")
@@ -233,6 +239,21 @@ def _parse(path: Path, data: dict[str, Any]) -> ScenarioFile:
                         test_stand=bool(flags["test_stand"]))
     return ScenarioFile(scenario, model, law, seed, flags["noise"], gains, vehicle, path,
                         expect)
+
+
+def _check_initial(path: Path, euler: Vec3, rates: Vec3, height: float) -> None:
+    """The limits of MAV_CMD_BA_SIM_RESET, so a file flies over MAVLink as in process."""
+    for i, ((name, top), value) in enumerate(zip(SIM_RESET_ANGLES_DEG, euler, strict=True)):
+        if abs(value) > top:
+            raise ScenarioFileError(f"{path}: initial.euler_deg[{i}]: the {name} must be within "
+                                    f"+-{top:g} deg, got {value:g}")
+    for i, value in enumerate(rates):
+        if abs(value) > SIM_RESET_MAX_RATE_DEG_S:
+            raise ScenarioFileError(f"{path}: initial.rates_deg_s[{i}]: must be within "
+                                    f"+-{SIM_RESET_MAX_RATE_DEG_S:g} deg/s, got {value:g}")
+    if height > SIM_RESET_MAX_HEIGHT_M:
+        raise ScenarioFileError(f"{path}: initial.height_m: at most {SIM_RESET_MAX_HEIGHT_M:g} m, "
+                                f"got {height:g}")
 
 
 def scenario_gains(values: dict[str, Any], kappa: float | None = None,

@@ -65,6 +65,16 @@ TAKEOVER_GRACE_S = 0.05
 REFUSAL_LOG_INTERVAL_S = 1.0
 
 
+IDLE_HELD_AFTER_S = 1.0
+"""Lockstep: a vehicle held (after a start or a reset, not armed yet) with nothing from the
+autopilot but its per-period commands for this long (s of wall time) has its periods run at
+real time (``T / speed``), not as fast as the machine can: an idle stack between the
+flights of a test session does not burn a core.  The first command that is not a period's
+answer (a reset, a setup, a disturbance) brings back full speed; arming releases the
+vehicle, and the flight is flown as fast as ever.  Simulated time, and so every flight,
+is the same either way: only wall time differs."""
+
+
 def clock_mismatch(lockstep: bool) -> str:
     """What the simulator says when its autopilot runs the other clock."""
     if lockstep:
@@ -95,6 +105,10 @@ class Server:
         self._silent: asyncio.TimerHandle | None = None  # lockstep: a period with no AHRS
         self._clock_said = False
         self.exit_code = 0
+        self._active_s = time.monotonic()
+        """When the autopilot last sent more than its per-period command (a reset, a setup, a
+        disturbance): the wall clock, for :data:`IDLE_HELD_AFTER_S`."""
+        self._idle: asyncio.TimerHandle | None = None  # lockstep: a held, idle period waiting
 
     async def run(self) -> int:
         """Listen, serve until a signal or ``--duration``, close; returns the exit code."""
@@ -183,6 +197,10 @@ class Server:
             old.abort()
         self.connections += 1
         self._clock_said = False  # a clock mismatch is said once per connection
+        self._active_s = time.monotonic()
+        if self._idle is not None:  # the period waiting is sent again, below
+            self._idle.cancel()
+            self._idle = None
         assert self._connected is not None
         self._connected.set()
         self._send(link, [], self.core.messages())
@@ -198,6 +216,9 @@ class Server:
             if self._silent is not None:  # no period advances without an autopilot
                 self._silent.cancel()
                 self._silent = None
+            if self._idle is not None:
+                self._idle.cancel()
+                self._idle = None
 
     def _on_message(self, link: TcpLink, msg: Any) -> None:
         kind = msg.get_type()
@@ -209,8 +230,19 @@ class Server:
                     mavlink.MAV_SEVERITY_WARNING, text)))
                 print(f"sitl serve: {text.removeprefix('sim: ')}", file=self.log, flush=True)
             if self.core.actuator(msg, lockstep=self.config.lockstep) and self.config.lockstep:
-                self._step()
-        elif kind == "BA_DISTURBANCE":
+                if self.core.hold.held and time.monotonic() - self._active_s > IDLE_HELD_AFTER_S:
+                    self._idle = asyncio.get_running_loop().call_later(
+                        self.core.plant.period_s / self.config.speed, self._idle_step)
+                else:
+                    self._step()
+            return
+        if kind == "HEARTBEAT":  # the autopilot's 1 Hz one is no activity
+            return
+        self._active_s = time.monotonic()
+        if self._idle is not None:  # activity: the period waiting runs now, then the message
+            self._idle.cancel()
+            self._idle_step()
+        if kind == "BA_DISTURBANCE":
             self._send(link, self.core.disturbance(msg), ())
         elif kind == "COMMAND_LONG":
             k = self.core.plant.k
@@ -218,6 +250,10 @@ class Server:
             moved = self.core.plant.k != k  # a reset: its period's sample follows the ACK
             self._send(link, answer, self.core.messages() if moved else ())
             self._pace_silent()
+
+    def _idle_step(self) -> None:
+        self._idle = None
+        self._step()
 
     def _step(self) -> None:
         if self.core.done:

@@ -12,7 +12,8 @@ the next ``MAV_CMD_BA_SIM_RESET``; that reset rebuilds the plant, the barometer 
 failures from the new options (:meth:`SimSetup.config`), so the flight that follows is,
 sample for sample, the flight of a simulator started with ``sitl serve --seed S
 [--no-noise] [--test-stand] [--rate-range-deg-s X,Y,Z]`` (shifted in time).  The reset's
-body rates are checked against the range the setup brings in.  Pure: no I/O.
+body rates are checked against :data:`~mavlink_dialect.constants.SIM_RESET_MAX_RATE_DEG_S`
+(a rate beyond the gyro's range is what Corollary 2's scenarios start from).  Pure: no I/O.
 """
 
 from __future__ import annotations

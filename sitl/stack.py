@@ -19,7 +19,7 @@ from collections.abc import Coroutine, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from sitl.processes import START_TIMEOUT_S, Child, free_tcp_port, free_udp_port, spawn
+from sitl.processes import START_TIMEOUT_S, Child, ChildError, free_tcp_port, free_udp_port, spawn
 
 T = TypeVar("T")
 
@@ -44,8 +44,21 @@ class Stack:
     async def start(self) -> Stack:
         """Start both children; raises :class:`~sitl.processes.ChildError` when one fails.
 
-        On any failure both children are stopped first.
+        On any failure both children are stopped first.  The simulator's port is picked
+        free here, then bound by the simulator: when another process took it in between
+        (the simulator says "Address already in use"), the start is tried again.
         """
+        for attempt in range(3):
+            try:
+                return await self._start()
+            except ChildError:
+                sim = self.sim
+                taken = sim is not None and "already in use" in sim.error_text()
+                if not taken or attempt == 2:
+                    raise
+        raise AssertionError("unreachable")
+
+    async def _start(self) -> Stack:
         try:
             lock = ["--lockstep"] if self.lockstep else []
             # Both children start at once (each process takes ~0.2-0.3 s to import): the

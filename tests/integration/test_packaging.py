@@ -199,7 +199,7 @@ def test_cache_order_source_tree_and_installed(
 
 PLUGIN_TESTS = """
 def test_stabilises(sitl_fly):
-    flight = sitl_fly("paper-stabilization", duration_s=2.0,
+    flight = sitl_fly("paper-stabilization", duration_s=3.0,
                       expect={"final_error_deg_max": 10.0})
     assert flight.passed, flight.report()
     assert flight.tlog_path.stat().st_size > 1000

@@ -23,10 +23,10 @@ import pytest
 
 
 def test_settles(sitl_fly, sitl_stack):
-    flight = sitl_fly("paper-stabilization", duration_s=2.0,
+    flight = sitl_fly("paper-stabilization", duration_s=3.0,
                       expect={"final_error_deg_max": 10.0})
     assert flight.passed, flight.report()
-    assert flight.series["t_s"][-1] == pytest.approx(2.0, abs=0.02)
+    assert flight.series["t_s"][-1] == pytest.approx(3.0, abs=0.02)
     assert flight.summary["settle_time_euler_s"] == pytest.approx(1.539474, abs=1e-5)
     assert {v.key for v in flight.verdicts} >= {"settle_time_s_max", "no_ground_contact"}
     print("STACKS", sitl_stack.stack.started_stacks, "TLOG", flight.tlog_path)
@@ -61,8 +61,8 @@ def _project(tmp_path: Path) -> Path:
     project = tmp_path / "project"
     project.mkdir()
     (project / "test_flights.py").write_text(textwrap.dedent(FLIGHT_TESTS))
-    (project / "test_roll_ok.toml").write_text(SCENARIO.format(name="roll-ok", settle=2.0))
-    (project / "test_roll_strict.toml").write_text(
+    (project / "test_roll_ok.scenario.toml").write_text(SCENARIO.format(name="roll-ok", settle=2.0))
+    (project / "test_roll_strict.scenario.toml").write_text(
         SCENARIO.format(name="roll-strict", settle=0.2))
     (project / "roll_not_a_test.toml").write_text("not = toml = at all")
     return project
@@ -117,11 +117,15 @@ def test_plugin_in_process(tmp_path: Path) -> None:
 def test_a_bad_scenario_file_fails_naming_its_key(tmp_path: Path) -> None:
     project = tmp_path / "bad"
     project.mkdir()
-    (project / "test_bad.toml").write_text('duration_s = 2.0\n[expect]\nsettle_time = 1.0\n')
+    (project / "test_bad.scenario.toml").write_text(
+        'duration_s = 2.0\n[expect]\nsettle_time = 1.0\n')
+    # Another tool's TOML named test_*.toml is not a scenario: not collected.
+    (project / "test_settings.toml").write_text('url = "http://127.0.0.1"\n')
     proc = _pytest(project, "--sitl-in-process")
     assert proc.returncode == 1, proc.stdout
-    assert re.search(r"test_bad\.toml: expect\.settle_time: unknown key", proc.stdout), \
+    assert re.search(r"test_bad\.scenario\.toml: expect\.settle_time: unknown key", proc.stdout), \
         proc.stdout
+    assert "test_settings" not in proc.stdout and "1 failed" in proc.stdout, proc.stdout
 
 
 @pytest.mark.timeout(120)

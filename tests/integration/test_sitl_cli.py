@@ -365,3 +365,20 @@ def test_test_stand_file_on_the_rigid_body_is_refused(tmp_path: Path) -> None:
     assert proc.returncode == 2
     assert f"{path}: test_stand:" in proc.stderr and len(proc.stderr.splitlines()) == 1
     assert sitl("simulate", str(path)).returncode == 0
+
+
+def test_the_readme_regression_example_passes(tmp_path: Path) -> None:
+    # The scenario file the README shows first: it must fly and pass as shown.
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    section = readme[readme.index("## Regression tests"):]
+    block = section[section.index("```toml") + len("```toml"):]
+    scenario = tmp_path / "roll-step-with-push.toml"
+    scenario.write_text(block[:block.index("```")])
+    out = tmp_path / "summary.json"
+    proc = sitl("simulate", str(scenario), "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(out.read_text())
+    assert summary["passed"] is True
+    assert {v["key"] for v in summary["expectations"]} == {
+        "final_error_deg_max", "max_error_deg_after_s", "torque_bound_violations",
+        "max_rate_over_rho", "no_ground_contact"}

@@ -80,6 +80,9 @@ def test_final_error_and_error_after() -> None:
     assert v.passed and v.key == "max_error_deg_after_s"
     assert v.measured == pytest.approx(20.0 * math.exp(-2.0), rel=1e-3)
     assert not one(tr, max_error_after_s=0.5, max_error_deg_max=3.0).passed
+    # Nothing to judge after the end of the run is not a pass.
+    v = one(tr, max_error_after_s=float(T[-1]) + 1.0, max_error_deg_max=3.0)
+    assert not v.passed and v.measured is None and "no sample to judge" in v.text
 
 
 def test_torque_bound_violations() -> None:

@@ -146,6 +146,13 @@ D = "duration_s = 12.0\n[[disturbance]]\n"
     ("duration_s = 4000.0\n", "duration_s: at most 3600 s"),
     ("seed = 281474976710656\n", "seed: must be an integer 0 <= seed < 2**48"),
     ("seed = 1.5\n", "seed: must be an integer"),
+    # the limits of the reset over MAVLink, so that a file flies on a running stack too
+    ("[initial]\neuler_deg = [0.0, 120.0, 0.0]\n",
+     "initial.euler_deg[1]: the pitch must be within +-90 deg, got 120"),
+    ("[initial]\neuler_deg = [-181.0, 0.0, 0.0]\n", "initial.euler_deg[0]: the roll must be"),
+    ("[initial]\nrates_deg_s = [0.0, 0.0, 2500.0]\n",
+     "initial.rates_deg_s[2]: must be within +-2000 deg/s"),
+    ("[initial]\nheight_m = 20000.0\n", "initial.height_m: at most 10000 m, got 20000"),
     ("noise = 1\n", "noise: must be true or false"),
     ("test_stand = 'yes'\n", "test_stand: must be true or false"),
     ("model = 'rigid-body'\ntest_stand = true\n", "test_stand: locks the quadrotor's"),
