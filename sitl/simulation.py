@@ -16,10 +16,18 @@ barometric estimate, :mod:`autopilot.altitude`: the heights differ by the barome
 about 0.3 m, which the attitude hardly sees) and the AHRS's attitude for its tilt
 compensation.  ``scenario.test_stand`` locks the quadrotor's translation
 (:class:`~sitl.plant.Plant` ``locked_translation``, as ``sitl serve --test-stand``).
+
+Compiled kernel: the cases :func:`sitl.kernel_simulate.kernel_supported` accepts (a
+:class:`~sitl.scenarios.Reference`, the bounded or unbounded law, no test stand) run the same
+arithmetic compiled (:mod:`sitl.kernel_simulate`, numba, cached on disk), with the same
+results, once its first use in the process pays (:func:`kernel_wanted`;
+``BA_KERNEL_SIMULATE=1`` always, ``0`` never).
 """
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 from dataclasses import dataclass, field, replace
 
@@ -110,6 +118,13 @@ def simulate(
     constant_ref = reference.is_identity
     disturbances = scenario.disturbances
     quad = plant.quadrotor
+    if kernel_wanted(steps):
+        from sitl import kernel_simulate as kernel  # numba: imported where used
+
+        if kernel.kernel_supported(scenario, law, model):
+            data, wall = kernel.simulate_kernel(scenario, law, vehicle, plant, steps, thrust_n)
+            return _trajectory(data, wall, scenario, law, vehicle, model, seed, noise)
+    _PYTHON_STEPS[0] += steps
 
     rows: list[tuple] = []
     append = rows.append
@@ -142,8 +157,33 @@ def simulate(
         plant.advance(command, dist_torque, dist_force)
         plant.apply_ground()
     wall = time.perf_counter() - wall0
+    return _trajectory(np.array(rows, dtype=float), wall, scenario, law, vehicle, model,
+                       seed, noise)
 
-    data = np.array(rows, dtype=float)
+
+#: Python-loop steps (about 1 s of it) after which the compiled kernel's first use in a
+#: process, numba's import and its cache load (0.5-1 s), has paid for itself.
+KERNEL_AFTER_STEPS = 30_000
+_PYTHON_STEPS = [0]  # steps this process flew on the Python loop
+
+
+def kernel_wanted(steps: int) -> bool:
+    """Whether a run of ``steps`` periods goes to the compiled kernel (when it can fly it).
+
+    ``BA_KERNEL_SIMULATE=1``: always, ``0``: never (the Python loop, for comparison);
+    unset (or any other value): once it pays, i.e. when numba is already loaded in the
+    process or this run and the earlier Python-loop runs reach :data:`KERNEL_AFTER_STEPS`.
+    The results are the same either way (:mod:`sitl.kernel_simulate`).
+    """
+    mode = os.environ.get("BA_KERNEL_SIMULATE", "auto")
+    if mode in ("0", "1"):
+        return mode == "1"
+    return "numba" in sys.modules or _PYTHON_STEPS[0] + steps >= KERNEL_AFTER_STEPS
+
+
+def _trajectory(data: Array, wall: float, scenario: Scenario, law: AttitudeLaw,
+                vehicle: Vehicle, model: Model, seed: int, noise: bool) -> Trajectory:
+    """The :class:`Trajectory` of the rows ``data`` (one column per component, in order)."""
     cols = np.cumsum([0, 1, 4, 3, 4, 4, 3, 3, 3, 3, 3, 1, 4, 4, 3])
     part = [data[:, a:b] for a, b in zip(cols[:-1], cols[1:], strict=True)]
     return Trajectory(
