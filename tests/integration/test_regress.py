@@ -1,9 +1,9 @@
 """``gcs regress``: 20 scenario files over MAVLink, JUnit XML, the report, --jobs 1 vs 2.
 
-Flights are short (1.6-2 s simulated).  The references are constant (initial states,
-seeds, noise, gains and time-tagged disturbances vary): those repeat exactly over MAVLink
-in lockstep, so ``--jobs 1`` and ``--jobs 2`` must give the same summaries, verdicts and
-PNG bytes.
+Flights are short (1.6-2 s simulated).  Initial states, seeds, noise, gains, time-tagged
+disturbances and reference steps, ramps and sinusoids vary: flown inside the autopilot's
+lockstep gate they repeat exactly over MAVLink, so ``--jobs 1`` and ``--jobs 2`` must give
+the same summaries, verdicts and PNG bytes.
 """
 
 from __future__ import annotations
@@ -33,6 +33,12 @@ def _scenario(i: int) -> str:
     if i % 6 == 2:
         lines += ["[[disturbance]]", "at_s = 1.3", "duration_s = 0.1",
                   "torque_nm = [0.02, 0.0, 0.0]", 'frame = "body"']
+    if i % 5 == 3 and i % 6 != 2:  # a reference step, then a yaw sinusoid: set by the ground station
+        lines += ["[[reference]]", "at_s = 0.5", "euler_deg = [10.0, -5.0, 0.0]",
+                  "[[reference]]", "at_s = 1.0",
+                  "yaw_deg = { offset = 3.0, amplitude = 3.0, period_s = 4.0 }"]
+    if i % 7 == 4:  # a ramp
+        lines += ["[[reference]]", "at_s = 0.2", "pitch_deg = { to = 8.0, ramp_s = 0.9 }"]
     # case 07 is asked the impossible: it fails, naming the key
     settle = 0.05 if i == 7 else 3.0
     lines += ["[expect]", f"settle_time_s_max = {settle}", "torque_bound_violations = 0",
