@@ -12,11 +12,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from airframe.files import FileRefused, read_small_file
 from airframe.mixer import QuadrotorGeometry
@@ -29,6 +28,46 @@ Mat3 = tuple[Vec3, Vec3, Vec3]
 
 class VehicleError(ValueError):
     """A vehicle file that cannot be used."""
+
+
+def _finite_3x3(m: Iterable[Iterable[float]]) -> list[list[float]]:
+    """*m* as a 3x3 list of finite floats (any nested sequence or array), or VehicleError."""
+    try:
+        rows = [[float(x) for x in row] for row in m]
+    except (TypeError, ValueError):
+        rows = []
+    if len(rows) != 3 or any(len(row) != 3 for row in rows) or not all(
+        math.isfinite(x) for row in rows for x in row
+    ):
+        raise VehicleError("body.inertia_kg_m2 must be a finite 3x3 matrix")
+    return rows
+
+
+def symmetric_eigenvalues(m: list[list[float]]) -> tuple[float, float, float]:
+    """Eigenvalues, ascending, of the symmetric 3x3 *m* (its lower triangle is used).
+
+    Cyclic Jacobi rotations (Golub & Van Loan, Matrix Computations, sec. 8.5) on floats:
+    accurate to a few ulps of the matrix norm, like LAPACK's ``syevd`` behind
+    ``numpy.linalg.eigvalsh``, without importing numpy for one check at start.
+    """
+    a = [[m[max(r, c)][min(r, c)] for c in range(3)] for r in range(3)]
+    for _ in range(60):  # quadratic convergence: a handful of sweeps in practice
+        off = a[0][1] ** 2 + a[0][2] ** 2 + a[1][2] ** 2
+        if off <= (2.2e-16 * 2.2e-16) * (a[0][0] ** 2 + a[1][1] ** 2 + a[2][2] ** 2):
+            break
+        for p, q in ((0, 1), (0, 2), (1, 2)):
+            if a[p][q] == 0.0:
+                continue
+            theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q])
+            t = math.copysign(1.0, theta) / (abs(theta) + math.hypot(theta, 1.0))
+            c = 1.0 / math.hypot(t, 1.0)
+            s = t * c
+            for k in range(3):  # a <- a P, then P^T a: a[p][q] becomes zero
+                a[k][p], a[k][q] = c * a[k][p] - s * a[k][q], s * a[k][p] + c * a[k][q]
+            for k in range(3):
+                a[p][k], a[q][k] = c * a[p][k] - s * a[q][k], s * a[p][k] + c * a[q][k]
+    low, mid, high = sorted(a[i][i] for i in range(3))
+    return low, mid, high
 
 
 MAX_LATENCY_S = 0.5
@@ -116,13 +155,12 @@ class Vehicle:
 
     def __post_init__(self) -> None:
         """Check that the parameters describe a physical vehicle (the ranges of :data:`RANGES`)."""
-        j = np.asarray(self.inertia_kg_m2, dtype=float)
-        if j.shape != (3, 3) or not np.all(np.isfinite(j)):
-            raise VehicleError("body.inertia_kg_m2 must be a finite 3x3 matrix")
-        if not np.allclose(j, j.T, rtol=0.0, atol=1e-12 * float(np.abs(j).max())):
+        j = _finite_3x3(self.inertia_kg_m2)
+        atol = 1e-12 * max(abs(x) for row in j for x in row)
+        if any(abs(j[r][c] - j[c][r]) > atol for r in range(3) for c in range(r)):
             raise VehicleError("body.inertia_kg_m2 must be symmetric")
-        eig = np.linalg.eigvalsh(j)
-        if eig.min() <= 0.0:
+        eig = symmetric_eigenvalues(j)
+        if eig[0] <= 0.0:
             raise VehicleError("body.inertia_kg_m2 must be positive definite")
         if eig[0] + eig[1] < eig[2] * (1.0 - 1e-9):
             raise VehicleError("body.inertia_kg_m2 breaks the triangle inequality of a rigid "

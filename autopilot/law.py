@@ -30,12 +30,13 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple, Protocol
-
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 from autopilot import quaternion as quat
+
+if TYPE_CHECKING:  # numpy is imported by the batch forms only (not by the 76 Hz loop)
+    import numpy as np
+    from numpy.typing import ArrayLike, NDArray
 
 Vec3 = tuple[float, float, float]
 _NAN3: Vec3 = (math.nan, math.nan, math.nan)
@@ -158,8 +159,6 @@ class _QuaternionPD:
         self._k = k
         self._kor = (k / r1, k / r2, k / r3)
         self._gmax = gains.gamma_max_nm
-        self._kor_arr = np.array(self._kor)
-        self._gmax_arr = np.array(self._gmax)
 
     def torque(
         self, q: Sequence[float], omega_rad_s: Sequence[float],
@@ -207,6 +206,8 @@ class _QuaternionPD:
         self, q: ArrayLike, omega_rad_s: ArrayLike, q_d: ArrayLike = quat.IDENTITY
     ) -> BatchLawOutput:
         """Batch form on numpy arrays; identical arithmetic to :meth:`torque`."""
+        import numpy as np
+
         q = np.atleast_2d(np.asarray(q, dtype=float))
         w = np.atleast_2d(np.asarray(omega_rad_s, dtype=float))
         q_d_arr = np.asarray(q_d, dtype=float)
@@ -219,8 +220,9 @@ class _QuaternionPD:
         k = np.full(q.shape[0], self._k)
         if self.sign_selection:
             k = np.where(q[:, 0] < 0.0, -k, k)
-        demand = -(self._kor_arr * w + k[:, None] * q[:, 1:4])
-        gamma = np.clip(demand, -self._gmax_arr, self._gmax_arr) if self.saturate else demand
+        demand = -(np.array(self._kor) * w + k[:, None] * q[:, 1:4])
+        gmax = np.array(self._gmax)
+        gamma = np.clip(demand, -gmax, gmax) if self.saturate else demand
         if fault.any():
             demand = np.where(fault[:, None], np.nan, demand)
             gamma = np.where(fault[:, None], 0.0, gamma)
@@ -252,6 +254,8 @@ def lyapunov_w(
     ``W = 1/2 omega^T J omega + 2 kappa (1 - q0)`` (16), with ``|q0|`` in place of ``q0``
     for (27).  Accepts one state or ``(N, 4)``/``(N, 3)`` arrays.
     """
+    import numpy as np
+
     q0 = np.asarray(q_e, dtype=float)[..., 0]
     w = np.asarray(omega_rad_s, dtype=float)
     j = np.asarray(inertia_kg_m2, dtype=float)

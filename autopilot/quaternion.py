@@ -25,12 +25,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
+if TYPE_CHECKING:  # numpy is imported by the array functions only (not by the 76 Hz loop)
+    import numpy as np
+    from numpy.typing import ArrayLike, NDArray
 
-S = TypeVar("S", float, NDArray[np.float64])
+S = TypeVar("S", float, "NDArray[np.float64]")
 Quat = tuple[float, float, float, float]
 Vec3 = tuple[float, float, float]
 
@@ -81,6 +82,8 @@ def kinematics(q: Sequence[S], omega_rad_s: Sequence[S]) -> tuple[S, S, S, S]:
 
 def dcm(q: Sequence[float]) -> NDArray[np.float64]:
     """Matrix ``C(q)`` of eq. (3) (NED to body), as a 3x3 array."""
+    import numpy as np
+
     q0 = q[0]
     v = np.asarray(q[1:4], dtype=float)
     skew = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
@@ -129,6 +132,8 @@ def geodesic_angle_rad(q_e: Sequence[float] | NDArray[np.float64]) -> float | ND
 
     Accepts one quaternion or an ``(N, 4)`` array.
     """
+    import numpy as np
+
     q0 = np.asarray(q_e, dtype=float)[..., 0]
     angle = 2.0 * np.arccos(np.minimum(np.abs(q0), 1.0))
     return float(angle) if angle.ndim == 0 else angle
@@ -141,6 +146,8 @@ def from_euler_zyx(
 
     Scalars give shape ``(4,)``; arrays of N angles give ``(N, 4)``.
     """
+    import numpy as np
+
     hr = 0.5 * np.asarray(roll_rad, dtype=float)
     hp = 0.5 * np.asarray(pitch_rad, dtype=float)
     hy = 0.5 * np.asarray(yaw_rad, dtype=float)
@@ -165,6 +172,8 @@ def to_euler_zyx(q: ArrayLike) -> NDArray[np.float64]:
     only roll -+ yaw is defined: yaw is given as 0 and roll as ``2 atan2(q1, q0)``, where
     the general formulas would read noise (a 30 deg roll came back as 90 deg).
     """
+    import numpy as np
+
     a = np.asarray(q, dtype=float)
     q0, q1, q2, q3 = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     s = 2.0 * (q0 * q2 - q3 * q1)
@@ -184,6 +193,8 @@ GIMBAL_LOCK = 1.0 - 1e-12
 
 def _wrap_pi(angle: NDArray[np.float64]) -> NDArray[np.float64]:
     """``angle`` (rad) wrapped to (-pi, pi]."""
+    import numpy as np
+
     return -((-np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi)
 
 
@@ -227,6 +238,8 @@ def level_with_heading(q: Sequence[float]) -> Quat:
 
 def multiply_batch(p: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
     """Hamilton product of ``(N, 4)`` (or broadcastable) arrays."""
+    import numpy as np
+
     p = np.asarray(p, dtype=float)
     q = np.asarray(q, dtype=float)
     return np.stack(multiply(np.moveaxis(p, -1, 0), np.moveaxis(q, -1, 0)), axis=-1)
@@ -234,6 +247,8 @@ def multiply_batch(p: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np
 
 def error_batch(q: NDArray[np.float64], q_d: NDArray[np.float64]) -> NDArray[np.float64]:
     """Error quaternions (7) of ``(N, 4)`` attitudes against ``(4,)`` or ``(N, 4)`` references."""
+    import numpy as np
+
     q = np.asarray(q, dtype=float)
     q_d = np.broadcast_to(np.asarray(q_d, dtype=float), q.shape)
     return np.stack(error(np.moveaxis(q, -1, 0), np.moveaxis(q_d, -1, 0)), axis=-1)

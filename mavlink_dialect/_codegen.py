@@ -5,7 +5,9 @@ pymavlink (and the files it includes) is staged next to our XML in a temporary
 directory, because mavgen resolves ``<include>`` relative to the including
 file. The generated Python module is cached under a key hashing every staged
 XML file, the pymavlink version and this module's cache format, so editing
-any input regenerates it. Writes go to a temporary file in the cache directory
+any input regenerates it; a stamp of the inputs' stat gives the key of an
+unchanged tree without reading the XML (:mod:`mavlink_dialect._codegen_cache`).
+Writes go to a temporary file in the cache directory
 followed by :func:`os.replace`, so concurrent importers never see a partial
 file.
 """
@@ -13,17 +15,18 @@ file.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import importlib.util
-import io
 import os
-import py_compile
 import sys
-import tempfile
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
+from typing import TYPE_CHECKING
+
+from . import _codegen_cache
+
+if TYPE_CHECKING:  # the XML, hashing and temporary files only when (re)generating
+    import xml.etree.ElementTree as ET
 
 DIALECT_NAME = "bounded_attitude"
 """Dialect name: XML stem, generated module's ``DIALECT`` and pymavlink name."""
@@ -119,6 +122,8 @@ class Inputs:
     """Hex digest naming the cache entry."""
     with_compat: bool
     """Whether the compat XML (upstream messages the bundled XML lacks) is used."""
+    sources: tuple[Path, ...] = ()
+    """Paths the files were read from (what the cache stamp records)."""
 
 
 def collect_inputs(definitions: Path | None = None) -> Inputs:
@@ -129,9 +134,13 @@ def collect_inputs(definitions: Path | None = None) -> Inputs:
     shipped definitions already define are dropped from it (the include too when
     none is left), so that mavgen does not see a message id twice.
     """
+    import hashlib
+    import xml.etree.ElementTree as ET
+
     definitions = definitions if definitions is not None else definitions_dir()
     main = xml_path()
     files: dict[str, bytes] = {}
+    sources: list[Path] = []
     shipped_messages: dict[int, str] = {}
     pending: list[tuple[str, Path]] = [(main.name, main)]
     while pending:
@@ -144,6 +153,7 @@ def collect_inputs(definitions: Path | None = None) -> Inputs:
         except (OSError, ET.ParseError) as exc:
             raise DialectError(f"cannot read {path}: {exc}") from exc
         files[name] = data
+        sources.append(path)
         if path.parent != _XML_DIR:
             for message in root.iter("message"):
                 shipped_messages[int(message.get("id", "-1"))] = message.get("name", "")
@@ -174,7 +184,19 @@ def collect_inputs(definitions: Path | None = None) -> Inputs:
         digest.update(part.encode() + b"\0")
     for name in sorted(files):
         digest.update(name.encode() + b"\0" + hashlib.sha256(files[name]).digest())
-    return Inputs(files=files, key=digest.hexdigest()[:20], with_compat=with_compat)
+    return Inputs(files=files, key=digest.hexdigest()[:20], with_compat=with_compat,
+                  sources=tuple(sources))
+
+
+def _stamp_context(definitions: Path) -> list[str]:
+    """What the key depends on besides the XML files: format, pymavlink, where XML is found."""
+    return [_CACHE_FORMAT, pymavlink_version(), "2.0", str(_XML_DIR), str(definitions)]
+
+
+def _stamp(module: Path, inputs: Inputs, definitions: Path) -> None:
+    """Stamp *module* with the stat of its inputs and of the directories they came from."""
+    _codegen_cache.write_stamp(module, inputs.key, _stamp_context(definitions),
+                               [_XML_DIR, definitions, *inputs.sources])
 
 
 def _without_shipped(compat: bytes, shipped: dict[int, str]) -> bytes | None:
@@ -183,6 +205,8 @@ def _without_shipped(compat: bytes, shipped: dict[int, str]) -> bytes | None:
     Unchanged bytes when the shipped definitions have none of them.  A shipped message
     with one of our ids but another name is an error (the ids collide).
     """
+    import xml.etree.ElementTree as ET
+
     root = ET.fromstring(compat)
     messages = root.find("messages")
     if messages is None:
@@ -213,6 +237,9 @@ def run_mavgen(
     """
     if output.name != f"{DIALECT_NAME}.py":
         raise ValueError(f"output must be named {DIALECT_NAME}.py, not {output.name}")
+    import io
+    import tempfile
+
     from pymavlink.generator import mavgen, mavparse
 
     with tempfile.TemporaryDirectory(prefix="mavlink-dialect-xml-") as tmp:
@@ -280,29 +307,13 @@ def module_path(cache_dir: Path, inputs: Inputs) -> Path:
 
 
 def _prune(cache_dir: Path, keep: str, keep_stale: int = _KEEP_STALE) -> None:
-    """Remove cache entries other than *keep*, except the *keep_stale* newest.
-
-    Stale entries are kept for other environments (pymavlink versions) that
-    share the cache directory, so they do not regenerate on every import.
-    """
-    try:
-        stale = [
-            p
-            for p in cache_dir.iterdir()
-            if p.is_dir() and p.name != keep and (p / f"{DIALECT_NAME}.py").exists()
-        ]
-        stale.sort(key=lambda p: p.stat().st_mtime, reverse=True)
-    except OSError:
-        return
-    for entry in stale[keep_stale:]:
-        for child in sorted(entry.rglob("*"), reverse=True):
-            with contextlib.suppress(OSError):
-                child.rmdir() if child.is_dir() else child.unlink()
-        with contextlib.suppress(OSError):
-            entry.rmdir()
+    """Remove cache entries other than *keep*, except the *keep_stale* newest."""
+    _codegen_cache.prune(cache_dir, keep, f"{DIALECT_NAME}.py", keep_stale)
 
 
 def _generate_into(cache_dir: Path, inputs: Inputs, *, validate: bool) -> Path:
+    import tempfile
+
     target = module_path(cache_dir, inputs)
     target.parent.mkdir(parents=True, exist_ok=True)
     if cache_dir == _PACKAGE_CACHE:
@@ -330,19 +341,28 @@ def generate(
 
     *cache_dir* defaults to :func:`cache_dirs` (the first writable one is
     used). *definitions* overrides the directory of the shipped MAVLink XML.
-    With *force* the module is regenerated even if cached.
+    With *force* the module is regenerated even if cached. An entry whose stamp
+    matches the inputs' stat is returned without reading the XML.
     """
-    inputs = collect_inputs(Path(definitions) if definitions is not None else None)
+    defs = Path(definitions).resolve() if definitions is not None else definitions_dir()
     dirs = [Path(cache_dir)] if cache_dir is not None else cache_dirs()
+    if not force:
+        found = _codegen_cache.find_stamped(dirs, f"{DIALECT_NAME}.py", _stamp_context(defs))
+        if found is not None:
+            return found
+    inputs = collect_inputs(defs)
     if not force:
         for directory in dirs:
             path = module_path(directory, inputs)
             if path.is_file():
+                _stamp(path, inputs, defs)
                 return path
     errors = []
     for directory in dirs:
         try:
-            return _generate_into(directory, inputs, validate=validate)
+            path = _generate_into(directory, inputs, validate=validate)
+            _stamp(path, inputs, defs)
+            return path
         except OSError as exc:
             errors.append(f"{directory}: {exc}")
     raise DialectError("no writable cache directory: " + "; ".join(errors))
@@ -359,7 +379,7 @@ def load(
     The module is not registered in :data:`sys.modules`; the caller decides.
     """
     path = generate(cache_dir, definitions=definitions)
-    _precompile(path)
+    _codegen_cache.precompile(path)
     spec = importlib.util.spec_from_file_location(module_name, path)
     if spec is None or spec.loader is None:  # pragma: no cover
         raise DialectError(f"cannot import {path}")
@@ -368,72 +388,14 @@ def load(
     return module
 
 
-def _precompile(path: Path) -> None:
-    """Write the generated module's bytecode once.
-
-    Also under PYTHONDONTWRITEBYTECODE, which would otherwise make every process compile
-    the 1.8 MB module again (about 0.2 s).
-    """
-    pyc = Path(importlib.util.cache_from_source(str(path)))
-    if pyc.is_file():
-        return
-    try:
-        staged = pyc.with_name(f"{pyc.name}.{os.getpid()}.tmp")
-        py_compile.compile(str(path), cfile=str(staged), doraise=True)
-        os.replace(staged, pyc)
-    except (OSError, py_compile.PyCompileError):
-        return  # read-only cache: compile in memory each time, as before
-
-
 def check(definitions: Path | str | None = None) -> list[str]:
     """Validate the dialect; return a list of problems (empty when valid).
 
-    Runs mavgen with XSD validation and strict MAVLink units (needs lxml),
-    then checks the generated module: our message ids lie in
-    :data:`MSG_ID_RANGE` and PROTOCOL_VERSION has id 300 and CRC_EXTRA 217.
+    See :func:`mavlink_dialect._codegen_check.check_dialect`.
     """
-    try:
-        import lxml.etree  # noqa: F401
-    except ImportError:
-        return ["lxml is required for XML schema validation"]
-    try:
-        inputs = collect_inputs(Path(definitions) if definitions is not None else None)
-    except DialectError as exc:
-        return [str(exc)]
-    problems = []
-    with tempfile.TemporaryDirectory(prefix="mavlink-dialect-check-") as tmp:
-        output = Path(tmp) / f"{DIALECT_NAME}.py"
-        try:
-            log = run_mavgen(inputs, output, validate=True, strict_units=True)
-        except DialectError as exc:
-            return [str(exc)]
-        ours = {
-            element.get("name")
-            for name, data in inputs.files.items()
-            if (_XML_DIR / name).is_file()
-            for element in ET.fromstring(data).iter()
-        } - {None}
-        problems += [
-            line for line in log.splitlines() if "invalid" in line and line.split()[0] in ours
-        ]
-        spec = importlib.util.spec_from_file_location(f"_{DIALECT_NAME}_check", output)
-        assert spec is not None and spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-    root = ET.fromstring(inputs.files[xml_path().name])
-    for message in root.iter("message"):
-        msg_id = int(message.get("id", "-1"))
-        if msg_id not in MSG_ID_RANGE:
-            problems.append(
-                f"{message.get('name')}: id {msg_id} outside "
-                f"{MSG_ID_RANGE.start}-{MSG_ID_RANGE.stop - 1}"
-            )
-    pv = module.mavlink_map.get(300)
-    if pv is None or pv.msgname != "PROTOCOL_VERSION":
-        problems.append("PROTOCOL_VERSION (id 300) missing")
-    elif pv.crc_extra != 217:
-        problems.append(f"PROTOCOL_VERSION CRC_EXTRA is {pv.crc_extra}, expected 217")
-    return problems
+    from ._codegen_check import check_dialect
+
+    return check_dialect(definitions)
 
 
 def clean(cache_dir: Path | str | None = None) -> list[Path]:

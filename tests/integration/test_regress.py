@@ -33,7 +33,7 @@ def _scenario(i: int) -> str:
     if i % 6 == 2:
         lines += ["[[disturbance]]", "at_s = 1.3", "duration_s = 0.1",
                   "torque_nm = [0.02, 0.0, 0.0]", 'frame = "body"']
-    if i % 5 == 3 and i % 6 != 2:  # a reference step, then a yaw sinusoid: set by the ground station
+    if i % 5 == 3 and i % 6 != 2:  # a reference step, then a yaw sinusoid
         lines += ["[[reference]]", "at_s = 0.5", "euler_deg = [10.0, -5.0, 0.0]",
                   "[[reference]]", "at_s = 1.0",
                   "yaw_deg = { offset = 3.0, amplitude = 3.0, period_s = 4.0 }"]
