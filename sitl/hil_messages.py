@@ -24,7 +24,7 @@ Pure functions: no sockets, no clock.  Each control period ``k`` (sample time
   rotor (failure injection) shows.
 
 It reads ``BA_DISTURBANCE`` with :func:`disturbance_from_message` (``HIL_ACTUATOR_CONTROLS``
-with :meth:`sitl.sim_core.ActuatorCommand.from_message`).
+with :meth:`ActuatorCommand.from_message`).
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from airframe.capability import Capability
@@ -39,11 +40,13 @@ from airframe.vehicle import load_vehicle
 from autopilot.quaternion import ned_to_body
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import HOME_ALT_MM, HOME_LAT_DEG, HOME_LON_DEG
+from mavlink_dialect.fastcodec import payload_packer
 from sitl.ahrs import AhrsSample
 from sitl.baro import BaroSample
 from sitl.disturbance import Disturbance, Frame
 
 Vec3 = tuple[float, float, float]
+Vec4 = tuple[float, float, float, float]
 
 #: Earth radius of PX4's map projection (m).
 EARTH_RADIUS_M = 6_371_000.0
@@ -113,11 +116,19 @@ def specific_force_body(
     return (fx * inv_m, fy * inv_m, (fz - thrust_n) * inv_m)
 
 
-def hil_state_quaternion(
+def _int(value: float, bounds: tuple[int, int]) -> int:
+    """:func:`clamp_int`, with the common case (inside the range) first."""
+    lo, hi = bounds
+    if lo < value < hi:  # False for NaN
+        return round(value)
+    return clamp_int(value, bounds)
+
+
+def hil_state_quaternion_fields(
     *, t_us: int, q: Sequence[float], omega_rad_s: Sequence[float], position_m: Vec3,
     velocity_m_s: Vec3, specific_force_m_s2: Vec3,
-) -> Any:
-    """``HIL_STATE_QUATERNION`` of the true state (see the module docstring for the units)."""
+) -> tuple[Any, ...]:
+    """The fields of :func:`hil_state_quaternion`, in the message class's argument order."""
     north, east, down = position_m
     lat, lon = ned_to_geodetic(north, east)
     vx, vy, vz = velocity_m_s
@@ -125,23 +136,39 @@ def hil_state_quaternion(
     fx, fy, fz = specific_force_m_s2
     g = STANDARD_GRAVITY_M_S2
     ax, ay, az = fx * 1000.0 / g, fy * 1000.0 / g, fz * 1000.0 / g
-    airspeed = clamp_int(100.0 * math.hypot(vx, vy), _UINT16)
-    return mavlink.MAVLink_hil_state_quaternion_message(
-        t_us, [float(c) for c in q], w1, w2, w3,
-        clamp_int(lat * 1e7, _INT32), clamp_int(lon * 1e7, _INT32),
-        clamp_int(HOME_ALT_MM - 1000.0 * down, _INT32),
-        clamp_int(100.0 * vx, _INT16), clamp_int(100.0 * vy, _INT16),
-        clamp_int(100.0 * vz, _INT16), airspeed, airspeed,
-        clamp_int(ax, _INT16), clamp_int(ay, _INT16), clamp_int(az, _INT16),
-    )
+    airspeed = _int(100.0 * math.hypot(vx, vy), _UINT16)
+    q0, q1, q2, q3 = q
+    return (t_us, [float(q0), float(q1), float(q2), float(q3)], w1, w2, w3,
+            _int(lat * 1e7, _INT32), _int(lon * 1e7, _INT32),
+            _int(HOME_ALT_MM - 1000.0 * down, _INT32),
+            _int(100.0 * vx, _INT16), _int(100.0 * vy, _INT16), _int(100.0 * vz, _INT16),
+            airspeed, airspeed, _int(ax, _INT16), _int(ay, _INT16), _int(az, _INT16))
+
+
+def hil_state_quaternion(
+    *, t_us: int, q: Sequence[float], omega_rad_s: Sequence[float], position_m: Vec3,
+    velocity_m_s: Vec3, specific_force_m_s2: Vec3,
+) -> Any:
+    """``HIL_STATE_QUATERNION`` of the true state (see the module docstring for the units)."""
+    return mavlink.MAVLink_hil_state_quaternion_message(*hil_state_quaternion_fields(
+        t_us=t_us, q=q, omega_rad_s=omega_rad_s, position_m=position_m,
+        velocity_m_s=velocity_m_s, specific_force_m_s2=specific_force_m_s2))
+
+
+_NO_OFFSET = [0.0, 0.0, 0.0, 0.0]
+
+
+def attitude_quaternion_fields(t_us: int, sample: AhrsSample) -> tuple[Any, ...]:
+    """The fields of :func:`attitude_quaternion`, in the message class's argument order."""
+    q0, q1, q2, q3 = sample.q
+    w1, w2, w3 = sample.omega_rad_s
+    return ((t_us // 1000) % 2**32, q0, q1, q2, q3, w1, w2, w3, _NO_OFFSET)
 
 
 def attitude_quaternion(t_us: int, sample: AhrsSample) -> Any:
     """``ATTITUDE_QUATERNION`` of one AHRS sample taken at ``t_us``."""
-    q0, q1, q2, q3 = sample.q
-    w1, w2, w3 = sample.omega_rad_s
-    return mavlink.MAVLink_attitude_quaternion_message(
-        (t_us // 1000) % 2**32, q0, q1, q2, q3, w1, w2, w3, [0.0, 0.0, 0.0, 0.0])
+    *fields, _ = attitude_quaternion_fields(t_us, sample)
+    return mavlink.MAVLink_attitude_quaternion_message(*fields, [0.0, 0.0, 0.0, 0.0])
 
 
 ROTOR_NAMES = tuple(f"ROT{i}_RAD_S" for i in range(1, 5))
@@ -160,11 +187,88 @@ BARO_FIELDS = (mavlink.HIL_SENSOR_UPDATED_ABS_PRESSURE | mavlink.HIL_SENSOR_UPDA
                | mavlink.HIL_SENSOR_UPDATED_TEMPERATURE)
 
 
+def hil_sensor_fields(t_us: int, sample: BaroSample) -> tuple[Any, ...]:
+    """The fields of :func:`hil_sensor`, in the message class's argument order."""
+    return (t_us, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, sample.pressure_pa / 100.0, 0.0,
+            sample.pressure_alt_m, sample.temperature_c, BARO_FIELDS, 0)
+
+
 def hil_sensor(t_us: int, sample: BaroSample) -> Any:
     """``HIL_SENSOR`` carrying one barometer sample taken at ``t_us`` (pressure in hPa)."""
-    return mavlink.MAVLink_hil_sensor_message(
-        t_us, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, sample.pressure_pa / 100.0, 0.0,
-        sample.pressure_alt_m, sample.temperature_c, BARO_FIELDS, 0)
+    return mavlink.MAVLink_hil_sensor_message(*hil_sensor_fields(t_us, sample))
+
+
+_PACK_SENSOR = payload_packer("HIL_SENSOR")
+_PACK_STATE = payload_packer("HIL_STATE_QUATERNION")
+_PACK_ATTITUDE = payload_packer("ATTITUDE_QUATERNION")
+
+
+class PeriodMessages:
+    """The sample messages of one period, from their fields (``*_fields`` above).
+
+    ``wire``: what is sent, in wire order (HIL_SENSOR when due, HIL_STATE_QUATERNION,
+    ATTITUDE_QUATERNION when the AHRS gave a sample), each packed once as a
+    :class:`mavlink_dialect.fastcodec.Payload`; :meth:`objects` gives the same messages as
+    pymavlink objects (built on first use, for code that reads their fields).
+    """
+
+    __slots__ = ("sensor_fields", "state_fields", "attitude_fields", "wire", "_objects")
+
+    def __init__(self, sensor_fields: tuple[Any, ...] | None, state_fields: tuple[Any, ...],
+                 attitude_fields: tuple[Any, ...] | None) -> None:
+        self.sensor_fields = sensor_fields
+        self.state_fields = state_fields
+        self.attitude_fields = attitude_fields
+        state = _PACK_STATE(*state_fields)
+        if attitude_fields is None:
+            wire: tuple[Any, ...] = (state,)
+        else:
+            wire = (state, _PACK_ATTITUDE(*attitude_fields))
+        self.wire = wire if sensor_fields is None else (_PACK_SENSOR(*sensor_fields), *wire)
+        self._objects: tuple[Any, Any, Any] | None = None
+
+    def objects(self) -> tuple[Any, Any, Any]:
+        """``(HIL_SENSOR or None, HIL_STATE_QUATERNION, ATTITUDE_QUATERNION or None)``."""
+        if self._objects is None:
+            s, a = self.sensor_fields, self.attitude_fields
+            self._objects = (
+                None if s is None else mavlink.MAVLink_hil_sensor_message(*s),
+                mavlink.MAVLink_hil_state_quaternion_message(*self.state_fields),
+                None if a is None else mavlink.MAVLink_attitude_quaternion_message(
+                    *a[:-1], [0.0, 0.0, 0.0, 0.0]))
+        return self._objects
+
+
+#: Motor commands drop to 0 after this much simulated time without a command (s).
+ESC_TIMEOUT_S = 0.5
+ZERO4: Vec4 = (0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorCommand:
+    """The latest ``HIL_ACTUATOR_CONTROLS``: motor commands in [0, 1], armed, when received (s)."""
+
+    motors: Vec4
+    armed: bool
+    received_s: float
+
+    @classmethod
+    def from_message(cls, msg: Any, received_s: float) -> ActuatorCommand:
+        """Read ``controls[0..3]`` and the armed bit of ``mode``."""
+        c = msg.controls
+        armed = bool(msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        return cls((float(c[0]), float(c[1]), float(c[2]), float(c[3])), armed, received_s)
+
+    def live(self, t_s: float) -> bool:
+        """True while the command is younger than :data:`ESC_TIMEOUT_S` at ``t_s``."""
+        return t_s - self.received_s < ESC_TIMEOUT_S
+
+
+def motor_commands(command: ActuatorCommand | None, t_s: float) -> Vec4:
+    """Normalised motor commands in force at ``t_s``: 0 when none, disarmed or timed out."""
+    if command is None or not command.armed or not command.live(t_s):
+        return ZERO4
+    return command.motors
 
 
 def disturbance_from_message(msg: Any, now_s: float,

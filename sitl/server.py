@@ -203,7 +203,7 @@ class Server:
             self._idle = None
         assert self._connected is not None
         self._connected.set()
-        self._send(link, [], self.core.messages())
+        self._send(link, [], self.core.wire())
         self._pace_silent()
 
     def _on_link_message(self, msg: Any, link: TcpLink, peer: Address | None) -> None:
@@ -248,7 +248,7 @@ class Server:
             k = self.core.plant.k
             answer = self.core.command_long(msg)
             moved = self.core.plant.k != k  # a reset: its period's sample follows the ACK
-            self._send(link, answer, self.core.messages() if moved else ())
+            self._send(link, answer, self.core.wire() if moved else ())
             self._pace_silent()
 
     def _idle_step(self) -> None:
@@ -259,7 +259,7 @@ class Server:
         if self.core.done:
             return
         events = self.core.step()
-        self._send(self.link, (*events, *self.core.rotor_report()), self.core.messages())
+        self._send(self.link, (*events, *self.core.rotor_report()), self.core.wire())
         if self.core.done and self._stop is not None:
             self._stop.set()
         self._pace_silent()

@@ -16,13 +16,13 @@ messages of :mod:`sitl.hil_messages`.  The caller decides when a period is advan
 On the test stand and for the rigid body the HIL_STATE_QUATERNION carries the fixed
 position with zero velocity, and the accelerometer at rest, ``C(q) (-g e3)``.
 
-* ``HIL_ACTUATOR_CONTROLS`` (:class:`ActuatorCommand`): ``controls[0..3]`` normalised motor
-  commands in [0, 1] (rotor speed command ``u s_max``, NaN gives 0, see
+* ``HIL_ACTUATOR_CONTROLS`` (:class:`~sitl.hil_messages.ActuatorCommand`): ``controls[0..3]``
+  normalised motor commands in [0, 1] (rotor speed command ``u s_max``, NaN gives 0, see
   :meth:`airframe.mixer.QuadrotorGeometry.speeds_from_commands`); armed when
   ``mode & MAV_MODE_FLAG_SAFETY_ARMED``; ``time_usec`` the ``t_k`` of the sample answered.
   Motors are commanded 0 while disarmed, and 0 when no command came for
-  :data:`ESC_TIMEOUT_S` of simulated time (an ESC timeout).  In lockstep a command whose
-  ``time_usec`` is not the current sample's is stale: counted and ignored.
+  :data:`~sitl.hil_messages.ESC_TIMEOUT_S` of simulated time (an ESC timeout).  In lockstep a
+  command whose ``time_usec`` is not the current sample's is stale: counted and ignored.
 * ``BA_DISTURBANCE`` (target system 0 or ours): scheduled at ``start_time_usec`` of simulated
   time (0: now) and applied through :meth:`~sitl.plant.Plant.disturbance`; a start in the past
   applies for what is left.  Invalid ones are answered ``STATUSTEXT`` WARNING
@@ -71,10 +71,13 @@ from sitl.disturbance import ZERO3, Disturbance
 from sitl.failures import Failures
 from sitl.ground import ContactEvent
 from sitl.hil_messages import (
-    attitude_quaternion,
+    ActuatorCommand,
+    PeriodMessages,
+    attitude_quaternion_fields,
     disturbance_from_message,
-    hil_sensor,
-    hil_state_quaternion,
+    hil_sensor_fields,
+    hil_state_quaternion_fields,
+    motor_commands,
     rotor_speed_messages,
     specific_force_body,
 )
@@ -85,12 +88,9 @@ from sitl.sim_setup import SimSetup, setup_request
 Vec3 = tuple[float, float, float]
 Vec4 = tuple[float, float, float, float]
 
-#: Motor commands drop to 0 after this much simulated time without a command (s).
-ESC_TIMEOUT_S = 0.5
 #: The rotor speeds are reported every this many periods (76 / 8 = 9.5 Hz).
 ROTOR_REPORT_PERIODS = 8
 
-_ZERO4: Vec4 = (0.0, 0.0, 0.0, 0.0)
 _INFO = mavlink.MAV_SEVERITY_INFO
 _WARNING = mavlink.MAV_SEVERITY_WARNING
 
@@ -143,33 +143,6 @@ class ServeConfig:
                               "body has none: give one of --test-stand, --model rigid-body")
 
 
-@dataclass(frozen=True, slots=True)
-class ActuatorCommand:
-    """The latest ``HIL_ACTUATOR_CONTROLS``: motor commands in [0, 1], armed, when received (s)."""
-
-    motors: Vec4
-    armed: bool
-    received_s: float
-
-    @classmethod
-    def from_message(cls, msg: Any, received_s: float) -> ActuatorCommand:
-        """Read ``controls[0..3]`` and the armed bit of ``mode``."""
-        c = msg.controls
-        armed = bool(msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-        return cls((float(c[0]), float(c[1]), float(c[2]), float(c[3])), armed, received_s)
-
-    def live(self, t_s: float) -> bool:
-        """True while the command is younger than :data:`ESC_TIMEOUT_S` at ``t_s``."""
-        return t_s - self.received_s < ESC_TIMEOUT_S
-
-
-def motor_commands(command: ActuatorCommand | None, t_s: float) -> Vec4:
-    """Normalised motor commands in force at ``t_s``: 0 when none, disarmed or timed out."""
-    if command is None or not command.armed or not command.live(t_s):
-        return _ZERO4
-    return command.motors
-
-
 class Hold:
     """Hold until armed: held until the first armed command, then released for good."""
 
@@ -191,8 +164,10 @@ class SimCore:
 
     :meth:`sample` and :meth:`sensor` give the messages of the current sample, and
     :meth:`messages` all of them in wire order (computed once per period, so sending them
-    again draws no noise); :meth:`actuator`, :meth:`disturbance` and :meth:`command_long`
-    take received messages; :meth:`step` advances one period and returns event messages.
+    again draws no noise; :meth:`wire` the same packed once, what the server sends, and the
+    pymavlink objects are only built when read); :meth:`actuator`, :meth:`disturbance` and
+    :meth:`command_long` take received messages; :meth:`step` advances one period and
+    returns event messages.
     """
 
     def __init__(self, vehicle: Vehicle, config: ServeConfig) -> None:
@@ -206,7 +181,6 @@ class SimCore:
         """A MAV_CMD_BA_SIM_SETUP stored for the next reset (:mod:`sitl.sim_setup`)."""
         self.baro = self._fresh_baro()
         self._hold_j = 0  # the current sample's period since the hold began
-        self._sensor: Any | None = None
         self.hold = Hold(config.hold)
         self.command: ActuatorCommand | None = None
         self.disturbances: list[Disturbance] = []
@@ -240,15 +214,20 @@ class SimCore:
 
     def sample(self) -> tuple[Any, Any]:
         """``(HIL_STATE_QUATERNION, ATTITUDE_QUATERNION)`` of the current sample (None: no AHRS)."""
-        return self._sample
+        _, hil, att = self._sample.objects()
+        return hil, att
 
     def sensor(self) -> Any | None:
         """The current period's ``HIL_SENSOR`` (barometer), None when no sample is due."""
-        return self._sensor
+        return self._sample.objects()[0]
 
     def messages(self) -> tuple[Any, ...]:
         """What goes on the wire for the current period: HIL_SENSOR if due, then the sample."""
-        return tuple(m for m in (self._sensor, *self._sample) if m is not None)
+        return tuple(m for m in self._sample.objects() if m is not None)
+
+    def wire(self) -> tuple[Any, ...]:
+        """:meth:`messages` packed once (fast-codec payloads): the same frames, no objects."""
+        return self._sample.wire
 
     def rotor_report(self) -> tuple[Any, ...]:
         """The rotor speeds (NAMED_VALUE_FLOAT) when this period reports them, else ()."""
@@ -259,7 +238,7 @@ class SimCore:
     @property
     def awaits_answer(self) -> bool:
         """False when this period sent no AHRS sample (a failure): no command answers it."""
-        return self._sample[1] is not None
+        return self._sample.attitude_fields is not None
 
     def answers(self, msg: Any) -> bool:
         """True when an ``HIL_ACTUATOR_CONTROLS`` answers the current sample."""
@@ -412,7 +391,7 @@ class SimCore:
     def _height_m(self) -> float:
         return -self._position_m()[2]
 
-    def _make_sample(self) -> tuple[Any, Any]:
+    def _make_sample(self) -> PeriodMessages:
         p = self.plant
         held = self.hold.held
         resting = held or p.ground.on_ground or p.locked_translation or not p.quadrotor
@@ -425,15 +404,17 @@ class SimCore:
         else:
             baro = self.baro.step(self._height_m())
         baro = self.failures.baro(baro)
-        self._sensor = None if baro is None else hil_sensor(p.t_us, baro)
         force = ZERO3 if resting else p.disturbance(self.disturbances)[1]
         f = specific_force_body(p.q, p.rotor_wrench()[3], force, mass_kg=self.vehicle.mass_kg,
                                 gravity_m_s2=self.vehicle.gravity_m_s2, resting=resting)
         velocity = ZERO3 if p.locked_translation else p.velocity_m_s
-        hil = hil_state_quaternion(t_us=p.t_us, q=p.q, omega_rad_s=p.omega_rad_s,
-                                   position_m=self._position_m(), velocity_m_s=velocity,
-                                   specific_force_m_s2=f)
-        return hil, None if ahrs is None else attitude_quaternion(p.t_us, ahrs)
+        t_us = p.t_us
+        return PeriodMessages(
+            None if baro is None else hil_sensor_fields(t_us, baro),
+            hil_state_quaternion_fields(t_us=t_us, q=p.q, omega_rad_s=p.omega_rad_s,
+                                        position_m=self._position_m(), velocity_m_s=velocity,
+                                        specific_force_m_s2=f),
+            None if ahrs is None else attitude_quaternion_fields(t_us, ahrs))
 
 
 def _ack(msg: Any, result: int) -> Any:
