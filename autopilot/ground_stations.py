@@ -2,7 +2,8 @@
 
 Every link (UDP as PX4: GCS and offboard API; any extra transport such as Zenoh) has its
 own :class:`~autopilot.streams.StreamTable` and its own sequence numbers.  A message sent
-on several links is built once and logged once (the first frame).
+on several links is built and packed once (the payload), framed per link, and logged once
+(the first frame).
 
 A link fails alone: an exception of its transport (an OSError of a socket, a Zenoh session
 that died), whether it comes while a frame is queued or when the batch leaves after the
@@ -21,12 +22,34 @@ from typing import Any
 
 from autopilot.flight_log import FlightLog
 from autopilot.streams import DISABLED, StreamTable
-from mavlink_dialect import mavlink
+from mavlink_dialect import fastcodec, mavlink
+from mavlink_dialect.fastcodec import Payload
 from mavlink_dialect.links import Address, BatchedLink, Link, UdpLink
 from mavlink_dialect.statustext import statustext_messages
 
 log = logging.getLogger("autopilot")
 _M = mavlink
+_UNBUILT = object()
+
+
+def _packed(msg: Any) -> Any:
+    """``msg`` (or each message of a list) as a payload packed once, where it is hot."""
+    if msg is None or type(msg) is Payload:
+        return msg
+    if type(msg) is list:
+        return [_packed(m) for m in msg]
+    try:
+        return fastcodec.payload_of(msg) or msg
+    except Exception:  # fields it cannot pack: each link's encode says so, as before
+        return msg
+
+
+def _frames_itself(link: Any) -> bool:
+    """True when ``link`` frames as :func:`fastcodec.frame_payload` does (it does not sign)."""
+    if type(link).encode is not Link.encode:  # a transport with its own encoding
+        return False
+    signing = link.signing
+    return (signing is None or signing.keys.key is None) and not link.codec.signing.sign_outgoing
 
 
 @dataclass(slots=True)
@@ -136,24 +159,43 @@ class GroundStations:
 
     def send_streams(self, now_us: int, build: Callable[[int], Any],
                      step: dict[int, Any] | None = None) -> None:
-        """Send every message that is due on each link (each built and encoded once).
+        """Send every message that is due on each link (each built and packed once).
 
-        ``step``: messages of this step already built and logged (by id).
+        ``step``: messages of this step already built and logged (by id).  A message of a
+        hot type (:data:`mavlink_dialect.fastcodec.CODECS`) is packed once for all the
+        links (a :class:`~mavlink_dialect.fastcodec.Payload`); each link that does not sign
+        frames it with its own sequence number, the others encode it as before.  The first
+        frame of each message (each of a list's) is logged.
         """
-        built: dict[int, Any] = dict(step) if step is not None else {}
+        built: dict[int, Any] = {} if step is None else dict(step)
         logged = set(built)
+        write = self.flight_log.write if self.flight_log.active else None
+        frame_payload = fastcodec.frame_payload
         for g in self.links:
-            for msg_id in g.streams.due_all(now_us):
-                if msg_id not in built:
-                    built[msg_id] = build(msg_id)
-                msg = built[msg_id]
+            due = g.streams.due_all(now_us)
+            if not due:
+                continue
+            link = g.link
+            plain = _frames_itself(link)
+            codec = link.codec if plain else None
+            send = link.send_bytes
+            for msg_id in due:
+                msg = built.get(msg_id, _UNBUILT)
+                if msg is _UNBUILT:
+                    msg = built[msg_id] = _packed(build(msg_id))
                 if msg is None:
                     continue
                 written = False
-                for one in msg if isinstance(msg, list) else (msg,):  # a list: one per name
-                    frame = self._send(g, one)
-                    if frame is not None and msg_id not in logged:
-                        self.flight_log.write(now_us, frame)
+                for one in msg if type(msg) is list else (msg,):  # a list: one per name
+                    try:
+                        frame = frame_payload(codec, one) if plain and type(one) is Payload \
+                            else link.encode(one)
+                        send(frame)
+                    except Exception as exc:  # this link fails alone
+                        self.link_failed(g, exc)
+                        continue
+                    if write is not None and msg_id not in logged:
+                        write(now_us, frame)
                         written = True
                 if written:
                     logged.add(msg_id)

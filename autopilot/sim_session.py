@@ -53,7 +53,7 @@ from autopilot.gcs_lockstep import GcsLockstep
 from autopilot.ground_stations import GroundStations
 from autopilot.services import failure_injection
 from autopilot.state import Sample
-from mavlink_dialect import mavlink
+from mavlink_dialect import fastcodec, mavlink
 from mavlink_dialect.constants import HIL_LOCKSTEP_FLAG
 from mavlink_dialect.fields import text_of
 from mavlink_dialect.links import Address, Link, TcpLink
@@ -68,6 +68,8 @@ simulator a stack starts beside it listens within a fraction of a second."""
 SIM_REFUSED_RETRY_S = 2.0
 #: The simulator's STATUSTEXT on a refused connection (sitl.server.REFUSED_TEXT).
 SIM_REFUSED_TEXT = "already serving an autopilot"
+_ACTUATORS = fastcodec.payload_packer("HIL_ACTUATOR_CONTROLS")  # packed once per step
+_ZERO12 = (0.0,) * 12
 
 
 def _status(text: str) -> bool:
@@ -116,9 +118,8 @@ class SimSession:
         mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if self.core.state.armed:
             mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        msg = mavlink.MAVLink_hil_actuator_controls_message(
-            sim_time_us, [*commands, *([0.0] * 12)], mode,
-            HIL_LOCKSTEP_FLAG if self.core.lockstep else 0)
+        msg = _ACTUATORS(sim_time_us, [*commands, *_ZERO12], mode,
+                         HIL_LOCKSTEP_FLAG if self.core.lockstep else 0)
         frame = link.encode(msg)
         link.send_bytes(frame)
         self.flight_log.write(self.core.now_us, frame)

@@ -163,16 +163,21 @@ DEBUG_VECTS = ("BA_GAMMA", "BA_GUNSAT")
 torque gamma, and the law's demand before saturation."""
 
 
-def named_values(status: Any) -> list[Any]:
+def named_values(status: Any, make: Any = None) -> list[Any]:
     """NAMED_VALUE_FLOAT messages of a BA_CONTROLLER_STATUS, names :data:`NAMED_VALUES`."""
     t_ms = (status.time_usec // 1000) % 2**32
     values = (status.lyapunov_w, float(status.saturated), float(status.fault), status.kappa)
-    return [_M.MAVLink_named_value_float_message(t_ms, name.encode(), value)
-            for name, value in zip(NAMED_VALUES, values, strict=True)]
+    mk = make or _M.MAVLink_named_value_float_message
+    return [mk(t_ms, name, value) for name, value in zip(_NAMED_VALUES_B, values, strict=True)]
 
 
-def debug_vects(status: Any) -> list[Any]:
+def debug_vects(status: Any, make: Any = None) -> list[Any]:
     """DEBUG_VECT messages of a BA_CONTROLLER_STATUS, names :data:`DEBUG_VECTS`."""
-    return [_M.MAVLink_debug_vect_message(name.encode(), status.time_usec, *vector)
-            for name, vector in zip(DEBUG_VECTS, (status.gamma_nm, status.gamma_unsat_nm),
+    mk = make or _M.MAVLink_debug_vect_message
+    return [mk(name, status.time_usec, *vector)
+            for name, vector in zip(_DEBUG_VECTS_B, (status.gamma_nm, status.gamma_unsat_nm),
                                     strict=True)]
+
+
+_NAMED_VALUES_B = tuple(n.encode() for n in NAMED_VALUES)
+_DEBUG_VECTS_B = tuple(n.encode() for n in DEBUG_VECTS)

@@ -45,6 +45,10 @@ FAST: dict[int, Any] = {
                  "BA_CONTROLLER_STATUS", "SYS_STATUS", "EXTENDED_SYS_STATE", "ALTITUDE",
                  "VFR_HUD", "ACTUATOR_OUTPUT_STATUS", "RC_CHANNELS")}
 """Message id -> the payload packer :func:`build` uses with ``fast``."""
+_FAST_ALL: dict[int, Any] = {
+    **FAST, **{getattr(_M, f"MAVLINK_MSG_ID_{name}"): fastcodec.text_payload_packer(name)
+               for name in ("NAMED_VALUE_FLOAT", "DEBUG_VECT")}}
+"""With the packers of :data:`MULTI`'s messages (text names): each of the list a payload."""
 
 
 def build(core: FlightCore, msg_id: int, fast: bool = False) -> Any:
@@ -56,7 +60,7 @@ def build(core: FlightCore, msg_id: int, fast: bool = False) -> Any:
     builder = _BUILDERS.get(msg_id)
     if builder is None or (msg_id in NEEDS_SAMPLE and not core.state.has_sample):
         return None
-    return builder(core, FAST.get(msg_id) if fast else None)
+    return builder(core, _FAST_ALL.get(msg_id) if fast else None)
 
 
 def _heartbeat(core: FlightCore, mk: Any) -> Any:
@@ -84,11 +88,11 @@ def _controller_status(core: FlightCore, mk: Any) -> Any:
 
 
 def _named_values(core: FlightCore, mk: Any) -> Any:
-    return tm.named_values(controller_status(core)) if core.state.last_output else None
+    return tm.named_values(controller_status(core), mk) if core.state.last_output else None
 
 
 def _debug_vects(core: FlightCore, mk: Any) -> Any:
-    return tm.debug_vects(controller_status(core)) if core.state.last_output else None
+    return tm.debug_vects(controller_status(core), mk) if core.state.last_output else None
 
 
 def _sys_status(core: FlightCore, mk: Any) -> Any:

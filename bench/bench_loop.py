@@ -252,11 +252,12 @@ class _Kept(BatchedLink):
         return True
 
 
-def autopilot_step_split(steps: int = 3000) -> dict[str, float]:
+def autopilot_step_split(steps: int = 3000, watch: bool = True) -> dict[str, float]:
     """In-process cost (us) of the autopilot's lockstep step, without sockets.
 
     The real :class:`~autopilot.app.Autopilot` (not started) with a GCS link taking
-    :data:`WATCHED` every loop and an offboard link at its default rates; each step feeds
+    :data:`WATCHED` every loop (``watch``; else the default rates) and an offboard link at
+    its default rates; each step feeds
     the simulator's frames of one period (HIL_SENSOR every other one, HIL_STATE_QUATERNION,
     ATTITUDE_QUATERNION) through the link's parser: decode, control step, actuators,
     streams and their batches.  The best chunk of 100 steps (us per step).
@@ -271,7 +272,7 @@ def autopilot_step_split(steps: int = 3000) -> dict[str, float]:
         gcs, api = _Kept("gcs"), _Kept("api")
         ap.ground.add(gcs, StreamTable(LinkKind.NORMAL, loop_period_us=loop_us))
         ap.ground.add(api, StreamTable(LinkKind.ONBOARD, loop_period_us=loop_us))
-        for m in WATCHED:
+        for m in WATCHED if watch else ():
             ap.ground.table(gcs).set_rate_hz(m, math.inf)
         sim = _Kept("sim")
         ap.sim.link = sim  # type: ignore[assignment]
@@ -306,9 +307,10 @@ def autopilot_step_split(steps: int = 3000) -> dict[str, float]:
                 gcs.flush()
                 api.flush()
             t_step = min(t_step, (time.perf_counter() - t0) / len(msgs))
-        return {"decode the simulator's frames": t_parse * 1e6,
-                "sample -> step, actuators, streams": t_step * 1e6,
-                "frames sent per step": (gcs.frames + api.frames + sim.frames) / steps}
+        what = "gcs fly streams" if watch else "default streams"
+        return {f"{what}: decode the simulator's frames": t_parse * 1e6,
+                f"{what}: sample -> step, actuators, streams": t_step * 1e6,
+                f"{what}: frames sent per step": (gcs.frames + api.frames + sim.frames) / steps}
 
     return asyncio.run(run())
 
@@ -354,11 +356,24 @@ def payload_split(steps: int = 5000) -> dict[str, float]:
             for x in built:
                 encode_frame(c, x)
 
+    frame_payload = fastcodec.frame_payload
+    shared_links = [make_codec(1, 1), make_codec(1, 1)]
+    assert [frame_payload(c, p) for c in shared_links
+            for p in [pk(*v) for _, pk, v in fields]] == slow_frames, "bytes differ"
+
+    def shared() -> None:  # as ground_stations.send_streams frames them
+        built = [pk(*v) for _, pk, v in fields]
+        for c in shared_links:
+            for x in built:
+                frame_payload(c, x)
+
     s_us = min(timeit.repeat(slow, number=steps, repeat=5)) / steps * 1e6
     f_us = min(timeit.repeat(fast, number=steps, repeat=5)) / steps * 1e6
+    h_us = min(timeit.repeat(shared, number=steps, repeat=5)) / steps * 1e6
     return {"5 messages x 2 links, pymavlink (build + encode)": s_us,
             "5 messages x 2 links, payloads packed once": f_us,
-            "ratio": s_us / f_us}
+            "5 messages x 2 links, payloads, frame_payload": h_us,
+            "ratio pymavlink / frame_payload": s_us / h_us}
 
 
 def main() -> None:
@@ -379,9 +394,9 @@ def main() -> None:
                         help="only the in-process cost split (no processes)")
     args = parser.parse_args()
     if args.split_only:
-        for name, us in (*cost_split().items(), *autopilot_step_split().items(),
-                         *payload_split().items()):
-            print(f"  {name:50s}: {us:6.1f}")
+        for name, us in (*cost_split().items(), *autopilot_step_split(watch=False).items(),
+                         *autopilot_step_split().items(), *payload_split().items()):
+            print(f"  {name:55s}: {us:6.1f}")
         return
     if args.profile:
         profile_children(args.profile)
@@ -408,8 +423,9 @@ def main() -> None:
             f"{k} {v / steps * 1e6:.0f} us" for k, v in r["cpu"].items()))
     for name, us in cost_split().items():
         print(f"  {name:36s}: {us:6.1f} us/step")
-    for name, us in (*autopilot_step_split().items(), *payload_split().items()):
-        print(f"  in process, {name:50s}: {us:6.1f}")
+    for name, us in (*autopilot_step_split(watch=False).items(),
+                     *autopilot_step_split().items(), *payload_split().items()):
+        print(f"  in process, {name:55s}: {us:6.1f}")
     if args.realtime > 0:
         r = asyncio.run(realtime(args.realtime))
         print(f"real time 1x, {args.realtime:g} s, {r['steps']} periods: |period - 1/76 s| "

@@ -17,7 +17,10 @@ XML), so one frame costs a ``struct`` call, ``bytes.rstrip`` and one CRC call:
 - :class:`Payload` (from :func:`payload_packer`) is one message packed once, without the
   pymavlink object: its payload bytes, framed per link by :func:`encode` (header, the
   link's sequence number, CRC) in the bytes ``msg.pack(codec)`` gives for the message built
-  from the same fields.  A message sent on several links and logged is packed once.
+  from the same fields.  A message sent on several links and logged is packed once:
+  :func:`payload_of` packs a pymavlink message of a hot type, :func:`frame_payload` frames
+  a payload for a link that does not sign, :func:`text_payload_packer` packs the types
+  with text names (NAMED_VALUE_FLOAT, DEBUG_VECT) in the same way.
 - :class:`FrameSplitter` cuts a byte stream into whole frames and the bytes between them,
   so a link decodes hot frames here and hands everything else, in order, to pymavlink's
   parser (whose counts of bad data then stay what they were).
@@ -104,11 +107,14 @@ class Payload:
     same fields (for signing, and for code that reads fields).
     """
 
-    __slots__ = ("codec", "data")
+    __slots__ = ("codec", "data", "fields")
 
-    def __init__(self, codec: Codec, data: bytes) -> None:
+    def __init__(self, codec: Codec | TextCodec, data: bytes,
+                 fields: tuple[Any, ...] | None = None) -> None:
         self.codec = codec
         self.data = data
+        self.fields = fields
+        """The class's arguments, kept for the types with text (:class:`TextCodec`)."""
 
     @property
     def id(self) -> int:
@@ -126,10 +132,50 @@ class Payload:
     def message(self) -> Any:
         """The pymavlink message of these fields (its frame is this payload's)."""
         c = self.codec
+        if self.fields is not None:
+            return c.cls(*self.fields)
+        assert isinstance(c, Codec)
         data = self.data
         if len(data) < c.size:
             data = data + bytes(c.size - len(data))
         return c.message(c.struct.unpack(data))
+
+
+class TextCodec:
+    """The packer of a type with text fields and no other array (NAMED_VALUE_FLOAT ...).
+
+    Text (``char[N]``) is given as bytes, as the message classes take it.  Packing only:
+    pymavlink decodes these types.
+    """
+
+    __slots__ = ("cls", "msg_id", "crc_extra", "id_low", "id_high", "payload")
+
+    def __init__(self, cls: Any) -> None:
+        arrays = [n for n, k in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True)
+                  if k and cls.fieldtypes[cls.fieldnames.index(n)] != "char"]
+        if arrays:
+            raise ValueError(f"{cls.msgname}: arrays other than text: {arrays}")
+        self.cls = cls
+        self.msg_id = cls.id
+        self.crc_extra = bytes((cls.crc_extra,))
+        self.id_low, self.id_high = cls.id & 0xFFFF, cls.id >> 16
+        order = ", ".join(f"f[{cls.fieldnames.index(n)}]" for n in cls.ordered_fieldnames)
+        source = (f"def payload(*f):\n"
+                  f"    return Payload(CODEC, pack({order}).rstrip(ZERO) or ZERO, f)\n")
+        scope: dict[str, Any] = {"pack": cls.unpacker.pack, "ZERO": b"\0",
+                                 "Payload": Payload, "CODEC": self}
+        exec(compile(source, f"<fastcodec {cls.msgname}>", "exec"), scope)  # noqa: S102
+        self.payload: Callable[..., Payload] = scope["payload"]
+
+
+def text_payload_packer(name: str) -> Callable[..., Any]:
+    """``payload(*fields)`` of a type with text fields (:class:`TextCodec`).
+
+    A :class:`Payload` whose frame is ``msg.pack``'s for ``cls(*fields)`` (text as bytes);
+    with ``BA_FASTCODEC=0`` the message class itself (as :func:`payload_packer`).
+    """
+    cls = getattr(mavlink, f"MAVLink_{name.lower()}_message")
+    return TextCodec(cls).payload if ENABLED else cls
 
 
 def _compile(c: Codec) -> tuple[Any, Any, Any, Any, Any]:
@@ -248,6 +294,31 @@ def encode(codec: Any, msg: Any) -> bytes:
     frame = body + _CRC.pack(crc16(body[1:] + c.crc_extra))
     codec.seq = (codec.seq + 1) % 256
     return frame
+
+
+def payload_of(msg: Any) -> Payload | None:
+    """``msg`` (a pymavlink message) packed once as a :class:`Payload`; None if not hot."""
+    c = CODECS.get(type(msg).id)
+    if c is None:
+        return None
+    return Payload(c, c.struct.pack(*c.values(msg)).rstrip(b"\0") or b"\0")
+
+
+def frame_payload(codec: Any, p: Payload) -> bytes:
+    """:func:`encode` of a :class:`Payload` for a codec that does not sign (no check)."""
+    c = p.codec
+    data = p.data
+    seq = codec.seq
+    body = _header_pack(MAGIC_V2, len(data), 0, 0, seq, codec.srcSystem, codec.srcComponent,
+                        c.id_low, c.id_high) + data
+    codec.seq = (seq + 1) & 0xFF
+    if _crc16 is not None:
+        return body + _crc_pack(_crc16(body[1:] + c.crc_extra, 0xFFFF))
+    return body + _crc_pack(crc16(body[1:] + c.crc_extra))  # pragma: no cover
+
+
+_header_pack = _HEADER.pack
+_crc_pack = _CRC.pack
 
 
 def decode(frame: bytes | bytearray) -> Any | None:

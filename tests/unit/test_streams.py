@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import pytest
 from hypothesis import given, settings
@@ -301,3 +302,54 @@ def test_due_all_fast_path_equals_due_on_every_stream(steps: list[int], kind: st
         now += dt
         expected = [mid for mid, _ in slow.streamed() if slow.due(mid, now)]
         assert fast.due_all(now) == expected
+
+
+_IDS = [m.MAVLINK_MSG_ID_ATTITUDE_TARGET, m.MAVLINK_MSG_ID_SYS_STATUS,
+        m.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, m.MAVLINK_MSG_ID_ALTITUDE,
+        m.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW]
+_OPS = st.one_of(
+    st.tuples(st.just("step"), st.integers(0, 60_000) | st.sampled_from([LOOP_US, 2 * LOOP_US])),
+    st.tuples(st.just("back"), st.integers(1, 300_000)),
+    st.tuples(st.just("interval"), st.tuples(st.sampled_from(_IDS),
+                                             st.sampled_from([-1, 0, 5_000, 13_158, 19_737,
+                                                              40_000, 99_999, 1_000_000]))),
+    st.tuples(st.just("restart"), st.none()))
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(_OPS, min_size=1, max_size=300), st.sampled_from(["normal", "onboard"]))
+def test_due_all_equals_due_through_changes_and_time_going_back(ops: list[tuple[str, Any]],
+                                                                kind: str) -> None:
+    """The heap of :meth:`StreamTable.due_all` against :meth:`StreamTable.due` on each
+    stream: through stalls, time going backwards, changes of interval and restarts."""
+    fast = StreamTable(kind, loop_period_us=LOOP_US)
+    slow = StreamTable(kind, loop_period_us=LOOP_US)
+    now = 500_000
+    for op, arg in ops:
+        if op == "interval":
+            assert fast.set_interval(*arg) == slow.set_interval(*arg)
+            continue
+        if op == "restart":
+            fast.restart()
+            slow.restart()
+            continue
+        now = now + arg if op == "step" else max(0, now - arg)
+        expected = [mid for mid, _ in slow.streamed() if slow.due(mid, now)]
+        assert fast.due_all(now) == expected
+
+
+def test_due_all_sends_a_stream_at_exactly_half_a_loop_before_its_time() -> None:
+    """``now == next - loop/2`` is due (the heap's edge), as :meth:`StreamTable.due` says."""
+    fast, slow = table("normal"), table("normal")
+    msg = m.MAVLINK_MSG_ID_ATTITUDE_TARGET
+    interval = LOOP_US + LOOP_US // 2  # next - loop/2 falls on the next step exactly
+    for t in (fast, slow):
+        t.set_interval(msg, interval)
+    sent = 0
+    for k in range(40):
+        now = 1_000_000 + k * LOOP_US
+        expected = [mid for mid, _ in slow.streamed() if slow.due(mid, now)]
+        got = fast.due_all(now)
+        assert got == expected
+        sent += msg in got
+    assert abs(sent - 40 / 1.5) <= 1  # phase-locked: the average rate is the requested one
