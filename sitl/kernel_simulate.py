@@ -35,6 +35,7 @@ from airframe.vehicle import Vehicle
 from autopilot.law import AttitudeLaw, BoundedLaw, UnboundedLaw
 from sitl.disturbance import Disturbance, Frame
 from sitl.kernels import AVAILABLE, _allocate, _jit
+from sitl.kernels import _attitude as _attitude_of
 from sitl.plant import Model, Plant
 from sitl.scenarios import Reference, Scenario
 
@@ -247,29 +248,10 @@ def _disturbance(table: Array, t: float, y: Array, iq: int, tf: Array) -> None:
 def _attitude(y: Array, iq: int, t1: float, t2: float, t3: float, j: Array, ji: Array,
               diagonal: bool, d: Array) -> None:
     """:meth:`sitl.rigid_body.RigidBody.attitude_derivative` into ``d[iq:iq + 7]``."""
-    q0, q1, q2, q3 = y[iq], y[iq + 1], y[iq + 2], y[iq + 3]
-    w1, w2, w3 = y[iq + 4], y[iq + 5], y[iq + 6]
-    if diagonal:
-        h1, h2, h3 = j[0] * w1, j[4] * w2, j[8] * w3
-        r1 = t1 - (w2 * h3 - w3 * h2)
-        r2 = t2 - (w3 * h1 - w1 * h3)
-        r3 = t3 - (w1 * h2 - w2 * h1)
-        a1, a2, a3 = ji[0] * r1, ji[4] * r2, ji[8] * r3
-    else:
-        h1 = j[0] * w1 + j[1] * w2 + j[2] * w3
-        h2 = j[3] * w1 + j[4] * w2 + j[5] * w3
-        h3 = j[6] * w1 + j[7] * w2 + j[8] * w3
-        r1 = t1 - (w2 * h3 - w3 * h2)
-        r2 = t2 - (w3 * h1 - w1 * h3)
-        r3 = t3 - (w1 * h2 - w2 * h1)
-        a1 = ji[0] * r1 + ji[1] * r2 + ji[2] * r3
-        a2 = ji[3] * r1 + ji[4] * r2 + ji[5] * r3
-        a3 = ji[6] * r1 + ji[7] * r2 + ji[8] * r3
-    d[iq] = -0.5 * (q1 * w1 + q2 * w2 + q3 * w3)
-    d[iq + 1] = 0.5 * (q0 * w1 + q2 * w3 - q3 * w2)
-    d[iq + 2] = 0.5 * (q0 * w2 + q3 * w1 - q1 * w3)
-    d[iq + 3] = 0.5 * (q0 * w3 + q1 * w2 - q2 * w1)
-    d[iq + 4], d[iq + 5], d[iq + 6] = a1, a2, a3
+    out = _attitude_of(y[iq], y[iq + 1], y[iq + 2], y[iq + 3], y[iq + 4], y[iq + 5],
+                       y[iq + 6], t1, t2, t3, j, ji, diagonal)
+    for i in range(7):
+        d[iq + i] = out[i]
 
 
 @_jit
