@@ -18,17 +18,14 @@ from __future__ import annotations
 
 import asyncio
 import hashlib
-import math
-import tomllib
 from pathlib import Path
 from typing import Any
 
-from airframe.files import FileRefused, read_small_file
-from airframe.vehicle import DEFAULT_VEHICLE_FILE, VehicleError
 from autopilot.gain_params import ATT_GAIN_NAMES, GAMMA_MAX, KAPPA, RHO, gains_from
 from autopilot.law import Gains
 from autopilot.params import KAPPA_MIN_FRACTION
 from gcs.client import GcsClient, LinkTimeout
+from gcs.flight_overrides import toml_document
 from gcs.param_tool import read_param
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import AUTOPILOT_COMPONENT_ID, seed_params
@@ -185,47 +182,6 @@ async def set_vehicle_gains(client: GcsClient, gains: Gains) -> None:
         await set_param(client, name, value)
 
 
-def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for key, value in over.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) \
-            and isinstance(out.get(key), dict) else value
-    return out
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            raise VehicleError(f"a vehicle value must be finite, got {value!r}")
-        return repr(value)
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise VehicleError(f"cannot write {value!r} to a vehicle file")
-
-
-def _key(key: str) -> str:
-    bare = key.replace("_", "").replace("-", "").isalnum() and key.isascii()
-    return key if bare else _toml_value(key)
-
-
-def toml_text(data: dict[str, Any], prefix: str = "") -> str:
-    """``data`` as a TOML document: scalars and arrays first, then one ``[table]`` each."""
-    lines = [f"{_key(k)} = {_toml_value(v)}" for k, v in data.items()
-             if not isinstance(v, dict)]
-    out = "\n".join(lines) + ("\n" if lines else "")
-    for k, v in data.items():
-        if isinstance(v, dict):
-            name = f"{prefix}.{_key(k)}" if prefix else _key(k)
-            out += f"\n[{name}]\n" + toml_text(v, name)
-    return out
-
-
 def vehicle_file_for(spec: ScenarioFile, base_file: str | Path | None,
                      directory: str | Path) -> Path:
     """The vehicle TOML of ``base_file`` (default the paper's) with ``spec``'s overrides.
@@ -236,12 +192,7 @@ def vehicle_file_for(spec: ScenarioFile, base_file: str | Path | None,
     for ``--vehicle`` of the simulator and the autopilot.
     """
     spec.vehicle(base_file)  # the file's rules, before anything is written
-    file = Path(base_file) if base_file is not None else DEFAULT_VEHICLE_FILE
-    try:
-        data = tomllib.loads(read_small_file(file).decode("utf-8"))
-    except (OSError, FileRefused, UnicodeDecodeError, ValueError) as exc:
-        raise VehicleError(f"cannot read vehicle file {file}: {exc}") from None
-    text = toml_text(_merge(data, dict(spec.vehicle_overrides)))
+    text = toml_document(spec.vehicle_data(base_file))  # tables inline: the same data
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"vehicle-{hashlib.sha256(text.encode()).hexdigest()[:16]}.toml"

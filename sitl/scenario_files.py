@@ -96,11 +96,7 @@ class ScenarioFile:
             vehicle = load_vehicle(file)  # its errors name the vehicle file alone
         else:
             try:
-                data = tomllib.loads(read_small_file(file).decode("utf-8"))
-            except (OSError, FileRefused, UnicodeDecodeError, ValueError) as exc:
-                raise VehicleError(f"cannot read vehicle file {file}: {exc}") from None
-            try:
-                vehicle = vehicle_from_dict(_merge(data, self.vehicle_overrides))
+                vehicle = vehicle_from_dict(self.vehicle_data(base_file))
             except VehicleError as exc:
                 raise ScenarioFileError(f"{self.path}: vehicle: {exc}") from None
         capability = Capability.of(vehicle)
@@ -109,6 +105,19 @@ class ScenarioFile:
             if reason is not None:
                 raise ScenarioFileError(f"{self.path}: disturbance[{i + 1}]: {reason}")
         return vehicle
+
+
+    def vehicle_data(self, base_file: str | Path | None = None) -> dict[str, Any]:
+        """The TOML data of ``base_file`` (default the paper's) with the overrides merged in.
+
+        Not checked (:meth:`vehicle` checks it); VehicleError when it cannot be read.
+        """
+        file = Path(base_file) if base_file is not None else DEFAULT_VEHICLE_FILE
+        try:
+            data = tomllib.loads(read_small_file(file).decode("utf-8"))
+        except (OSError, FileRefused, UnicodeDecodeError, ValueError) as exc:
+            raise VehicleError(f"cannot read vehicle file {file}: {exc}") from None
+        return _merge(data, self.vehicle_overrides)
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:

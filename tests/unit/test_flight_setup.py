@@ -3,8 +3,6 @@ the merged vehicle file."""
 
 from __future__ import annotations
 
-import math
-import tomllib
 from pathlib import Path
 
 import pytest
@@ -15,7 +13,7 @@ from airframe.vehicle import DEFAULT_VEHICLE_FILE, load_vehicle
 from autopilot.gain_params import ATT_GAIN_NAMES, gains_from
 from autopilot.law import GainError, Gains
 from autopilot.params import ParamStore
-from gcs.flight_setup import FlightError, gain_steps, setup_params, toml_text, vehicle_file_for
+from gcs.flight_setup import FlightError, gain_steps, setup_params, vehicle_file_for
 from mavlink_dialect.constants import seed_of
 from sitl.scenario_files import load_scenario_file
 from sitl.scenarios import Scenario
@@ -83,14 +81,6 @@ def test_setup_params_carry_the_scenario() -> None:
     assert seed_of(p[0], p[1]) == 2**40 + 3 and p[2:] == (0.0, 1.0, 250.0, 260.0, 270.0)
     p = setup_params(Scenario(name="y", description="y", duration_s=1.0), seed=0, noise=True)
     assert p == (0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)  # 0: the vehicle's own range
-
-
-def test_toml_text_reads_back() -> None:
-    data = {"name": "a \"b\"", "n": 3, "on": True, "body": {"mass_kg": 0.5,
-            "inertia_kg_m2": [[1.0, 0.0], [0.0, 2.5e-3]], "sub": {"x": -1.0}}}
-    assert tomllib.loads(toml_text(data)) == data
-    with pytest.raises(ValueError, match="finite"):
-        toml_text({"x": math.nan})
 
 
 def test_vehicle_file_for_merges_the_overrides(tmp_path: Path) -> None:
