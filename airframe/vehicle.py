@@ -50,7 +50,12 @@ def symmetric_eigenvalues(m: list[list[float]]) -> tuple[float, float, float]:
     accurate to a few ulps of the matrix norm, like LAPACK's ``syevd`` behind
     ``numpy.linalg.eigvalsh``, without importing numpy for one check at start.
     """
-    a = [[m[max(r, c)][min(r, c)] for c in range(3)] for r in range(3)]
+    # Scaled to its largest entry (Jacobi's rotations do not depend on the scale): no
+    # overflow of the squares below for huge entries, no underflow to 0 for tiny ones.
+    scale = max(abs(m[r][c]) for r in range(3) for c in range(r + 1))
+    if scale == 0.0:
+        return 0.0, 0.0, 0.0
+    a = [[m[max(r, c)][min(r, c)] / scale for c in range(3)] for r in range(3)]
     for _ in range(60):  # quadratic convergence: a handful of sweeps in practice
         off = a[0][1] ** 2 + a[0][2] ** 2 + a[1][2] ** 2
         if off <= (2.2e-16 * 2.2e-16) * (a[0][0] ** 2 + a[1][1] ** 2 + a[2][2] ** 2):
@@ -66,7 +71,7 @@ def symmetric_eigenvalues(m: list[list[float]]) -> tuple[float, float, float]:
                 a[k][p], a[k][q] = c * a[k][p] - s * a[k][q], s * a[k][p] + c * a[k][q]
             for k in range(3):
                 a[p][k], a[q][k] = c * a[p][k] - s * a[q][k], s * a[p][k] + c * a[q][k]
-    low, mid, high = sorted(a[i][i] for i in range(3))
+    low, mid, high = sorted(a[i][i] * scale for i in range(3))
     return low, mid, high
 
 

@@ -124,6 +124,9 @@ class Inputs:
     """Whether the compat XML (upstream messages the bundled XML lacks) is used."""
     sources: tuple[Path, ...] = ()
     """Paths the files were read from (what the cache stamp records)."""
+    read_stats: tuple[tuple[str, int, int, int], ...] = ()
+    """The stat of the two XML directories and of each source as it was read: a stamp is
+    written only if they are unchanged (an edit during generation is not stamped)."""
 
 
 def collect_inputs(definitions: Path | None = None) -> Inputs:
@@ -143,11 +146,13 @@ def collect_inputs(definitions: Path | None = None) -> Inputs:
     sources: list[Path] = []
     shipped_messages: dict[int, str] = {}
     pending: list[tuple[str, Path]] = [(main.name, main)]
+    stats = [_codegen_cache.stat_row(d) for d in (_XML_DIR, definitions)]
     while pending:
         name, path = pending.pop()
         if name in files:
             continue
         try:
+            stats.append(_codegen_cache.stat_row(path))
             data = path.read_bytes()
             root = ET.fromstring(data)
         except (OSError, ET.ParseError) as exc:
@@ -185,7 +190,7 @@ def collect_inputs(definitions: Path | None = None) -> Inputs:
     for name in sorted(files):
         digest.update(name.encode() + b"\0" + hashlib.sha256(files[name]).digest())
     return Inputs(files=files, key=digest.hexdigest()[:20], with_compat=with_compat,
-                  sources=tuple(sources))
+                  sources=tuple(sources), read_stats=tuple(stats))
 
 
 def _stamp_context(definitions: Path) -> list[str]:
@@ -196,7 +201,8 @@ def _stamp_context(definitions: Path) -> list[str]:
 def _stamp(module: Path, inputs: Inputs, definitions: Path) -> None:
     """Stamp *module* with the stat of its inputs and of the directories they came from."""
     _codegen_cache.write_stamp(module, inputs.key, _stamp_context(definitions),
-                               [_XML_DIR, definitions, *inputs.sources])
+                               [_XML_DIR, definitions, *inputs.sources],
+                               expected=inputs.read_stats)
 
 
 def _without_shipped(compat: bytes, shipped: dict[int, str]) -> bytes | None:

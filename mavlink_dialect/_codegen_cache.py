@@ -86,22 +86,31 @@ def find_stamped(cache_dirs: Iterable[Path], module_file: str,
     return None
 
 
-def write_stamp(module: Path, key: str, context: Sequence[str], files: Iterable[Path]) -> bool:
+def stat_row(path: Path) -> tuple[str, int, int, int]:
+    """What a stamp records of *path*: its name, mtime, ctime (ns) and size (OSError)."""
+    st = path.stat()
+    return (str(path), st.st_mtime_ns, st.st_ctime_ns, st.st_size)
+
+
+def write_stamp(module: Path, key: str, context: Sequence[str], files: Iterable[Path], *,
+                expected: Iterable[tuple[str, int, int, int]] = ()) -> bool:
     """Record the stat of *files* for the cached *module*; False when not written.
 
     Not written (the content hash is used next time) when a file is missing, is younger
-    than :data:`RACY_S`, or the cache is read-only.  Written to a temporary file first and
-    moved into place, so concurrent readers see the old stamp or the new one.
+    than :data:`RACY_S`, differs from its *expected* row (the stat when it was read: edited
+    while the module was generated), or the cache is read-only.  Written to a temporary
+    file first and moved into place, so concurrent readers see the old stamp or the new one.
     """
     rows, newest_ns = [], time.time_ns() - int(RACY_S * 1e9)
+    read = {row[0]: tuple(row) for row in expected}
     for path in files:
         try:
-            st = path.stat()
+            row = stat_row(path)
         except OSError:
             return False
-        if st.st_mtime_ns > newest_ns:
+        if row[1] > newest_ns or read.get(row[0], row) != row:
             return False
-        rows.append([str(path), st.st_mtime_ns, st.st_ctime_ns, st.st_size])
+        rows.append(list(row))
     target = stamp_path(module, context)
     text = json.dumps({"stamp": STAMP_FORMAT, "key": key, "context": list(context),
                        "files": rows})

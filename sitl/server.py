@@ -128,6 +128,9 @@ class Server:
                 task.cancel()
             if self._silent is not None:
                 self._silent.cancel()
+            if self._idle is not None:  # no period after the stop
+                self._idle.cancel()
+                self._idle = None
             if ticker is not None:
                 ticker.cancel()
                 with contextlib.suppress(asyncio.CancelledError):

@@ -156,3 +156,19 @@ def test_two_trees_sharing_a_cache_keep_their_own_stamps(
     monkeypatch.setattr(_codegen, "_XML_DIR", tree)
     _no_xml_read(monkeypatch)
     assert _codegen.generate(cache) == planted
+
+
+def test_an_input_edited_while_generating_is_not_stamped(tmp_path: Path) -> None:
+    # The stamp records the stat as each input was read: an edit after the read (during a
+    # slow generation) must not be stamped onto the entry built from the old content.
+    xml = tmp_path / "in.xml"
+    xml.write_text("<mavlink/>")
+    _age(xml)
+    read = [_codegen_cache.stat_row(xml)]
+    module = tmp_path / "entry" / "bounded_attitude.py"
+    module.parent.mkdir()
+    module.write_text("x = 1\n")
+    assert _codegen_cache.write_stamp(module, "k", ["c"], [xml], expected=read)
+    xml.write_text("<mavlink><messages/></mavlink>")  # edited, then aged past the racy window
+    _age(xml)
+    assert not _codegen_cache.write_stamp(module, "k", ["c2"], [xml], expected=read)

@@ -61,3 +61,14 @@ def test_numpy_array_and_flat_plate_are_accepted() -> None:
     assert dataclasses.replace(vehicle, inertia_kg_m2=j).inertia_kg_m2 is j
     plate = ((1e-2, 0.0, 0.0), (0.0, 2e-2, 0.0), (0.0, 0.0, 3e-2))  # Izz = Ixx + Iyy
     assert dataclasses.replace(vehicle, inertia_kg_m2=plate).inertia_kg_m2 == plate
+
+
+def test_eigenvalues_at_extreme_scales_match_numpy() -> None:
+    # Scaled before the sweeps: no overflow of the squares for huge entries, no underflow
+    # that would stop the sweeps at once for tiny ones.
+    for m in ([[1e160, 0.0, 0.0], [0.0, 2e160, 3e159], [0.0, 3e159, 1e160]],
+              [[1e-170, 1e-165, 0.0], [1e-165, 1e-170, 0.0], [0.0, 0.0, 1e-170]]):
+        got = symmetric_eigenvalues(m)
+        want = np.linalg.eigvalsh(np.array(m))
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * max(map(abs, want)))
+    assert symmetric_eigenvalues([[0.0] * 3] * 3) == (0.0, 0.0, 0.0)

@@ -93,10 +93,13 @@ def test_every_branch_agrees(monkeypatch: pytest.MonkeyPatch, law: BoundedLaw,
 
 def test_the_environment_variable_keeps_the_python_loop(
         monkeypatch: pytest.MonkeyPatch) -> None:
-    """The Python loop is about 20x slower than the kernel: the wall time tells them apart."""
+    """BA_KERNEL_SIMULATE=0 flies the Python loop (which counts its steps), =1 the kernel."""
     scenario = SCENARIOS["paper-disturbance"]
+    steps = round(scenario.duration_s / VEHICLE.control_period_s)
+    monkeypatch.setattr(simulation, "_PYTHON_STEPS", [0])
     python, kernel = both(monkeypatch, scenario, LAW, VEHICLE)
-    assert python.wall_time_s > 3.0 * kernel.wall_time_s
+    assert simulation._PYTHON_STEPS == [steps]  # the kernel's flight added none
+    np.testing.assert_array_equal(python.q, kernel.q)
 
 
 def test_unset_the_kernel_waits_until_it_pays(monkeypatch: pytest.MonkeyPatch) -> None:
