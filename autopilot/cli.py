@@ -12,14 +12,12 @@ from pathlib import Path
 
 from airframe.vehicle import VehicleError, load_vehicle
 from autopilot.app import Autopilot, AutopilotConfig
-from autopilot.gain_params import paper_gains_with
+from autopilot.gain_params import add_gain_options, paper_gains_with
 from autopilot.law import GainError
 from autopilot.params import ParamStore
 from autopilot.zenoh_link import add_autopilot_options, describe_links, links_from_args
 from mavlink_dialect.cliargs import (
     CliParser,
-    finite_float_arg,
-    floats_arg,
     port_arg,
     system_id_arg,
 )
@@ -45,10 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--system-id", type=system_id_arg, default=None, metavar="1..255",
                    help="MAVLink system id (default: MAV_SYS_ID of --params, else 1)")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the paper's)")
-    p.add_argument("--kappa", type=finite_float_arg, help="kappa (N m), Theorem 1")
-    p.add_argument("--rho", type=floats_arg(3, "rad/s"), metavar="X,Y,Z", help="rho_i (rad/s)")
-    p.add_argument("--gamma-max", type=floats_arg(3, "N m"), metavar="X,Y,Z",
-                   help="torque bounds (N m)")
+    add_gain_options(p)
     p.add_argument("--params", metavar="FILE",
                    help="parameter file: loaded at start, saved on every change")
     p.add_argument("--log-dir", metavar="DIR", default="logs",

@@ -9,9 +9,11 @@ bounds Gamma_bar_1..3 (N m), ``ATT_SIGN_SEL`` 1 for the sign-selecting law (26)/
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Callable, Mapping, Sequence
 
 from autopilot.law import Gains
+from mavlink_dialect.cliargs import finite_float_arg, floats_arg
 
 KAPPA = "ATT_KAPPA"
 RHO = ("ATT_RHO_X", "ATT_RHO_Y", "ATT_RHO_Z")
@@ -41,3 +43,15 @@ def paper_gains_with(kappa: float | None = None, rho_rad_s: Sequence[float] | No
                  rho_rad_s=paper.rho_rad_s if rho_rad_s is None else tuple(rho_rad_s),
                  gamma_max_nm=paper.gamma_max_nm if gamma_max_nm is None
                  else tuple(gamma_max_nm))
+
+
+def add_gain_options(p: argparse.ArgumentParser) -> None:
+    """``--kappa``, ``--rho``, ``--gamma-max``: the paper's gains overridden.
+
+    For :func:`paper_gains_with`; the same options in every command that takes them.
+    """
+    p.add_argument("--kappa", type=finite_float_arg, help="kappa (N m), Theorem 1")
+    p.add_argument("--rho", type=floats_arg(3, "rad/s"), metavar="X,Y,Z",
+                   help="rho_i (rad/s) = slew-rate limits (Corollary 1)")
+    p.add_argument("--gamma-max", type=floats_arg(3, "N m"), metavar="X,Y,Z",
+                   help="torque bounds (N m), eq. (10)")

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from airframe.vehicle import VehicleError, load_vehicle
-from autopilot.gain_params import paper_gains_with
+from autopilot.gain_params import add_gain_options, paper_gains_with
 from autopilot.law import GainError, Gains, make_law
 from mavlink_dialect.cliargs import (
     CliParser,
@@ -62,11 +62,7 @@ def add_run_options(p: argparse.ArgumentParser, *, files: bool = False) -> None:
     p.add_argument("--seed", type=seed_arg, default=None if files else 0,
                    help="noise seed (default 0)")
     p.add_argument("--no-noise", action="store_true", help="AHRS without noise or bias")
-    p.add_argument("--kappa", type=finite_float_arg, help="kappa (N m), Theorem 1")
-    p.add_argument("--rho", type=floats_arg(3, "rad/s"), metavar="X,Y,Z",
-                   help="rho_i (rad/s) = slew-rate limits (Corollary 1)")
-    p.add_argument("--gamma-max", type=floats_arg(3, "N m"), metavar="X,Y,Z",
-                   help="torque bounds (N m), eq. (10)")
+    add_gain_options(p)
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the paper's)")
     p.add_argument("--json", metavar="PATH", default="-",
                    help="where to write the JSON summary ('-' stdout, the default)")

@@ -21,9 +21,8 @@ from typing import Any
 import numpy as np
 
 from airframe.vehicle import load_vehicle
-from autopilot.gain_params import paper_gains_with
+from autopilot.gain_params import add_gain_options, paper_gains_with
 from mavlink_dialect.cliargs import (
-    finite_float_arg,
     floats_arg,
     int_arg,
     positive_float_arg,
@@ -69,11 +68,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--seed", type=seed_arg, default=0, help="seed of every chunk's stream")
     p.add_argument("--rates-deg-s", type=floats_arg(3, "deg/s"), metavar="X,Y,Z",
                    help="initial rates uniform in [-X, X] x ... (deg/s, default rho)")
-    p.add_argument("--kappa", type=finite_float_arg, help="kappa (N m), Theorem 1")
-    p.add_argument("--rho", type=floats_arg(3, "rad/s"), metavar="X,Y,Z",
-                   help="rho_i (rad/s) = slew-rate limits (Corollary 1)")
-    p.add_argument("--gamma-max", type=floats_arg(3, "N m"), metavar="X,Y,Z",
-                   help="torque bounds (N m), eq. (10)")
+    add_gain_options(p)
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the paper's)")
     p.add_argument("--workers", type=int_arg("an integer", "workers must be 1..1024", 1, 1024),
                    default=None, help=f"worker processes (default all cores: {_cores()})")
