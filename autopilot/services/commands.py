@@ -56,7 +56,6 @@ from autopilot.telemetry_source import build
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import (
     FORCE_ARM_DISARM_MAGIC,
-    SIM_COMPONENT_ID,
     sim_reset_reason,
     sim_setup_reason,
 )
@@ -261,9 +260,7 @@ class CommandService:
         shown = ", ".join("keep" if math.isnan(v) else f"{v:g}" for v in p)
         effects.append(Text(_M.MAV_SEVERITY_INFO,
                             f"reset: disarmed, STABILIZED; simulator to ({shown})"))
-        sim = core.sim_system_id if core.sim_system_id is not None else 0
-        effects.append(ToSim(_M.MAVLink_command_long_message(
-            sim, SIM_COMPONENT_ID, _M.MAV_CMD_BA_SIM_RESET, 0, *p)))
+        effects.append(ToSim.command(core.sim_system_id, _M.MAV_CMD_BA_SIM_RESET, p))
         return ACK_LATER
 
 
@@ -292,9 +289,7 @@ class CommandService:
             return result
         core.pending_setup = PendingReset(_M.MAV_CMD_BA_SIM_SETUP, self._sender,
                                           core.now_us + RESET_TIMEOUT_US)
-        sim = core.sim_system_id if core.sim_system_id is not None else 0
-        effects.append(ToSim(_M.MAVLink_command_long_message(
-            sim, SIM_COMPONENT_ID, _M.MAV_CMD_BA_SIM_SETUP, 0, *p)))
+        effects.append(ToSim.command(core.sim_system_id, _M.MAV_CMD_BA_SIM_SETUP, p))
         return ACK_LATER
 
     def inject_failure(self, p: Params, streams: StreamTable | None, effects: list[Effect],

@@ -8,8 +8,12 @@ the parameters file.  Services stay testable without sockets: a test reads the l
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
+
+from mavlink_dialect import mavlink
+from mavlink_dialect.constants import SIM_COMPONENT_ID
 
 
 @dataclass(frozen=True, slots=True)
@@ -40,6 +44,14 @@ class ToSim:
     """Forward ``msg`` to the simulator (the service checked that it is connected)."""
 
     msg: Any
+
+    @classmethod
+    def command(cls, sim_system_id: int | None, command: int,
+                params: Sequence[float]) -> ToSim:
+        """A COMMAND_LONG for the simulator (its system id once known, else broadcast 0)."""
+        return cls(mavlink.MAVLink_command_long_message(
+            sim_system_id if sim_system_id is not None else 0, SIM_COMPONENT_ID, command, 0,
+            *params))
 
 
 @dataclass(frozen=True, slots=True)

@@ -46,7 +46,6 @@ from typing import Any
 from autopilot.core import FlightCore, PendingReset
 from autopilot.services.effects import Effect, Text, ToSim
 from mavlink_dialect import mavlink as _M
-from mavlink_dialect.constants import SIM_COMPONENT_ID
 
 ENABLE_PARAM = "SYS_FAILURE_EN"
 FAILURE_TIMEOUT_US = 5_000_000
@@ -76,9 +75,7 @@ def inject(core: FlightCore, p: Params, sender: tuple[int, int],
         return result
     core.pending_failure = PendingReset(_M.MAV_CMD_INJECT_FAILURE, sender,
                                         core.now_us + FAILURE_TIMEOUT_US)
-    sim = core.sim_system_id if core.sim_system_id is not None else 0
-    effects.append(ToSim(_M.MAVLink_command_long_message(
-        sim, SIM_COMPONENT_ID, _M.MAV_CMD_INJECT_FAILURE, 0, *p)))
+    effects.append(ToSim.command(core.sim_system_id, _M.MAV_CMD_INJECT_FAILURE, p))
     return None
 
 
