@@ -6,8 +6,10 @@ log, ``DIR/<UTC stamp>-sys<sysid>.tlog``, opened when the vehicle is first heard
 record is one frame stamped with the wall-clock Unix time (us) of its reception, as ``gcs
 record`` does on UDP. Files are written by :class:`mavlink_dialect.tlog.TlogWriter`
 (flushed to the OS every 0.1 s) on the event loop thread. As QGroundControl on connection,
-each vehicle is asked once for its parameters (PARAM_REQUEST_LIST on its ``in`` key), so
-that the log holds the gains and bounds ``gcs plot`` draws. ``--system-id`` keeps one
+each vehicle is asked for its parameters (PARAM_REQUEST_LIST on its ``in`` key) when first
+heard, and again every :data:`PARAM_RETRY_S` until one of its PARAM_VALUE comes (at most
+:data:`PARAM_REQUESTS` times: a request put before the vehicle's subscription was matched
+is lost), so that the log holds the gains and bounds ``gcs plot`` draws. ``--system-id`` keeps one
 vehicle.
 
 The ``record`` command itself (which of the two, and the options that go together) is
@@ -32,6 +34,10 @@ from mavlink_dialect.zenoh.node import ZenohNode
 from mavlink_dialect.zenoh.options import add_zenoh_options, options_from_args
 
 log = logging.getLogger("gcs.record")
+PARAM_RETRY_S = 2.0
+"""Ask a vehicle for its parameters again after this long without a PARAM_VALUE (s)."""
+PARAM_REQUESTS = 5
+"""At most this many PARAM_REQUEST_LIST to one vehicle."""
 
 
 class FleetRecorder:
@@ -48,6 +54,8 @@ class FleetRecorder:
         self.failed: set[int] = set()
         self.frames = 0
         self._skip = len(prefix) + 1
+        self._asked: dict[int, tuple[int, float]] = {}
+        """Vehicles still without a PARAM_VALUE: requests sent, and when the last went."""
 
     def path_for(self, sysid: int) -> Path:
         """A new file for vehicle ``sysid`` (never an existing one)."""
@@ -78,9 +86,26 @@ class FleetRecorder:
                 log.error("cannot write the log of system %d in %s: %s", sysid, self.out_dir,
                           exc.strerror or exc)
                 return
-            if self.request_params is not None and key[end + 1:] != COMMAND_CHUNK:
-                self.request_params(sysid)
+            if self.request_params is not None:
+                self._asked[sysid] = (0, -float("inf"))
+        if sysid in self._asked:
+            self._ask_params(sysid, key[end + 1:])
         self.frames += writer.write_frames(time.time_ns() // 1000, payload)
+
+    def _ask_params(self, sysid: int, rest: str) -> None:
+        """Ask ``sysid`` for its parameters until one of its PARAM_VALUE is seen."""
+        if rest.endswith("/PARAM_VALUE"):
+            del self._asked[sysid]
+            return
+        if rest == COMMAND_CHUNK:  # what a ground station sent it: not the vehicle heard
+            return
+        count, last = self._asked[sysid]
+        now = time.monotonic()
+        if count >= PARAM_REQUESTS:
+            del self._asked[sysid]
+        elif now - last >= PARAM_RETRY_S:
+            self._asked[sysid] = (count + 1, now)
+            self.request_params(sysid)
 
     def close(self) -> None:
         """Close every log."""
