@@ -10,8 +10,6 @@ key by key (the other keywords replace the file's value).
 
 from __future__ import annotations
 
-import json
-import math
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -47,33 +45,6 @@ def _plain(value: Any) -> Any:
     if hasattr(value, "tolist"):  # numpy scalar or array
         return _plain(value.tolist())
     return value
-
-
-def toml_value(value: Any) -> str:
-    """``value`` as one inline TOML value (tables inline, arrays of tables inline)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if math.isnan(value):
-            return "nan"
-        if math.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        return repr(value)
-    if isinstance(value, str):
-        return json.dumps(value)  # a TOML basic string: the same escapes
-    if isinstance(value, dict):
-        return "{ " + ", ".join(f"{json.dumps(k)} = {toml_value(v)}"
-                                for k, v in value.items()) + " }"
-    if isinstance(value, list):
-        return "[" + ", ".join(toml_value(v) for v in value) + "]"
-    raise OverrideError(f"cannot be written as TOML: {value!r} ({type(value).__name__})")
-
-
-def toml_document(data: Mapping[str, Any]) -> str:
-    """A TOML document whose parse is ``data`` (every key at the top, values inline)."""
-    return "".join(f"{json.dumps(k)} = {toml_value(v)}\n" for k, v in data.items())
 
 
 def with_overrides(source: Path, overrides: Mapping[str, Any]) -> dict[str, Any]:

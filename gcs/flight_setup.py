@@ -21,11 +21,11 @@ import hashlib
 from pathlib import Path
 from typing import Any
 
+from airframe.toml_text import toml_document
 from autopilot.gain_params import ATT_GAIN_NAMES, GAMMA_MAX, KAPPA, RHO, gains_from
 from autopilot.law import Gains
 from autopilot.params import KAPPA_MIN_FRACTION
 from gcs.client import GcsClient, LinkTimeout
-from gcs.flight_overrides import toml_document
 from gcs.param_tool import read_param
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import AUTOPILOT_COMPONENT_ID, seed_params

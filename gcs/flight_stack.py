@@ -34,11 +34,12 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from airframe.toml_text import TomlWriteError, toml_document
 from airframe.vehicle import Vehicle
 from autopilot import quaternion as quat
 from autopilot.law import Gains, make_law
 from gcs.client import GcsClient
-from gcs.flight_overrides import OverrideError, override_named, toml_document, with_overrides
+from gcs.flight_overrides import OverrideError, override_named, with_overrides
 from sitl.metrics import geodesic_error_deg, summarize
 from sitl.processes import START_TIMEOUT_S
 from sitl.scenario_files import ScenarioFile, ScenarioFileError, resolve_scenario, scenario_gains
@@ -208,7 +209,7 @@ class FlightStack:
         try:
             data = with_overrides(spec.path, overrides)
             text = toml_document(data)
-        except OverrideError as exc:
+        except (OverrideError, TomlWriteError) as exc:
             raise ScenarioFileError(str(exc)) from None
         assert self.workdir is not None
         self._count += 1

@@ -34,6 +34,7 @@ from typing import Any
 
 from airframe.capability import Capability
 from airframe.files import FileRefused, read_small_file
+from airframe.toml_text import toml_value
 from airframe.vehicle import (
     DEFAULT_VEHICLE_FILE,
     Vehicle,
@@ -276,31 +277,19 @@ def scenario_gains(values: dict[str, Any], kappa: float | None = None,
         else values.get("gamma_max", paper.gamma_max_nm))
 
 
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-
-
 def scenario_toml(*, name: str, description: str, model: str, law: str, duration_s: float,
                   seed: int, gains: Gains, euler_deg: Vec3, rates_deg_s: Vec3,
                   height_m: float) -> str:
     """A scenario file that replays one Monte Carlo case (noise and float32 AHRS off)."""
     top = {"name": name, "description": description, "model": model, "law": law,
            "duration_s": float(duration_s), "seed": int(seed), "noise": False}
-    lines = [f"{k} = {_toml_value(v)}" for k, v in top.items()]
-    lines += ["", "[gains]", f"kappa = {_toml_value(gains.kappa)}",
-              f"rho = {_toml_value(list(gains.rho_rad_s))}",
-              f"gamma_max = {_toml_value(list(gains.gamma_max_nm))}",
-              "", "[initial]", f"euler_deg = {_toml_value([float(x) for x in euler_deg])}",
-              f"rates_deg_s = {_toml_value([float(x) for x in rates_deg_s])}",
-              f"height_m = {_toml_value(float(height_m))}",
+    lines = [f"{k} = {toml_value(v)}" for k, v in top.items()]
+    lines += ["", "[gains]", f"kappa = {toml_value(gains.kappa)}",
+              f"rho = {toml_value(list(gains.rho_rad_s))}",
+              f"gamma_max = {toml_value(list(gains.gamma_max_nm))}",
+              "", "[initial]", f"euler_deg = {toml_value([float(x) for x in euler_deg])}",
+              f"rates_deg_s = {toml_value([float(x) for x in rates_deg_s])}",
+              f"height_m = {toml_value(float(height_m))}",
               "", "# The Monte Carlo's law sees the true state: no AHRS noise, no float32.",
               "[vehicle.ahrs]", "float32 = false", ""]
     return "\n".join(lines)
