@@ -4,9 +4,12 @@
 
 Per step the simulator sends HIL_STATE_QUATERNION, HIL_SENSOR and ATTITUDE_QUATERNION, the
 autopilot answers HIL_ACTUATOR_CONTROLS and streams ATTITUDE_QUATERNION, ATTITUDE_TARGET
-and BA_CONTROLLER_STATUS.  Prints microseconds per step to encode those 7 frames and to
-decode them (whole frames, and a byte stream cut by :class:`FrameSplitter`), each path
-side by side, and checks the bytes are identical.
+and BA_CONTROLLER_STATUS.  Prints microseconds per step (wall, and CPU time of this
+process) to encode those 7 frames and to decode them (whole frames, and the byte stream
+through :class:`~mavlink_dialect.fastcodec.StreamParser`), pymavlink's path (what the stack
+does with ``BA_FASTCODEC=0``: the message class, ``msg.pack``, ``MAVLink.decode`` and
+``parse_buffer``) beside the fast one, with the load average; checks the bytes and the
+decoded fields are identical first.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from collections.abc import Callable
 from typing import Any
 
 from mavlink_dialect import fastcodec, mavlink
-from mavlink_dialect.links import encode_frame, make_codec
+from mavlink_dialect.links import make_codec
 
 
 def step_messages() -> list[Any]:
@@ -40,33 +43,61 @@ def step_messages() -> list[Any]:
     ]
 
 
-def per_step_us(fn: Callable[[], None], steps: int) -> float:
-    """Best of 5 runs of ``steps`` calls, microseconds per call."""
-    best = float("inf")
-    for _ in range(5):
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            fn()
-        best = min(best, time.perf_counter() - t0)
-    return best / steps * 1e6
+def per_step_us(paths: tuple[Callable[[], None], ...], steps: int,
+                rounds: int) -> list[tuple[float, float]]:
+    """Microseconds per call of each path, wall and CPU, best of ``rounds`` x ``steps``.
+
+    The paths take turns round by round, so that both meet the same load; the best round
+    is the one least disturbed by other processes.
+    """
+    best = [[float("inf"), float("inf")] for _ in paths]
+    for _ in range(rounds):
+        for fn, b in zip(paths, best, strict=True):
+            t0, c0 = time.perf_counter(), time.process_time()
+            for _ in range(steps):
+                fn()
+            b[0] = min(b[0], time.perf_counter() - t0)
+            b[1] = min(b[1], time.process_time() - c0)
+    return [(w / steps * 1e6, c / steps * 1e6) for w, c in best]
+
+
+def load_average() -> str:
+    """The 1-minute load average (``/proc/loadavg``), or "?"."""
+    try:
+        with open("/proc/loadavg", encoding="ascii") as f:
+            return f.read().split()[0]
+    except OSError:
+        return "?"
 
 
 def main() -> None:
     """Run the benchmark and print the table."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--steps", type=int, default=5000)
+    p.add_argument("--steps", type=int, default=1000, help="calls per round (default 1000)")
+    p.add_argument("--rounds", type=int, default=15, help="rounds, best taken (default 15)")
     args = p.parse_args()
+    if not fastcodec.CODECS:
+        raise SystemExit("bench_codec: the fast codec is off (BA_FASTCODEC=0)")
     msgs = step_messages()
     slow_codec, fast_codec = make_codec(1, 1), make_codec(1, 1)
-    frames = [encode_frame(slow_codec, msg) for msg in msgs]
-    assert frames == [fastcodec.encode(fast_codec, msg) for msg in msgs], "bytes differ"
+    frames = []
+    for msg in msgs:
+        frame = bytes(msg.pack(slow_codec))
+        slow_codec.seq = (slow_codec.seq + 1) % 256
+        assert fastcodec.encode(fast_codec, msg) == frame, f"{msg.get_type()}: bytes differ"
+        fast, slow = fastcodec.decode(frame), make_codec(1, 1).decode(bytearray(frame))
+        assert fast is not None and fast.to_dict() == slow.to_dict(), "decoded fields differ"
+        frames.append(frame)
     stream = b"".join(frames)
     parser = make_codec(1, 1)
-    splitter = fastcodec.FrameSplitter()
+    fast_parser = fastcodec.StreamParser(make_codec(1, 1))
+    assert [m.to_dict() for m in fast_parser.parse(stream)] == \
+        [m.to_dict() for m in make_codec(1, 1).parse_buffer(stream)], "parsed streams differ"
 
     def enc_slow() -> None:
         for msg in msgs:
-            encode_frame(slow_codec, msg)
+            msg.pack(slow_codec)
+            slow_codec.seq = (slow_codec.seq + 1) % 256
 
     def enc_fast() -> None:
         for msg in msgs:
@@ -77,11 +108,23 @@ def main() -> None:
 
     def build_slow() -> None:
         for cls, _, values in fields:
-            encode_frame(slow_codec, cls(*values))
+            cls(*values).pack(slow_codec)
+            slow_codec.seq = (slow_codec.seq + 1) % 256
 
     def build_fast() -> None:
         for _, frame, values in fields:
             frame(fast_codec, *values)
+
+    payloads = [(fastcodec.payload_packer(cls.msgname), values) for cls, _, values in fields]
+    frame_payload = fastcodec.frame_payload
+    by_packer, by_payload = make_codec(1, 1), make_codec(1, 1)
+    assert [frame(by_packer, *values) for _, frame, values in fields] == frames, "bytes differ"
+    assert [frame_payload(by_payload, payload(*values)) for payload, values in payloads] == \
+        frames, "bytes differ"
+
+    def payload_fast() -> None:
+        for payload, values in payloads:
+            frame_payload(fast_codec, payload(*values))
 
     def dec_slow() -> None:
         for frame in frames:
@@ -95,24 +138,25 @@ def main() -> None:
         parser.parse_buffer(stream)
 
     def parse_fast() -> None:
-        for is_frame, piece in splitter.feed(stream):
-            if not is_frame or fastcodec.decode(piece) is None:
-                parser.parse_buffer(piece)
+        fast_parser.parse(stream)
 
-    print(f"{len(msgs)} frames per control step ({len(stream)} bytes), best of 5 x "
-          f"{args.steps} steps; bytes identical")
-    print(f"{'path':34s} {'pymavlink us':>13s} {'fast us':>9s} {'ratio':>7s}")
-    total = [0.0, 0.0]
-    for name, slow, fast in (("encode (pack, seq, CRC)", enc_slow, enc_fast),
+    print(f"{len(msgs)} frames per control step ({len(stream)} bytes), best of {args.rounds} "
+          f"x {args.steps} steps; bytes and fields identical; load average {load_average()}")
+    print(f"{'path':31s} {'pymavlink us':>12s} {'(cpu)':>7s} {'fast us':>8s} {'(cpu)':>6s} "
+          f"{'ratio':>6s}")
+    total = [0.0, 0.0, 0.0, 0.0]
+    for name, slow, fast in (("encode built messages", enc_slow, enc_fast),
                              ("build and encode (packer)", build_slow, build_fast),
+                             ("build a Payload, frame_payload", build_slow, payload_fast),
                              ("decode whole frames", dec_slow, dec_fast),
                              ("parse a byte stream", parse_slow, parse_fast)):
-        s, f = per_step_us(slow, args.steps), per_step_us(fast, args.steps)
-        print(f"{name:34s} {s:13.1f} {f:9.1f} {s / f:6.1f}x")
-        if name != "encode (pack, seq, CRC)" and name != "decode whole frames":
-            total = [total[0] + s, total[1] + f]
-    print(f"{'one step (build+encode, parse)':34s} {total[0]:13.1f} {total[1]:9.1f} "
-          f"{total[0] / total[1]:6.1f}x")
+        (s, s_cpu), (f, f_cpu) = per_step_us((slow, fast), args.steps, args.rounds)
+        print(f"{name:31s} {s:12.1f} {s_cpu:7.1f} {f:8.1f} {f_cpu:6.1f} {s / f:5.1f}x")
+        if name in ("build and encode (packer)", "parse a byte stream"):
+            total = [total[0] + s, total[1] + s_cpu, total[2] + f, total[3] + f_cpu]
+    print(f"{'one step (build+encode, parse)':31s} {total[0]:12.1f} {total[1]:7.1f} "
+          f"{total[2]:8.1f} {total[3]:6.1f} {total[0] / total[2]:5.1f}x (cpu "
+          f"{total[1] / total[3]:.1f}x)")
 
 
 if __name__ == "__main__":

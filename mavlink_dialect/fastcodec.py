@@ -11,9 +11,10 @@ XML), so one frame costs a ``struct`` call, ``bytes.rstrip`` and one CRC call:
   with CRC_EXTRA) and advances the sequence number, as :func:`mavlink_dialect.links.encode_frame`.
   Signing (``codec.signing.sign_outgoing``), MAVLink 1 and the other message types go to
   pymavlink.
-- :func:`decode` turns a whole unsigned frame of a hot type into the same message object
-  pymavlink's ``MAVLink.decode`` builds (fields, header, CRC, buffer); anything else
-  (signed, another type, a bad CRC or length) returns None, for pymavlink to handle.
+- :func:`decode`, :class:`FrameSplitter` and :class:`StreamParser` are the receive side
+  (:mod:`mavlink_dialect.fastcodec_parse`, imported here): whole unsigned frames of a hot
+  type become messages that read as pymavlink's (instances of a subclass of its class,
+  the header made only when read); anything else is pymavlink's to parse.
 - :class:`Payload` (from :func:`payload_packer`) is one message packed once, without the
   pymavlink object: its payload bytes, framed per link by :func:`encode` (header, the
   link's sequence number, CRC) in the bytes ``msg.pack(codec)`` gives for the message built
@@ -21,64 +22,60 @@ XML), so one frame costs a ``struct`` call, ``bytes.rstrip`` and one CRC call:
   :func:`payload_of` packs a pymavlink message of a hot type, :func:`frame_payload` frames
   a payload for a link that does not sign, :func:`text_payload_packer` packs the types
   with text names (NAMED_VALUE_FLOAT, DEBUG_VECT) in the same way.
-- :class:`FrameSplitter` cuts a byte stream into whole frames and the bytes between them,
-  so a link decodes hot frames here and hands everything else, in order, to pymavlink's
-  parser (whose counts of bad data then stay what they were).
 
 :data:`HOT` lists the types: the samples and commands of the HIL link, the law's status
 and the telemetry streamed every loop.  Equality with pymavlink is property-tested on
-random field values (``tests/unit/test_fastcodec.py``).
+random field values, sequence numbers and ids, signed and not, and on random streams cut
+anywhere (``tests/unit/test_fastcodec*.py``); ``bench/bench_codec.py`` measures both.
 """
 
 from __future__ import annotations
 
 import inspect
-import os
 import struct
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from typing import Any
 
 from mavlink_dialect import mavlink
-
-MAGIC_V1, MAGIC_V2 = 0xFE, 0xFD
-HEADER_LEN = 10
-IFLAG_SIGNED = 0x01
-SIGNATURE_LEN = 13
-HOT: tuple[str, ...] = (
-    "HEARTBEAT", "ATTITUDE_QUATERNION", "ATTITUDE", "ATTITUDE_TARGET", "HIL_STATE_QUATERNION",
-    "HIL_ACTUATOR_CONTROLS", "HIL_SENSOR", "BA_CONTROLLER_STATUS", "SET_ATTITUDE_TARGET",
-    "ACTUATOR_OUTPUT_STATUS", "NAMED_VALUE_FLOAT", "DEBUG_VECT", "SYS_STATUS", "ALTITUDE",
-    "VFR_HUD", "EXTENDED_SYS_STATE", "MANUAL_CONTROL", "RC_CHANNELS", "TIMESYNC",
-    "SYSTEM_TIME",
+from mavlink_dialect.fastcodec_parse import (
+    ENABLED,
+    HEADER_LEN,
+    HOT,
+    IFLAG_SIGNED,
+    MAGIC_V1,
+    MAGIC_V2,
+    SIGNATURE_LEN,
+    FrameSplitter,
+    StreamParser,
+    decode,
+    hot_classes,
+    mcrf4xx,
 )
-"""The message types of the fast path (those of them the dialect has and that carry no
-text: char fields go to pymavlink)."""
+
+__all__ = ["ENABLED", "HEADER_LEN", "HOT", "IFLAG_SIGNED", "MAGIC_V1", "MAGIC_V2",
+           "SIGNATURE_LEN", "Codec", "FrameSplitter", "Payload", "StreamParser", "TextCodec",
+           "crc16", "decode", "encode", "frame_payload", "packer", "payload_of",
+           "payload_packer", "text_payload_packer"]
 
 _HEADER = struct.Struct("<BBBBBBBHB")
-_Header = mavlink.MAVLink_header
-_HeaderNew = _Header.__new__
 _CRC = struct.Struct("<H")
-_crc16: Callable[[bytes, int], int] | None
-try:
-    import fastcrc
-
-    _crc16 = fastcrc.crc16.mcrf4xx
-except ImportError:  # pragma: no cover - fastcrc ships with pymavlink's extras
-    _crc16 = None
 
 
 def crc16(data: bytes) -> int:
     """CRC-16/MCRF4XX (MAVLink's X.25 CRC) of ``data``."""
-    if _crc16 is not None:
-        return _crc16(data, 0xFFFF)
-    return mavlink.x25crc(data).crc
+    return mcrf4xx(data, 0xFFFF)
 
 
 class Codec:
-    """The compiled packer and unpacker of one message type."""
+    """The compiled packer of one message type.
+
+    Its functions (``values``, ``fill``, ``frame``, ``payload``: :func:`_compile`) are
+    compiled at their first use, so that a process compiles only the types it sends (a
+    process start pays no compilation for the others).
+    """
 
     __slots__ = ("cls", "msg_id", "crc_extra", "struct", "size", "values", "fill",
-                 "frame", "payload", "state", "id_low", "id_high")
+                 "frame", "payload", "id_low", "id_high")
 
     def __init__(self, cls: Any) -> None:
         self.cls = cls
@@ -87,7 +84,13 @@ class Codec:
         self.struct = cls.unpacker
         self.size = cls.unpacker.size
         self.id_low, self.id_high = cls.id & 0xFFFF, cls.id >> 16
-        self.values, self.fill, self.frame, self.payload, self.state = _compile(self)
+
+    def __getattr__(self, name: str) -> Any:
+        """Compile the functions at the first read of one (a slot not yet set)."""
+        if name not in _COMPILED:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        self.values, self.fill, self.frame, self.payload = _compile(self)
+        return getattr(self, name)
 
     def message(self, t: tuple[Any, ...]) -> Any:
         """The pymavlink message of the unpacked wire values ``t`` (no header)."""
@@ -178,13 +181,15 @@ def text_payload_packer(name: str) -> Callable[..., Any]:
     return TextCodec(cls).payload if ENABLED else cls
 
 
-def _compile(c: Codec) -> tuple[Any, Any, Any, Any, Any]:
+_COMPILED = frozenset(("values", "fill", "frame", "payload"))
+
+
+def _compile(c: Codec) -> tuple[Any, Any, Any, Any]:
     """The generated functions of one message type.
 
     ``values(msg)`` (wire order, arrays expanded), ``fill(msg, t)``,
     ``frame(codec, *fields)``, ``payload(*fields)`` (the fields as the message class
-    takes them; ``payload`` gives a :class:`Payload`) and ``state(t, header, buf, crc)``
-    (the ``__dict__`` pymavlink's decode gives a message of the unpacked values ``t``).
+    takes them; ``payload`` gives a :class:`Payload`).
     """
     cls = c.cls
     lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))  # wire order
@@ -213,24 +218,19 @@ def _compile(c: Codec) -> tuple[Any, Any, Any, Any, Any]:
         f"    body = header(MAGIC, len(payload), 0, 0, seq, codec.srcSystem, "
         f"codec.srcComponent, {c.id_low}, {c.id_high}) + payload\n"
         f"    codec.seq = (seq + 1) % 256\n"
-        f"    return body + crc_pack(crc16(body[1:] + EXTRA))\n"
-        f"def payload({args}):\n"
-        f"    return Payload(CODEC, pack({', '.join('f_' + w for w in wire)}).rstrip(ZERO)"
-        f" or ZERO)\n"
-        f"def state(t, header, buf, crc):\n"
-        f"    return {{'_header': header, '_msgbuf': buf, '_payload': buf[6:-2], '_crc': crc, "
-        f"'_fieldnames': FIELDNAMES, '_type': TYPE, '_signed': False, '_link_id': None, "
-        f"'_instances': None, '_instance_field': INSTANCE_FIELD, "
-        f"'_instance_offset': INSTANCE_OFFSET, {', '.join(items)}}}\n")
+        f"    return body + crc_pack(mcrf(body[1:] + EXTRA, 0xFFFF))\n"
+        f"def payload({args}):\n"  # Payload(CODEC, data) without the call of __init__
+        f"    p = new(Payload)\n"
+        f"    p.codec, p.fields = CODEC, None\n"
+        f"    p.data = pack({', '.join('f_' + w for w in wire)}).rstrip(ZERO) or ZERO\n"
+        f"    return p\n")
     scope: dict[str, Any] = {"pack": c.struct.pack, "ZERO": b"\0", "header": _HEADER.pack,
-                             "MAGIC": MAGIC_V2, "crc_pack": _CRC.pack, "crc16": crc16,
+                             "MAGIC": MAGIC_V2, "crc_pack": _CRC.pack, "mcrf": mcrf4xx,
                              "EXTRA": c.crc_extra, "Payload": Payload, "CODEC": c,
-                             "FIELDNAMES": cls.fieldnames, "TYPE": cls.msgname,
-                             "INSTANCE_FIELD": cls.instance_field,
-                             "INSTANCE_OFFSET": cls.instance_offset,
+                             "new": object.__new__,
                              **{f"DEFAULT_{name}": d for name, d in defaults.items()}}
     exec(compile(source, f"<fastcodec {cls.msgname}>", "exec"), scope)  # noqa: S102
-    return scope["values"], scope["fill"], scope["frame"], scope["payload"], scope["state"]
+    return scope["values"], scope["fill"], scope["frame"], scope["payload"]
 
 
 def packer(name: str) -> Callable[..., bytes]:
@@ -254,21 +254,8 @@ def payload_packer(name: str) -> Callable[..., Any]:
     return cls if c is None else c.payload
 
 
-def _codecs(names: Iterable[str]) -> dict[int, Codec]:
-    out: dict[int, Codec] = {}
-    for name in names:
-        cls = getattr(mavlink, f"MAVLink_{name.lower()}_message", None)
-        if cls is None or "char" in cls.fieldtypes:
-            continue
-        out[cls.id] = Codec(cls)
-    return out
-
-
-ENABLED = os.environ.get("BA_FASTCODEC", "1") != "0"
-"""``BA_FASTCODEC=0`` in the environment leaves every frame to pymavlink (to measure the
-two paths side by side: ``bench/bench_loop.py --compare-codec``)."""
-CODECS: dict[int, Codec] = _codecs(HOT) if ENABLED else {}
-"""Message id -> its compiled codec."""
+CODECS: dict[int, Codec] = {cls.id: Codec(cls) for cls in hot_classes(HOT)} if ENABLED else {}
+"""Message id -> its compiled codec (``BA_FASTCODEC=0``: none, every frame pymavlink's)."""
 
 
 def encode(codec: Any, msg: Any) -> bytes:
@@ -291,7 +278,7 @@ def encode(codec: Any, msg: Any) -> bytes:
     header = _HEADER.pack(MAGIC_V2, len(payload), 0, 0, codec.seq, codec.srcSystem,
                           codec.srcComponent, c.id_low, c.id_high)
     body = header + payload
-    frame = body + _CRC.pack(crc16(body[1:] + c.crc_extra))
+    frame = body + _crc_pack(mcrf4xx(body[1:] + c.crc_extra, 0xFFFF))
     codec.seq = (codec.seq + 1) % 256
     return frame
 
@@ -312,115 +299,8 @@ def frame_payload(codec: Any, p: Payload) -> bytes:
     body = _header_pack(MAGIC_V2, len(data), 0, 0, seq, codec.srcSystem, codec.srcComponent,
                         c.id_low, c.id_high) + data
     codec.seq = (seq + 1) & 0xFF
-    if _crc16 is not None:
-        return body + _crc_pack(_crc16(body[1:] + c.crc_extra, 0xFFFF))
-    return body + _crc_pack(crc16(body[1:] + c.crc_extra))  # pragma: no cover
+    return body + _crc_pack(mcrf4xx(body[1:] + c.crc_extra, 0xFFFF))
 
 
 _header_pack = _HEADER.pack
 _crc_pack = _CRC.pack
-
-
-def decode(frame: bytes | bytearray) -> Any | None:
-    """The message of one whole unsigned MAVLink 2 frame of a hot type; None otherwise.
-
-    None also for a frame whose length or CRC does not check: pymavlink's parser then
-    reports it as it always has.
-    """
-    if len(frame) < HEADER_LEN + 2 or frame[0] != MAGIC_V2 or frame[2] != 0:
-        return None
-    c = CODECS.get(frame[7] | frame[8] << 8 | frame[9] << 16)
-    mlen = frame[1]
-    if c is None or len(frame) != HEADER_LEN + mlen + 2:
-        return None
-    crc = frame[-2] | frame[-1] << 8
-    view = memoryview(frame)
-    if _crc16 is not None:
-        ok = _crc16(c.crc_extra, _crc16(view[1:-2], 0xFFFF)) == crc
-    else:  # pragma: no cover
-        ok = crc16(bytes(view[1:-2]) + c.crc_extra) == crc
-    if not ok:
-        return None
-    size = c.size
-    if mlen >= size:
-        t = c.struct.unpack_from(frame, HEADER_LEN)
-    else:
-        t = c.struct.unpack(bytes(view[HEADER_LEN:HEADER_LEN + mlen]) + bytes(size - mlen))
-    cls = c.cls
-    m = cls.__new__(cls)
-    header = _HeaderNew(_Header)
-    header.__dict__ = {"mlen": mlen, "seq": frame[4], "srcSystem": frame[5],
-                       "srcComponent": frame[6], "msgId": c.msg_id, "incompat_flags": 0,
-                       "compat_flags": frame[3]}
-    m.__dict__ = c.state(t, header, bytearray(frame), crc)  # as pymavlink's decode sets it
-    return m
-
-
-class FrameSplitter:
-    """Cut a byte stream (TCP) into whole MAVLink frames and the bytes between them.
-
-    :meth:`feed` returns the pieces in order: ``(True, frame)`` for a whole frame (by its
-    header's length and signature flag, unchecked) and ``(False, other)`` for bytes that
-    start no frame; a frame cut by the end of the data waits for the next feed.
-    """
-
-    def __init__(self) -> None:
-        self._buf = bytearray()
-
-    def feed(self, data: bytes) -> list[tuple[bool, bytes]]:
-        """The pieces the stream holds now."""
-        buf = self._buf
-        buf += data
-        out: list[tuple[bool, bytes]] = []
-        pos, end = 0, len(buf)
-        while pos < end:
-            magic = buf[pos]
-            if magic not in (MAGIC_V1, MAGIC_V2):
-                nxt = _next_magic(buf, pos + 1)
-                out.append((False, bytes(buf[pos:nxt])))
-                pos = nxt
-                continue
-            if end - pos < 3:
-                break
-            if magic == MAGIC_V2:
-                n = HEADER_LEN + buf[pos + 1] + 2
-                if buf[pos + 2] & IFLAG_SIGNED:
-                    n += SIGNATURE_LEN
-            else:
-                n = 6 + buf[pos + 1] + 2
-            if end - pos < n:
-                break
-            out.append((True, bytes(buf[pos:pos + n])))
-            pos += n
-        del buf[:pos]
-        return out
-
-
-def _next_magic(buf: bytearray, start: int) -> int:
-    """Index of the next frame magic at or after ``start`` (the end if none)."""
-    hits = [i for i in (buf.find(MAGIC_V2, start), buf.find(MAGIC_V1, start)) if i >= 0]
-    return min(hits) if hits else len(buf)
-
-
-class StreamParser:
-    """A byte stream's messages: hot frames decoded here, everything else by pymavlink.
-
-    ``parser`` is a pymavlink ``MAVLink`` object (robust parsing on); the bytes it is
-    given are the stream's own, in order, less the hot frames decoded here, so its state
-    and its BAD_DATA reports are those it would have had alone.
-    """
-
-    def __init__(self, parser: Any) -> None:
-        self.parser = parser
-        self.splitter = FrameSplitter()
-
-    def parse(self, data: bytes) -> list[Any]:
-        """The messages completed by ``data``, in stream order."""
-        out: list[Any] = []
-        for is_frame, piece in self.splitter.feed(data):
-            msg = decode(piece) if is_frame else None
-            if msg is not None:
-                out.append(msg)
-            else:
-                out.extend(self.parser.parse_buffer(piece) or ())
-        return out

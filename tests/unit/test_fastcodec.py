@@ -49,9 +49,21 @@ def same(a: Any, b: Any) -> bool:
 
 
 def state(msg: Any) -> dict[str, Any]:
-    out = dict(vars(msg))
+    """What pymavlink's decode sets on a message, read through its attributes."""
+    slow_keys = vars(make_codec(1, 1).decode(bytearray(msg.get_msgbuf())))
+    out = {key: getattr(msg, key) for key in slow_keys}
     out["_header"] = vars(out["_header"])
     return out
+
+
+def interface(msg: Any) -> dict[str, Any]:
+    """What callers read of a message through pymavlink's methods."""
+    return {"type": msg.get_type(), "id": msg.get_msgId(), "system": msg.get_srcSystem(),
+            "component": msg.get_srcComponent(), "seq": msg.get_seq(),
+            "buf": msg.get_msgbuf(), "payload": msg.get_payload(), "crc": msg.get_crc(),
+            "fields": msg.get_fieldnames(), "signed": msg.get_signed(),
+            "link": msg.get_link_id(), "dict": msg.to_dict(), "str": str(msg),
+            "header": vars(msg.get_header())}
 
 
 def test_the_hot_types_are_compiled() -> None:
@@ -76,12 +88,15 @@ def test_frames_and_messages_equal_pymavlinks(msg_id: int, data: st.DataObject, 
     assert ours.seq == theirs.seq == (seq + 1) % 256
     fast = fastcodec.decode(frame)
     slow = make_codec(1, 1).decode(bytearray(frame))
-    assert fast is not None and type(fast) is type(slow)
+    assert fast is not None and isinstance(fast, type(slow)) and type(fast).id == msg_id
+    first = interface(fast)  # read from the frame (before the header is made)
     a, b = state(fast), state(slow)
     assert a.keys() == b.keys()
     for key in a:
         assert same(a[key], b[key]), key
-    assert fast.get_type() == slow.get_type() and fast.get_msgbuf() == slow.get_msgbuf()
+    for key, x in first.items():  # and read again, the header made: the same
+        assert same(x, interface(slow)[key]) and same(x, interface(fast)[key]), key
+    assert type(fast.get_msgbuf()) is bytearray and fast == slow and slow == fast
 
 
 def test_what_is_not_fast_is_left_to_pymavlink() -> None:
