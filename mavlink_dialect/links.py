@@ -9,25 +9,30 @@ With a :class:`~mavlink_dialect.signing.LinkSigning` (``signing=``), every frame
 signed and every frame received is checked (:mod:`mavlink_dialect.signing`): unsigned,
 badly signed and replayed frames are dropped and counted in ``link.dropped``.  Without
 one, frames are encoded and parsed exactly as before.
+
+In a lockstep exchange (writes less than 2 ms apart, the process's only TCP link) a
+:class:`TcpLink` waits for the answer to its write with a bounded spin reading its socket
+instead of the event loop's wake-up (:mod:`mavlink_dialect.reply_spin`; ``reply_spin_s=0``
+or ``BA_TCP_SPIN_US=0`` turn it off): the bytes and their order are the same.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import gc
 import logging
 import socket
 import sys
 import time
-from collections.abc import Callable, Coroutine
-from typing import Any, TypeVar
+from collections.abc import Callable
+from typing import Any
 
 from mavlink_dialect import fastcodec, mavlink
+from mavlink_dialect.endpoints import parse_endpoint as parse_endpoint  # re-exported
+from mavlink_dialect.reply_spin import SPIN_S, ReplySpin
 from mavlink_dialect.signing import DROP, LIVENESS, LinkSigning
 
 log = logging.getLogger("mavlink_dialect.links")
-T = TypeVar("T")
 
 Address = tuple[str, int]
 MessageHandler = Callable[[Any, "Link", Address | None], None]
@@ -159,22 +164,31 @@ class TcpLink(Link, asyncio.Protocol):
         self, name: str, system_id: int, component_id: int, on_message: MessageHandler,
         on_close: Callable[[TcpLink], None] | None = None,
         on_open: Callable[[TcpLink], None] | None = None,
-        signing: LinkSigning | None = None,
+        signing: LinkSigning | None = None, reply_spin_s: float = SPIN_S,
     ) -> None:
         super().__init__(name, system_id, component_id, signing)
         self._on_message = on_message
         self._on_close = on_close
         self._on_open = on_open
         self._parser = fastcodec.StreamParser(make_codec(system_id, component_id))
+        self._loop = asyncio.get_running_loop()
         self._transport: asyncio.Transport | None = None
-        self._closed = asyncio.get_running_loop().create_future()
+        self._closed = self._loop.create_future()
         self.peer: Address | None = None
+        self._reply_spin_s = reply_spin_s
+        self.spin: ReplySpin | None = None
+        """The spin for the answer to a write (None: off, or a blocking socket)."""
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         """Keep the transport and the peer's address."""
         self._transport = transport  # type: ignore[assignment]
         peer = transport.get_extra_info("peername")
         self.peer = (peer[0], peer[1]) if peer else None
+        sock = transport.get_extra_info("socket")
+        fd = sock.fileno() if sock is not None else -1
+        if self._reply_spin_s > 0.0 and ReplySpin.usable(fd):
+            self.spin = ReplySpin(self._loop, fd, self.data_received, lambda: self.connected,
+                                  self._reply_spin_s)
         if self._on_open is not None:
             self._on_open(self)
 
@@ -198,6 +212,8 @@ class TcpLink(Link, asyncio.Protocol):
     def connection_lost(self, exc: Exception | None) -> None:
         """Note the end of the connection and tell the owner."""
         self._transport = None
+        if self.spin is not None:
+            self.spin.close()
         if not self._closed.done():
             self._closed.set_result(None)
         if self._on_close is not None:
@@ -210,6 +226,8 @@ class TcpLink(Link, asyncio.Protocol):
             return
         transport.write(frame)
         self.sent += 1
+        if self.spin is not None:
+            self.spin.arm()
 
     @property
     def connected(self) -> bool:
@@ -403,46 +421,3 @@ class UdpLink(BatchedLink):
         if self._transport is not None:
             self._transport.close()
             self._transport = None
-
-
-def run(main: Coroutine[Any, Any, T]) -> T:
-    """``asyncio.run(main)``, on uvloop where it is installed (less event-loop overhead).
-
-    A TCP round trip between two asyncio processes: about 90 us on uvloop, 130 us on the
-    default loop.  What start-up allocated (the generated dialect) is moved out of the
-    garbage collector's view (``gc.freeze``): its full collections stay short.
-    """
-    gc.collect()
-    gc.freeze()
-    try:
-        import uvloop
-    except ImportError:
-        return asyncio.run(main)
-    return uvloop.run(main)
-
-
-def parse_endpoint(text: str, *, default_host: str = "127.0.0.1") -> tuple[str, Address]:
-    """Split ``tcp:HOST:PORT`` / ``udp:HOST:PORT`` (or ``HOST:PORT``, ``:PORT``, ``PORT``).
-
-    Returns ``(scheme, (host, port))``; raises ValueError with a readable message.  Slashes
-    after the scheme are skipped (``udp://HOST:PORT`` too).  As in pymavlink and MAVProxy,
-    ``udpin:`` is ``udp:`` (listen at HOST:PORT) and ``udpout:`` (scheme ``"udpout"``)
-    means send to HOST:PORT from a port of our own.
-    """
-    scheme = "udp"
-    rest = text.strip()
-    for prefix, name in (("tcp:", "tcp"), ("udpin:", "udp"), ("udpout:", "udpout"),
-                         ("udp:", "udp")):
-        if rest.startswith(prefix):
-            scheme, rest = name, rest[len(prefix):]
-            break
-    rest = rest.lstrip("/")
-    host, _, port_text = rest.rpartition(":")
-    host = host or default_host
-    try:
-        port = int(port_text)
-    except ValueError:
-        raise ValueError(f"bad endpoint {text!r}: expected [tcp:|udp:]HOST:PORT") from None
-    if not 0 <= port <= 65535:
-        raise ValueError(f"bad endpoint {text!r}: port must be 0..65535")
-    return scheme, (host, port)
