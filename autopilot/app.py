@@ -77,6 +77,8 @@ class AutopilotConfig:
     """MAVLink system id; None: the ``MAV_SYS_ID`` parameter (of the params file), else 1."""
     component_id: int = 1
     sim: Address = ("127.0.0.1", 4560)
+    sim_shm: str | None = None
+    """``--sim shm:NAME``: the shared-memory segment of ``sitl serve --shm NAME`` (not TCP)."""
     lockstep: bool = False
     gcs_local: Address = ("127.0.0.1", 18570)
     gcs_remote: Address | None = ("127.0.0.1", 14550)
@@ -111,7 +113,7 @@ class Autopilot:
         self.ground = GroundStations(self.flight_log, self.clock.now_us)
         self.params_saver = Saver(config.params_file, params.save, self.ground.statustext)
         self.sim = SimSession(self.core, config.sim, self.flight_log, self.ground,
-                              self.control_step)
+                              self.control_step, shm=config.sim_shm)
         self._last_step_wall = time.monotonic()
         self._tasks: list[asyncio.Task[Any]] = []
         self._stopping = asyncio.Event()

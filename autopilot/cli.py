@@ -21,7 +21,9 @@ from mavlink_dialect.cliargs import (
     port_arg,
     system_id_arg,
 )
-from mavlink_dialect.links import parse_endpoint, run
+from mavlink_dialect.event_loop import run
+from mavlink_dialect.links import parse_endpoint
+from mavlink_dialect.shm_segment import shm_name
 from mavlink_dialect.signing import KeyFile
 
 
@@ -29,7 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
     """Parser of ``python -m autopilot``."""
     p = CliParser(prog="autopilot", description="Bounded attitude autopilot (MAVLink).")
     p.add_argument("--sim", default="tcp:127.0.0.1:4560",
-                   help="simulator endpoint (default tcp:127.0.0.1:4560)")
+                   help="simulator endpoint: tcp:HOST:PORT (default tcp:127.0.0.1:4560), or "
+                   "shm:NAME for sitl serve --shm NAME (shared memory, same frames)")
     p.add_argument("--lockstep", action="store_true",
                    help="run on the simulator's time (the simulator must run --lockstep)")
     p.add_argument("--host", default="127.0.0.1", help="address the UDP links bind and send to")
@@ -61,16 +64,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 def config_from_args(args: argparse.Namespace) -> AutopilotConfig:
     """Validated configuration; raises ValueError subclasses with readable messages."""
-    scheme, sim = parse_endpoint(args.sim)
-    if scheme != "tcp":
-        raise ValueError(f"--sim must be a tcp: endpoint, got {args.sim!r}")
+    shm = sim_shm(args)
+    if shm is not None:
+        sim = ("127.0.0.1", 4560)  # unused: the link is the shared memory's
+    else:
+        scheme, sim = parse_endpoint(args.sim)
+        if scheme != "tcp":
+            raise ValueError(f"--sim must be a tcp: or shm: endpoint, got {args.sim!r}")
     gains = paper_gains_with(args.kappa, args.rho, args.gamma_max)
     vehicle = load_vehicle(args.vehicle)
     ParamStore.for_airframe(vehicle, gains=gains)  # the table's ranges (ValueError)
     host = args.host
     return AutopilotConfig(
         vehicle=vehicle, gains=gains, system_id=args.system_id,
-        sim=sim, lockstep=args.lockstep,
+        sim=sim, sim_shm=shm, lockstep=args.lockstep,
         gcs_local=(host, args.gcs_local_port),
         gcs_remote=None if args.no_gcs_remote else (host, args.gcs_port),
         api_local=(host, args.api_local_port),
@@ -80,6 +87,16 @@ def config_from_args(args: argparse.Namespace) -> AutopilotConfig:
         extra_links=links_from_args(args),
         signing=KeyFile.load(args.signing_key) if args.signing_key else None,
     )
+
+
+def sim_shm(args: argparse.Namespace) -> str | None:
+    """The segment NAME of ``--sim shm:NAME`` (ValueError when bad), None for TCP."""
+    if not args.sim.startswith("shm:"):
+        return None
+    try:
+        return shm_name(args.sim.removeprefix("shm:"))
+    except ValueError as exc:
+        raise ValueError(f"--sim: {exc}") from None
 
 
 def _port(remote: tuple[str, int] | None) -> str:
@@ -102,7 +119,7 @@ async def _serve(config: AutopilotConfig) -> None:
     try:  # stop() closes what start() opened, also after a start-up error (a Zenoh session)
         await autopilot.start()
         gcs, api = autopilot.gcs_links[:2]
-        print(f"autopilot: system {config.system_id}, sim tcp:{config.sim[0]}:{config.sim[1]}"
+        print(f"autopilot: system {config.system_id}, sim {autopilot.sim.where}"
               f"{' (lockstep)' if config.lockstep else ''}, gcs udp {gcs.local[0]}:"
               f"{gcs.local[1]} -> {_port(config.gcs_remote)}, api udp {api.local[0]}:"
               f"{api.local[1]} -> {_port(config.api_remote)}{describe_links(autopilot)}"

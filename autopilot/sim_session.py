@@ -1,7 +1,13 @@
 """The simulator session: the TCP link to the simulator (PX4's port 4560) and its messages.
 
-- The connection is retried (after 10, 20, 40 .. ms, then every :data:`SIM_RETRY_S`)
-  until the simulator is there, and again after it closes.  A new connection restarts the
+With :attr:`SimSession.shm` (``--sim shm:NAME``) the link is a
+:class:`~mavlink_dialect.shm_link.ShmLink` to ``sitl serve --shm NAME`` instead: the same
+frames through shared memory, the same session life below (retried until the simulator is
+there, refused as over TCP, lost when the simulator's process ends).
+
+- The connection is retried (every :data:`SIM_FIRST_RETRY_S` for the first
+  :data:`SIM_FAST_RETRY_FOR_S` of an outage, then every :data:`SIM_RETRY_S`) until the
+  simulator is there, and again after it closes.  A new connection restarts the
   lockstep clock (a new simulator may start its time from 0) and the stream schedules; the
   loop timing skips the one period across it (in lockstep; in real time that period is
   counted, as any stall).
@@ -42,6 +48,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import sys
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -57,13 +64,19 @@ from mavlink_dialect import fastcodec, mavlink
 from mavlink_dialect.constants import HIL_LOCKSTEP_FLAG
 from mavlink_dialect.fields import text_of
 from mavlink_dialect.links import Address, Link, TcpLink
+from mavlink_dialect.shm_link import SPIN_S, ShmLink
+from mavlink_dialect.shm_segment import connect_socket
 from mavlink_dialect.statustext import StatusTextAssembler
 
 log = logging.getLogger("autopilot")
 SIM_RETRY_S = 0.2
 SIM_FIRST_RETRY_S = 0.01
-"""A new session retries after 10, 20, 40 .. ms, then every :data:`SIM_RETRY_S`: the
-simulator a stack starts beside it listens within a fraction of a second."""
+"""An outage is retried every 10 ms for its first :data:`SIM_FAST_RETRY_FOR_S`, then every
+:data:`SIM_RETRY_S`: the simulator a stack starts beside it listens within a fraction of a
+second, and the autopilot connects within 10 ms of it (a refused connect on 127.0.0.1
+costs about 30 us of CPU)."""
+SIM_FAST_RETRY_FOR_S = 3.0
+"""How long (s of wall time) an outage is retried every :data:`SIM_FIRST_RETRY_S`."""
 #: After the simulator refused us (it serves another autopilot), retry this much slower (s).
 SIM_REFUSED_RETRY_S = 2.0
 #: The simulator's STATUSTEXT on a refused connection (sitl.server.REFUSED_TEXT).
@@ -85,13 +98,16 @@ class SimSession:
     """The link to the simulator of one vehicle."""
 
     def __init__(self, core: FlightCore, address: Address, flight_log: FlightLog,
-                 ground: GroundStations, on_sample: Callable[[], None]) -> None:
+                 ground: GroundStations, on_sample: Callable[[], None], *,
+                 shm: str | None = None) -> None:
         self.core = core
         self.address = address
         self.flight_log = flight_log
         self.ground = ground
         self.on_sample = on_sample
-        self.link: TcpLink | None = None
+        self.shm = shm
+        """``--sim shm:NAME``: the segment NAME of ``sitl serve --shm NAME``, not TCP."""
+        self.link: TcpLink | ShmLink | None = None
         self._sim_time_us = 0
         self._texts = StatusTextAssembler()  # the simulator's warnings, whole, on stderr
         self._refused_now = False  # this connection was refused by the simulator
@@ -124,36 +140,58 @@ class SimSession:
         link.send_bytes(frame)
         self.flight_log.write(self.core.now_us, frame)
 
-    async def run(self, stopping: asyncio.Event) -> None:
-        """Connect, serve until the link closes, and again, until ``stopping`` is set."""
-        host, port = self.address
+    @property
+    def where(self) -> str:
+        """The simulator's endpoint, as the status lines say it."""
+        return f"shm:{self.shm}" if self.shm is not None else \
+            f"tcp:{self.address[0]}:{self.address[1]}"
+
+    async def _open(self) -> TcpLink | ShmLink:
+        """One connection to the simulator (OSError when it is not there)."""
         core = self.core
         loop = asyncio.get_running_loop()
-        waiting, attempts = False, 0
+        # on_open: the simulator's first sample may arrive before this task resumes.
+        if self.shm is not None:
+            name = self.shm
+            _, shm_link = await loop.create_unix_connection(
+                lambda: ShmLink("sim", core.system_id, core.component_id,
+                                self._on_link_message, on_open=self._connected, shm=name,
+                                role="autopilot", spin_s=SPIN_S if core.lockstep else 0.0),
+                sock=connect_socket(name))
+            return shm_link
+        _, link = await loop.create_connection(
+            lambda: TcpLink("sim", core.system_id, core.component_id,
+                            self._on_link_message, on_open=self._connected),
+            *self.address)
+        return link
+
+    async def run(self, stopping: asyncio.Event) -> None:
+        """Connect, serve until the link closes, and again, until ``stopping`` is set."""
+        core = self.core
+        where = self.where
+        waiting, outage_s = False, None
         while not stopping.is_set():
             try:
-                # on_open: the simulator's first sample may arrive before this task resumes.
-                _, link = await loop.create_connection(
-                    lambda: TcpLink("sim", core.system_id, core.component_id,
-                                    self._on_link_message, on_open=self._connected),
-                    host, port)
+                link = await self._open()
             except OSError:
                 if not waiting:  # once per outage, on stderr whatever the log level
-                    waiting = _status(f"waiting for the simulator at tcp:{host}:{port}")
-                await asyncio.sleep(min(SIM_RETRY_S, SIM_FIRST_RETRY_S * 2 ** attempts))
-                attempts += 1
+                    waiting = _status(f"waiting for the simulator at {where}")
+                now = time.monotonic()
+                outage_s = now if outage_s is None else outage_s
+                fast = now - outage_s < SIM_FAST_RETRY_FOR_S
+                await asyncio.sleep(SIM_FIRST_RETRY_S if fast else SIM_RETRY_S)
                 continue
-            waiting, attempts = False, 0
+            waiting, outage_s = False, None
             if not self._refusals:
-                _status(f"connected to the simulator at tcp:{host}:{port}")
+                _status(f"connected to the simulator at {where}")
             await link.wait_closed()
             self.link = None
             core.state.sim_connected = False
             if self._refused_now:
                 self._refusals += 1
                 if self._refusals == 1:
-                    log.error("simulator tcp:%s:%d refused this autopilot: it already serves "
-                              "one; retrying every %g s", host, port, SIM_REFUSED_RETRY_S)
+                    log.error("simulator %s refused this autopilot: it already serves "
+                              "one; retrying every %g s", where, SIM_REFUSED_RETRY_S)
                 await asyncio.sleep(SIM_REFUSED_RETRY_S)
                 continue
             self._refusals = 0
@@ -163,15 +201,17 @@ class SimSession:
                 self.ground.statustext(mavlink.MAV_SEVERITY_WARNING,
                                        "failure injection failed: simulator link lost")
                 self.ground.broadcast(failure_injection.finish(core, mavlink.MAV_RESULT_FAILED))
-            _status(f"lost the simulator at tcp:{host}:{port}")
+            _status(f"lost the simulator at {where}")
             await asyncio.sleep(SIM_RETRY_S)
 
     def close(self) -> None:
         """Close the link to the simulator."""
         if self.link is not None:
+            if isinstance(self.link, ShmLink):
+                _status(f"{self.where}: {self.link.stats()}")
             self.link.close()
 
-    def _connected(self, link: TcpLink) -> None:
+    def _connected(self, link: TcpLink | ShmLink) -> None:
         core = self.core
         self.link = link
         self._refused_now = False

@@ -11,6 +11,10 @@
    measured from the status timestamps, and the real-time factor of the simulator.
 3. Watchdog (``--watchdog N``): N times, the simulator is stopped (SIGSTOP) under a real-time
    flight; prints the wall time until the autopilot's "AHRS: no sample" STATUSTEXT.
+Lockstep runs over TCP and over shared memory (``sitl serve --shm``), alternating in the
+same run (``--transports``); the CPU per step of each child comes from /proc (it includes
+the spin of the shared-memory reader, :data:`mavlink_dialect.shm_link.SPIN_S`).
+Targets (issue 15): TCP >= 80x, shared memory >= 250x with default streams.
 Targets (issue 3): lockstep >= 50x real time; real time p99 period error <= 1 ms.  On an
 idle machine (these depend on the load, so no test asserts them): mean period within 5 %
 of 1/76 s, late loops (period > 1.2/76 s) at most max(3, 5 % of the loops), loop rate
@@ -21,33 +25,22 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import math
 import os
+import re
 import signal
 import statistics
 import time
-import timeit
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from loop_split import WATCHED, autopilot_step_split, cost_split, payload_split, round_trips_us
 
 import sitl.stack
-from airframe.vehicle import load_vehicle
-from autopilot.controller import AttitudeController
-from autopilot.law import BoundedLaw, Gains
-from autopilot.streams import LinkKind, StreamTable
 from gcs.client import GcsClient
 from mavlink_dialect import mavlink
-from mavlink_dialect.links import BatchedLink, encode_frame, make_codec
 from mavlink_dialect.statustext import StatusTextAssembler
-from sitl.plant import Plant
 from sitl.stack import Stack
-
-WATCHED = (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
-           mavlink.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS,
-           mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS)
-"""What ``gcs fly`` asks for every loop (gcs/fly.py)."""
 
 
 def profile_children(directory: str) -> None:
@@ -82,7 +75,7 @@ async def sim_time_s(client: GcsClient) -> float:
     return (await waiter).time_usec * 1e-6
 
 
-async def lockstep(seconds: float, watch: bool) -> dict[str, Any]:
+async def lockstep(seconds: float, watch: bool, transport: str = "tcp") -> dict[str, Any]:
     """Fly armed in lockstep for ``seconds`` of wall time; return the measured figures.
 
     With ``watch`` the ground station asks for what ``gcs fly`` asks for (:data:`WATCHED`:
@@ -91,7 +84,7 @@ async def lockstep(seconds: float, watch: bool) -> dict[str, Any]:
     """
     client = await GcsClient(("127.0.0.1", 0)).open()
     stack = Stack(gcs_port=client.local[1], lockstep=True,
-                  sim_args=["--init-euler-deg", "-28,13,-23"])
+                  sim_args=["--init-euler-deg", "-28,13,-23"], transport=transport)
     await stack.start()
     try:
         await client.wait_heartbeat(20)
@@ -114,7 +107,20 @@ async def lockstep(seconds: float, watch: bool) -> dict[str, Any]:
         client.close()
         await stack.stop()
     sim_s = t1 - t0
-    return {"sim_s": sim_s, "wall_s": wall, "rtf": sim_s / wall, "cpu": cpu}
+    spin = {}  # shared memory: wall seconds per period each child spent spinning
+    lines = {name: list(child.tail) if child is not None else []
+             for name, child in (("simulator", stack.sim), ("autopilot", stack.autopilot))}
+    periods = [int(m.group(1)) for line in lines["simulator"]
+               for m in [re.search(r"stopped at .* after (\d+) periods", line)] if m]
+    for name, tail in lines.items():
+        for line in tail:
+            match = re.search(r"answers caught by the spin \(([\d.]+) s spinning, ([\d.]+) s "
+                              r"of CPU", line)
+            if match and periods and periods[0]:
+                spin[name] = (float(match.group(1)) / periods[0],
+                              float(match.group(2)) / periods[0])
+    return {"sim_s": sim_s, "wall_s": wall, "rtf": sim_s / wall, "cpu": cpu,
+            "loadavg": os.getloadavg()[0], "spin": spin}
 
 
 async def realtime(seconds: float) -> dict[str, float]:
@@ -198,184 +204,6 @@ async def watchdog(repeats: int) -> list[float]:
     return detections
 
 
-def cost_split() -> dict[str, float]:
-    """In-process cost (us) of the pieces of one lockstep step."""
-    vehicle = load_vehicle()
-    law = BoundedLaw(Gains.paper())
-    ctrl = AttitudeController(law, vehicle.geometry)
-    plant = Plant(vehicle, init_euler_deg=(-28, 13, -23))
-    sim, ap, gcs = make_codec(1, 25), make_codec(1, 1), make_codec(255, 190)
-    s = plant.sample()
-    hil = mavlink.MAVLink_hil_state_quaternion_message(1, [1, 0, 0, 0], 0, 0, 0, 0, 0, 488000,
-                                                       0, 0, 0, 0, 0, 0, 0, 0)
-    att = mavlink.MAVLink_attitude_quaternion_message(1, *s.q, *s.omega_rad_s, [0, 0, 0, 0])
-    act = mavlink.MAVLink_hil_actuator_controls_message(1, [0.5] * 16, 129, 1)
-    status = mavlink.MAVLink_ba_controller_status_message(1, [0, 0, 0], [0, 0, 0], 0, 0, 0.075,
-                                                          0.1, 0.013, 0.013, 0.013, 0, 0, 1)
-    sample_frames = hil.pack(sim) + att.pack(sim)
-    act_frame = act.pack(ap)
-    tele_frame = hil.pack(ap) + att.pack(ap) + status.pack(ap)
-    n = 5000
-
-    def per(fn: Any) -> float:
-        return min(timeit.repeat(fn, number=n, repeat=3)) / n * 1e6
-
-    cmd = vehicle.geometry.speeds_from_commands((0.77, 0.77, 0.77, 0.77))
-    return {
-        "encode (sim 2 + autopilot 4 msgs)": per(lambda: (hil.pack(sim), att.pack(sim),
-                                                           act.pack(ap), hil.pack(ap),
-                                                           att.pack(ap), status.pack(ap))),
-        "decode (autopilot 2, sim 1)": per(lambda: (ap.parse_buffer(sample_frames),
-                                                     sim.parse_buffer(act_frame))),
-        "decode (ground station 3)": per(lambda: gcs.parse_buffer(tele_frame)),
-        "law + mixer": per(lambda: ctrl.step(s.q, s.omega_rad_s, (1, 0, 0, 0), 4.59)),
-        f"physics ({vehicle.physics_substeps} RK4 step(s)) + AHRS":
-            per(lambda: (plant.advance(cmd), plant.sample())),
-    }
-
-
-class _Kept(BatchedLink):
-    """A transport double that counts what it is given (no socket)."""
-
-    def __init__(self, name: str) -> None:
-        super().__init__(name, 1, 1)
-        self.frames = 0
-
-    def send_batch(self, frames: list[bytes]) -> None:
-        self.frames += len(frames)
-
-    def send_bytes(self, frame: bytes) -> None:
-        self.frames += 1
-
-    @property
-    def connected(self) -> bool:
-        return True
-
-
-def autopilot_step_split(steps: int = 3000, watch: bool = True) -> dict[str, float]:
-    """In-process cost (us) of the autopilot's lockstep step, without sockets.
-
-    The real :class:`~autopilot.app.Autopilot` (not started) with a GCS link taking
-    :data:`WATCHED` every loop (``watch``; else the default rates) and an offboard link at
-    its default rates; each step feeds
-    the simulator's frames of one period (HIL_SENSOR every other one, HIL_STATE_QUATERNION,
-    ATTITUDE_QUATERNION) through the link's parser: decode, control step, actuators,
-    streams and their batches.  The best chunk of 100 steps (us per step).
-    """
-    from airframe.vehicle import load_vehicle as load
-    from autopilot.app import Autopilot, AutopilotConfig
-    from mavlink_dialect import fastcodec
-
-    async def run() -> dict[str, float]:
-        ap = Autopilot(AutopilotConfig(vehicle=load(), lockstep=True))
-        loop_us = round(ap.period_s * 1e6)
-        gcs, api = _Kept("gcs"), _Kept("api")
-        ap.ground.add(gcs, StreamTable(LinkKind.NORMAL, loop_period_us=loop_us))
-        ap.ground.add(api, StreamTable(LinkKind.ONBOARD, loop_period_us=loop_us))
-        for m in WATCHED if watch else ():
-            ap.ground.table(gcs).set_rate_hz(m, math.inf)
-        sim = _Kept("sim")
-        ap.sim.link = sim  # type: ignore[assignment]
-        ap.core.state.armed = True
-        codec = make_codec(1, 25)
-        parser = fastcodec.StreamParser(make_codec(1, 1))
-        q = [0.99, 0.05, -0.08, 0.02]
-        frames = []
-        for k in range(steps):
-            t = 1_000_000 + k * loop_us
-            out = b""
-            if k % 2 == 0:
-                out += encode_frame(codec, mavlink.MAVLink_hil_sensor_message(
-                    t, 0, 0, 0, 0, 0, 0, 0, 0, 0, 955.98, 0.0, 498.0, 11.8, 0x1A00, 0))
-            out += encode_frame(codec, mavlink.MAVLink_hil_state_quaternion_message(
-                t, q, 0.1, -0.2, 0.3, 473977420, 85455940, 498_000, 12, -3, 4, 12, 12, 5, -7,
-                -998))
-            out += encode_frame(codec, mavlink.MAVLink_attitude_quaternion_message(
-                t // 1000, *q, 0.1, -0.2, 0.3, [0, 0, 0, 0]))
-            frames.append(out)
-        chunk = 100  # best chunk of steps: robust to a machine shared with other work
-        t_parse = t_step = math.inf
-        on = ap.sim.on_message
-        for start in range(0, steps, chunk):
-            t0 = time.perf_counter()
-            msgs = [parser.parse(f) for f in frames[start:start + chunk]]
-            t_parse = min(t_parse, (time.perf_counter() - t0) / len(msgs))
-            t0 = time.perf_counter()
-            for batch in msgs:
-                for m in batch:
-                    on(m)
-                gcs.flush()
-                api.flush()
-            t_step = min(t_step, (time.perf_counter() - t0) / len(msgs))
-        what = "gcs fly streams" if watch else "default streams"
-        return {f"{what}: decode the simulator's frames": t_parse * 1e6,
-                f"{what}: sample -> step, actuators, streams": t_step * 1e6,
-                f"{what}: frames sent per step": (gcs.frames + api.frames + sim.frames) / steps}
-
-    return asyncio.run(run())
-
-
-def payload_split(steps: int = 5000) -> dict[str, float]:
-    """Telemetry of one step on two links: pymavlink against payloads packed once (us).
-
-    The four messages ``gcs fly`` asks for plus ATTITUDE_TARGET, built from the same
-    fields, framed for a GCS link and an offboard link (each its own sequence numbers);
-    bytes checked identical.
-    """
-    from mavlink_dialect import fastcodec
-
-    q = [0.99, 0.05, -0.08, 0.02]
-    m = mavlink
-    msgs = [m.MAVLink_hil_state_quaternion_message(123_456_789, q, 0.1, -0.2, 0.3, 473977420,
-                                                   85455940, 498_000, 12, -3, 4, 12, 12, 5,
-                                                   -7, -998),
-            m.MAVLink_attitude_quaternion_message(123_456, *q, 0.1, -0.2, 0.3, [0, 0, 0, 0]),
-            m.MAVLink_attitude_target_message(123_456, 7, q, 0.0, 0.0, 0.0, 0.58),
-            m.MAVLink_ba_controller_status_message(123_456_789, [0.01, -0.02, 0.003],
-                                                   [0.01, -0.02, 0.003], 0, 0, 0.075, 0.0123,
-                                                   0.013158, 0.0131, 0.0133, 1e-5, 0, 760, 0),
-            m.MAVLink_actuator_output_status_message(123_456_789, 4, [0.7] * 4 + [0.0] * 28)]
-    fields = [(type(x), fastcodec.payload_packer(x.msgname), [getattr(x, f) for f in
-                                                              x.fieldnames]) for x in msgs]
-    links = [make_codec(1, 1), make_codec(1, 1)]
-    fast_links = [make_codec(1, 1), make_codec(1, 1)]
-    slow_frames = [encode_frame(c, cls(*v)) for c in links for cls, _, v in fields]
-    fast_frames = [encode_frame(c, p) for c in fast_links
-                   for p in [pk(*v) for _, pk, v in fields]]
-    assert slow_frames == fast_frames, "bytes differ"
-
-    def slow() -> None:
-        built = [cls(*v) for cls, _, v in fields]
-        for c in links:
-            for x in built:
-                encode_frame(c, x)
-
-    def fast() -> None:
-        built = [pk(*v) for _, pk, v in fields]
-        for c in fast_links:
-            for x in built:
-                encode_frame(c, x)
-
-    frame_payload = fastcodec.frame_payload
-    shared_links = [make_codec(1, 1), make_codec(1, 1)]
-    assert [frame_payload(c, p) for c in shared_links
-            for p in [pk(*v) for _, pk, v in fields]] == slow_frames, "bytes differ"
-
-    def shared() -> None:  # as ground_stations.send_streams frames them
-        built = [pk(*v) for _, pk, v in fields]
-        for c in shared_links:
-            for x in built:
-                frame_payload(c, x)
-
-    s_us = min(timeit.repeat(slow, number=steps, repeat=5)) / steps * 1e6
-    f_us = min(timeit.repeat(fast, number=steps, repeat=5)) / steps * 1e6
-    h_us = min(timeit.repeat(shared, number=steps, repeat=5)) / steps * 1e6
-    return {"5 messages x 2 links, pymavlink (build + encode)": s_us,
-            "5 messages x 2 links, payloads packed once": f_us,
-            "5 messages x 2 links, payloads, frame_payload": h_us,
-            "ratio pymavlink / frame_payload": s_us / h_us}
-
-
 def main() -> None:
     """Run the benchmarks and print the figures."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -390,6 +218,8 @@ def main() -> None:
                         help="run the children under cProfile, their stats into DIR")
     parser.add_argument("--only", choices=["default", "watch"],
                         help="one lockstep configuration only")
+    parser.add_argument("--transports", default="tcp,shm", metavar="LIST",
+                        help="lockstep transports, side by side (default tcp,shm)")
     parser.add_argument("--split-only", action="store_true",
                         help="only the in-process cost split (no processes)")
     args = parser.parse_args()
@@ -402,27 +232,45 @@ def main() -> None:
         profile_children(args.profile)
     print(f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} "
           f"{os.getloadavg()[2]:.2f}; {os.cpu_count()} CPUs")
-    configs = [w for w in (False, True) if args.only is None or args.only == ("watch" if w
-                                                                             else "default")]
-    results: dict[bool, list[dict[str, Any]]] = {w: [] for w in configs}
+    transports = [t for t in args.transports.split(",") if t]
+    unknown = set(transports) - set(sitl.stack.TRANSPORTS)
+    if unknown:
+        parser.error(f"--transports: unknown {sorted(unknown)}; known {sitl.stack.TRANSPORTS}")
+    configs = [(w, t) for w in (False, True) for t in transports
+               if args.only is None or args.only == ("watch" if w else "default")]
+    results: dict[tuple[bool, str], list[dict[str, Any]]] = {c: [] for c in configs}
     for _ in range(max(1, args.runs)):
-        for watch in configs:
-            results[watch].append(asyncio.run(lockstep(args.seconds, watch)))
-    for watch in configs:
-        runs = results[watch]
+        for watch, transport in configs:
+            results[watch, transport].append(asyncio.run(lockstep(args.seconds, watch,
+                                                                  transport)))
+    for watch, transport in configs:
+        runs = results[watch, transport]
         who = ("a ground station taking truth, attitude, status and motors every loop"
                if watch else "default stream rates")
         r = sorted(runs, key=lambda x: x["rtf"])[len(runs) // 2]
         rtfs = ", ".join(f"{x['rtf']:.1f}x" for x in runs)
-        print(f"lockstep, {who}: median {statistics.median(x['rtf'] for x in runs):.1f}x real "
+        print(f"lockstep over {transport}, {who}: median "
+              f"{statistics.median(x['rtf'] for x in runs):.1f}x real "
               f"time (runs: {rtfs}; median run {r['sim_s']:.1f} s simulated in "
               f"{r['wall_s']:.1f} s); CPU s: " + ", ".join(f"{k} {v:.2f}"
                                                          for k, v in r["cpu"].items()))
         steps = r["sim_s"] * 76.0
         print(f"  wall per step {r['wall_s'] / steps * 1e6:.0f} us; CPU per step " + ", ".join(
-            f"{k} {v / steps * 1e6:.0f} us" for k, v in r["cpu"].items()))
+            f"{k} {v / steps * 1e6:.0f} us" for k, v in r["cpu"].items())
+            + f"; load average at the end {r['loadavg']:.2f}")
+        if r["spin"]:  # over the whole run (start and the GCS's requests included)
+            print("  spinning for the answer per period (whole run): " + ", ".join(
+                f"{k} {w * 1e6:.0f} us wall, {c * 1e6:.0f} us CPU"
+                for k, (w, c) in r["spin"].items()))
+            work = {k: v / steps - r["spin"][k][1] for k, v in r["cpu"].items()}
+            print("  CPU per step without the spin: " + ", ".join(
+                f"{k} {v * 1e6:.0f} us" for k, v in work.items())
+                + f"; their sum {sum(work.values()) * 1e6:.0f} us = "
+                f"{1 / 76 / sum(work.values()):.0f}x real time if run back to back")
     for name, us in cost_split().items():
         print(f"  {name:36s}: {us:6.1f} us/step")
+    for name, us in round_trips_us().items():  # the transports' own floor
+        print(f"  {name:55s}: {us:6.1f} us")
     for name, us in (*autopilot_step_split(watch=False).items(),
                      *autopilot_step_split().items(), *payload_split().items()):
         print(f"  in process, {name:55s}: {us:6.1f}")

@@ -286,7 +286,8 @@ async def fleet_run(count: int, seconds: float, spin_ms: float | None) -> dict[s
         for line in fleet.tail:
             m = re.search(r"vehicle \d+: .*\(pid (\d+)\), autopilot pid (\d+)", line)
             if m:
-                pids["simulators"].append(int(m.group(1)))
+                if int(m.group(1)) not in pids["simulators"]:  # one sitl serve --vehicles N
+                    pids["simulators"].append(int(m.group(1)))
                 pids["autopilots"].append(int(m.group(2)))
             m = re.search(r"router listening .*\(pid (\d+)\)", line)
             if m:

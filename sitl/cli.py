@@ -8,7 +8,7 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from airframe.vehicle import VehicleError, load_vehicle
 from autopilot.gain_params import add_gain_options, paper_gains_with
@@ -25,10 +25,11 @@ from mavlink_dialect.cliargs import (
     seed_arg,
     system_id_arg,
 )
-from sitl import fleet, montecarlo_cli
-from sitl.metrics import summarize
+from sitl.plant import Model
 from sitl.scenarios import SCENARIOS, Scenario
-from sitl.simulation import Model, Trajectory, simulate
+
+if TYPE_CHECKING:  # the in-process loop and its metrics (numpy) are imported where run
+    from sitl.simulation import Trajectory
 
 
 def add_run_options(p: argparse.ArgumentParser, *, files: bool = False) -> None:
@@ -135,7 +136,9 @@ def run_simulate_file(args: argparse.Namespace) -> int:
     gains, seed, noise, model, vehicle and altitude options keep it judged, for iterating.
     """
     from sitl.expectations import judge, passed
+    from sitl.metrics import summarize
     from sitl.scenario_files import ScenarioFileError, resolve_scenario, scenario_gains
+    from sitl.simulation import simulate
 
     spec = resolve_scenario(args.scenario)
     scenario = with_overrides(spec.scenario, args)
@@ -179,6 +182,9 @@ def add_serve_options(p: argparse.ArgumentParser) -> None:
                    help="TCP port to listen on (default 4560; 0 picks a free one)")
     p.add_argument("--lockstep", action="store_true",
                    help="wait for the autopilot's answer to each sample (as fast as possible)")
+    p.add_argument("--shm", metavar="NAME",
+                   help="serve over shared memory /dev/shm/NAME instead of TCP (the autopilot "
+                   "runs with --sim shm:NAME; same frames, no system call per step)")
     p.add_argument("--speed", type=positive_float_arg, metavar="X",
                    help="real-time factor, real time only: refused with --lockstep (default 1)")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the paper's)")
@@ -212,6 +218,15 @@ def add_serve_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--spin-ms", type=nonnegative_float_arg, default=2.0, metavar="MS",
                    help="real time: spin on the clock for the last MS of each period, for "
                    "sub-millisecond pacing (default 2; 0 saves about 15 %% of a CPU)")
+    p.add_argument("--vehicles", type=int, metavar="N",
+                   help="simulate N vehicles in this process (sitl/fleet_server.py): vehicle i "
+                   "(0..N-1) on port PORT + i (--port 0: a free one each), system id "
+                   "SYSTEM_ID + i, seed SEED + i, each served as by its own sitl serve; real "
+                   "time: one timer, vehicle i at phase i/N of the period, the last --spin-ms "
+                   "before each deadline a precise sleep")
+    p.add_argument("--in-phase", action="store_true",
+                   help="with --vehicles, real time: step every vehicle at the same instant "
+                   "(one wake-up per period) instead of each at its own phase")
 
 
 def run_serve(args: argparse.Namespace) -> int:
@@ -222,6 +237,17 @@ def run_serve(args: argparse.Namespace) -> int:
     if args.lockstep and args.speed is not None:
         raise UsageError("--speed is for real time: in --lockstep the simulator runs as fast "
                          "as the autopilot answers")
+    shm = None
+    if args.shm is not None:
+        from mavlink_dialect.shm_segment import shm_name
+
+        try:
+            shm = shm_name(args.shm)
+        except ValueError as exc:
+            raise UsageError(f"--shm: {exc}") from None
+        if args.takeover:
+            raise UsageError("--takeover is for TCP: over shared memory the rings have one "
+                             "writer each; stop the current autopilot instead")
     try:
         config = ServeConfig(
             host=args.host, port=args.port, lockstep=args.lockstep,
@@ -233,7 +259,25 @@ def run_serve(args: argparse.Namespace) -> int:
             takeover=args.takeover, model=Model(args.model), test_stand=args.test_stand)
     except ConfigError as exc:
         raise UsageError(str(exc)) from None
-    return serve(config, load_vehicle(args.vehicle))
+    if args.vehicles is not None:
+        return _serve_vehicles(config, args)
+    if args.in_phase:
+        raise UsageError("--in-phase is for --vehicles N: one vehicle has one phase")
+    return serve(config, load_vehicle(args.vehicle), shm=shm)
+
+
+def _serve_vehicles(config: Any, args: argparse.Namespace) -> int:
+    """``sitl serve --vehicles N``: N vehicles in one process (:mod:`sitl.fleet_server`)."""
+    from sitl.fleet_server import serve_fleet, vehicle_configs
+    from sitl.sim_core import ConfigError
+
+    if getattr(args, "shm", None):
+        raise UsageError("--shm serves one vehicle: give one of --shm, --vehicles")
+    try:
+        configs = vehicle_configs(config, args.vehicles)
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    return serve_fleet(configs, load_vehicle(args.vehicle), in_phase=args.in_phase)
 
 
 #: One example per subcommand (``sitl COMMAND --help``).
@@ -248,6 +292,8 @@ EXAMPLES = {
 
 def build_parser() -> argparse.ArgumentParser:
     """Parser of ``python -m sitl``."""
+    from sitl import fleet, montecarlo_cli  # not for add_run_options (gcs fly): asyncio, zenoh
+
     parser = CliParser(prog="sitl", description="Quadrotor simulator for the bounded attitude law.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=CliParser)
     sim = sub.add_parser("simulate", help="fly a built-in scenario in process, print JSON")

@@ -1,7 +1,10 @@
-"""``sitl fleet --count N``: N simulator and autopilot pairs on one Zenoh network.
+"""``sitl fleet --count N``: N vehicles (one simulator, N autopilots) on one Zenoh network.
 
-Vehicle ``i`` (system id ``first + i``, ids 1..N by default) is a ``sitl serve`` on a
-free TCP port and an ``autopilot --zenoh`` connected to it, every autopilot on the same
+Vehicle ``i`` (system id ``first + i``, ids 1..N by default, seed ``--seed + i``) is one of
+the N vehicles of a single ``sitl serve --vehicles N`` (:mod:`sitl.fleet_server`: each on a
+free TCP port of its own, served as by a separate simulator) and an ``autopilot --zenoh``
+connected to it: N + 1 processes (``--sim-per-vehicle``: one ``sitl serve`` per vehicle,
+2 N processes, as before; the same flights).  Every autopilot is on the same
 Zenoh network (``--zenoh-connect``, default ``tcp/127.0.0.1:7447``) under the same key
 prefix (``--prefix``, default ``fleet``).  UDP: each autopilot binds free local ports; it
 sends to no UDP ground station unless ``--gcs-base-port B`` (vehicle ``i`` to ``B + i``, as
@@ -12,7 +15,7 @@ the connect endpoints (or the default one), first.
 Processes (:mod:`sitl.processes`): every child is started with ``PR_SET_PDEATHSIG`` =
 SIGTERM (Linux), so that it is stopped even if this process is killed with SIGKILL:
 children are never orphaned.
-SIGINT, SIGTERM or SIGHUP stops the autopilots, then the simulators, then the router (SIGTERM,
+SIGINT, SIGTERM or SIGHUP stops the autopilots, then the simulator(s), then the router (SIGTERM,
 then SIGKILL after 5 s each), and exits 0; a child that exits on its own stops the whole
 fleet with exit code 1 (its last output lines are printed).
 
@@ -40,6 +43,9 @@ from mavlink_dialect.zenoh.options import (
 from sitl.processes import STOP_SIGNALS, Child, ChildError, spawn
 
 START_TIMEOUT_S = 60.0
+#: The fleet simulator's --spin-ms: the last millisecond of each period in a precise
+#: blocking sleep (sitl.fleet_server), since the event loop's timers are up to 1 ms late.
+FLEET_SLEEP_MS = 1
 
 
 class FleetError(RuntimeError):
@@ -63,6 +69,8 @@ class FleetConfig:
     host: str = "127.0.0.1"
     sim_args: Sequence[str] = ()
     autopilot_args: Sequence[str] = ()
+    sim_per_vehicle: bool = False
+    """One ``sitl serve`` per vehicle instead of one ``sitl serve --vehicles N``."""
 
     def system_ids(self) -> range:
         """The vehicles' system ids."""
@@ -71,7 +79,7 @@ class FleetConfig:
 
 @dataclass
 class FleetMember:
-    """One vehicle of the fleet: its simulator and autopilot children."""
+    """One vehicle of the fleet: its simulator (shared by default) and autopilot children."""
 
     system_id: int
     sim: Child | None = None
@@ -95,7 +103,8 @@ class Fleet:
     def children(self) -> list[Child]:
         """Every child started so far."""
         out = [c for v in self.vehicles for c in (v.autopilot, v.sim) if c is not None]
-        return out + ([self.router] if self.router is not None else [])
+        out += [self.router] if self.router is not None else []
+        return list({id(c): c for c in out}.values())  # the shared simulator once
 
     def router_endpoints(self) -> tuple[str, ...]:
         """Where the router of ``--router`` listens: the connect endpoints, or the default."""
@@ -112,6 +121,8 @@ class Fleet:
             self.say(f"router listening on {','.join(self.router_endpoints())} "
                      f"(pid {self.router.process.pid})")
         lock = ["--lockstep"] if cfg.lockstep else []
+        if not cfg.sim_per_vehicle:
+            await self._start_fleet_sim(lock)
 
         async def start_sim(v: FleetMember) -> None:
             v.sim = await spawn(f"simulator {v.system_id}", [
@@ -122,7 +133,8 @@ class Fleet:
             match = await self._started(v.sim, r"listening on tcp:([\d.]+):(\d+)")
             v.sim_port = int(match.group(2))
 
-        await _all(start_sim, self.vehicles)
+        if cfg.sim_per_vehicle:
+            await _all(start_sim, self.vehicles)
         zenoh = ["--zenoh", "--zenoh-prefix", cfg.prefix, *zenoh_child_args(cfg.zenoh)]
         logging = ["--log-dir", cfg.log_dir] if cfg.log_dir is not None else ["--no-log"]
 
@@ -147,6 +159,28 @@ class Fleet:
         self.say(f"{cfg.count} vehicles running (system ids {ids[0]}..{ids[-1]}, zenoh "
                  f"{cfg.prefix}/* {cfg.zenoh.describe()}{', lockstep' if cfg.lockstep else ''})")
 
+    async def _start_fleet_sim(self, lock: list[str]) -> None:
+        """One ``sitl serve --vehicles N`` for the whole fleet; each vehicle's port read."""
+        cfg = self.config
+        sim = await spawn("simulator", [
+            "-m", "sitl", "serve", "--vehicles", str(cfg.count), "--host", cfg.host,
+            "--port", "0", "--system-id", str(cfg.first_system_id), "--seed", str(cfg.seed),
+            "--spin-ms", str(FLEET_SLEEP_MS), *lock, *cfg.sim_args], die_with_parent=True)
+        ports: dict[int, int] = {}
+        try:
+            while len(ports) < cfg.count:
+                match = await sim.first_line(r"system (\d+) listening on tcp:([\d.]+):(\d+)",
+                                             START_TIMEOUT_S)
+                ports[int(match.group(1))] = int(match.group(3))
+        except ChildError as exc:
+            raise FleetError(str(exc)) from None
+        finally:
+            for v in self.vehicles:
+                v.sim = sim  # stopped with the fleet even if it did not start
+        sim.start_draining()
+        for v in self.vehicles:
+            v.sim_port = ports[v.system_id]
+
     async def _started(self, child: Child, pattern: str) -> Any:
         try:
             match = await child.first_line(pattern, START_TIMEOUT_S)
@@ -166,9 +200,9 @@ class Fleet:
         return waits[next(iter(done))]
 
     async def stop(self) -> None:
-        """Stop the autopilots, then the simulators, then the router (each group at once)."""
-        for group in ([v.autopilot for v in self.vehicles], [v.sim for v in self.vehicles],
-                      [self.router]):
+        """Stop the autopilots, then the simulator(s), then the router (each group at once)."""
+        sims = list({id(v.sim): v.sim for v in self.vehicles if v.sim is not None}.values())
+        for group in ([v.autopilot for v in self.vehicles], sims, [self.router]):
             await asyncio.gather(*(c.stop() for c in group if c is not None))
 
 
@@ -252,6 +286,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--sim-arg", action="append", default=[], metavar="ARG",
                    help="extra option for every simulator (repeatable), e.g. "
                    "--sim-arg=--no-noise")
+    p.add_argument("--sim-per-vehicle", action="store_true",
+                   help="one simulator process per vehicle (2 N processes) instead of one "
+                   "sitl serve --vehicles N for the fleet (N + 1)")
     p.add_argument("--autopilot-arg", action="append", default=[], metavar="ARG",
                    help="extra option for every autopilot (repeatable), e.g. "
                    "--autopilot-arg=--zenoh-streams=onboard")
@@ -276,12 +313,13 @@ def config_from_args(args: argparse.Namespace) -> FleetConfig:
         first_system_id=args.first_system_id, lockstep=args.lockstep, router=args.router,
         gcs_base_port=args.gcs_base_port, api_base_port=args.api_base_port,
         log_dir=None if args.no_log else args.log_dir, seed=args.seed, host=args.host,
-        sim_args=list(args.sim_arg), autopilot_args=list(args.autopilot_arg))
+        sim_args=list(args.sim_arg), autopilot_args=list(args.autopilot_arg),
+        sim_per_vehicle=args.sim_per_vehicle)
 
 
 def cmd_fleet(args: argparse.Namespace) -> int:
     """``sitl fleet``: returns the exit code (2 on bad options)."""
-    from mavlink_dialect.links import run
+    from mavlink_dialect.event_loop import run
 
     try:
         config = config_from_args(args)

@@ -31,6 +31,15 @@ back to back, at most :data:`MAX_BURST` per wake-up; beyond that the clock is re
 and the periods skipped are counted as slipped (simulated time then lags wall time).  The
 simulation keeps running in real time while no autopilot is connected.
 
+``--shm NAME`` (:mod:`mavlink_dialect.shm_link`): instead of TCP, the same frames through
+shared memory, ``/dev/shm/NAME``, made here and removed at the exit (SIGINT, SIGTERM,
+``--duration``); one left by a simulator that was killed is taken over (said on stderr); a
+NAME another live simulator serves is an error.  The autopilot runs ``--sim shm:NAME``.
+One autopilot at a time as over TCP (a second is refused with :data:`REFUSED_TEXT`);
+``--takeover`` is for TCP only (each ring has one writer).  Lockstep is what it is for (each
+side spins :data:`~mavlink_dialect.shm_link.SPIN_S` for the other's answer); in real time
+the same, without the spin.
+
 Structure: :class:`~sitl.sim_core.SimCore` holds the state machine and the plant with no
 clock and no I/O; :class:`Server` only wires the socket, the timer and the signals to it.
 """
@@ -49,7 +58,10 @@ from typing import Any, TextIO
 from airframe.vehicle import Vehicle
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import HIL_LOCKSTEP_FLAG, SIM_COMPONENT_ID
-from mavlink_dialect.links import Address, TcpLink, run
+from mavlink_dialect.event_loop import run
+from mavlink_dialect.links import Address, TcpLink
+from mavlink_dialect.shm_link import SPIN_S, ShmLink
+from mavlink_dialect.shm_segment import ShmSegment, listen_socket
 from mavlink_dialect.statustext import statustext_messages
 from sitl.sim_core import ServeConfig, SimCore
 
@@ -85,13 +97,20 @@ def clock_mismatch(lockstep: bool) -> str:
 
 
 class Server:
-    """Wires a TCP listener, the real-time timer and SIGINT/SIGTERM to a :class:`SimCore`."""
+    """Wires a listener, the real-time timer and SIGINT/SIGTERM to a :class:`SimCore`.
 
-    def __init__(self, core: SimCore, config: ServeConfig, *, log: TextIO = sys.stderr) -> None:
+    The listener is TCP, or with ``shm`` the shared-memory segment and its control socket.
+    """
+
+    def __init__(self, core: SimCore, config: ServeConfig, *, log: TextIO = sys.stderr,
+                 shm: str | None = None) -> None:
         self.core = core
         self.config = config
         self.log = log
-        self.link: TcpLink | None = None
+        self.shm = shm
+        """``--shm NAME``: serve over shared memory (:mod:`mavlink_dialect.shm_link`), not TCP."""
+        self.segment: ShmSegment | None = None
+        self.link: TcpLink | ShmLink | None = None
         self.connections = 0
         self.refused = 0
         self._refusals_unlogged = 0
@@ -110,16 +129,21 @@ class Server:
         disturbance): the wall clock, for :data:`IDLE_HELD_AFTER_S`."""
         self._idle: asyncio.TimerHandle | None = None  # lockstep: a held, idle period waiting
 
-    async def run(self) -> int:
-        """Listen, serve until a signal or ``--duration``, close; returns the exit code."""
+    async def run(self, stop: asyncio.Event | None = None) -> int:
+        """Listen, serve until a signal or ``--duration``, close; returns the exit code.
+
+        ``stop`` given (a vehicle of :mod:`sitl.fleet_server`): the caller owns the signals
+        and the real-time ticks and sets ``stop``; the lines name the system id.
+        """
         loop = asyncio.get_running_loop()
-        self._stop, self._connected = asyncio.Event(), asyncio.Event()
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        self._stop, self._connected = stop or asyncio.Event(), asyncio.Event()
+        for sig in (signal.SIGINT, signal.SIGTERM) if stop is None else ():
             loop.add_signal_handler(sig, self._stop.set)
-        server = await loop.create_server(self._make_link, self.config.host, self.config.port)
-        host, port = server.sockets[0].getsockname()[:2]
-        print(f"sitl serve: listening on tcp:{host}:{port}", flush=True)
-        ticker = None if self.config.lockstep else asyncio.create_task(self._realtime())
+        server, where = await self._listen(loop)
+        which = "" if stop is None else f"system {self.config.system_id} "
+        print(f"sitl serve: {which}listening on {where}", flush=True)
+        ticker = None if self.config.lockstep or stop is not None \
+            else asyncio.create_task(self._realtime())
         try:
             await self._stop.wait()
         finally:
@@ -143,13 +167,45 @@ class Server:
                 except TimeoutError:
                     link.abort()
             await server.wait_closed()
+            self.close_segment()
         c, p = self.core, self.core.plant
-        print(f"sitl serve: stopped at t={p.t_s:.3f} s after {p.k} periods: "
+        print(f"sitl serve: {which}stopped at t={p.t_s:.3f} s after {p.k} periods: "
               f"{self.connections} connections, {self.refused} refused, "
               f"{c.stale} stale commands, "
               f"{self.late_ticks} late ticks, {self.slipped} periods slipped, "
               f"{self.dropped} samples dropped", file=self.log, flush=True)
         return self.exit_code
+
+    async def _listen(self, loop: asyncio.AbstractEventLoop) -> tuple[asyncio.Server, str]:
+        """The TCP listener, or with ``shm`` the segment and its control socket."""
+        if self.shm is None:
+            server = await loop.create_server(self._make_link, self.config.host,
+                                              self.config.port)
+            host, port = server.sockets[0].getsockname()[:2]
+            return server, f"tcp:{host}:{port}"
+        sock = listen_socket(self.shm)  # first: proves no live simulator has the name
+        try:
+            self.segment = ShmSegment.create(self.shm, on_stale=lambda text: print(
+                f"sitl serve: {text}", file=self.log, flush=True))
+            server = await loop.create_unix_server(self._make_shm_link, sock=sock)
+        except BaseException:
+            sock.close()
+            self.close_segment()
+            raise
+        return server, f"shm:{self.shm}"
+
+    def close_segment(self) -> None:
+        """Unmap and remove the shared-memory segment (at the exit; again is fine)."""
+        segment, self.segment = self.segment, None
+        if segment is not None:
+            segment.unlink()
+            segment.close()
+
+    def _make_shm_link(self) -> ShmLink:
+        return ShmLink("autopilot", self.config.system_id, SIM_COMPONENT_ID,
+                       self._on_link_message, self._on_link_closed, self._on_link_open,
+                       shm=self.shm or "", role="sim", segment=self.segment,
+                       spin_s=SPIN_S if self.config.lockstep else 0.0)
 
     def _make_link(self) -> TcpLink:
         return TcpLink("autopilot", self.config.system_id, SIM_COMPONENT_ID,
@@ -198,6 +254,8 @@ class Server:
         old, self.link = self.link, link
         if old is not None:
             old.abort()
+        if isinstance(link, ShmLink):  # the rings are reset and handed to this one
+            link.accept()
         self.connections += 1
         self._clock_said = False  # a clock mismatch is said once per connection
         self._active_s = time.monotonic()
@@ -213,9 +271,12 @@ class Server:
         if link is self.link:
             self._on_message(link, msg)
 
-    def _on_link_closed(self, link: TcpLink) -> None:
+    def _on_link_closed(self, link: TcpLink | ShmLink) -> None:
         if self.link is link:
             self.link = None
+            if isinstance(link, ShmLink):
+                print(f"sitl serve: autopilot at {_address(link.peer)} gone: "
+                      f"{link.stats()}", file=self.log, flush=True)
             if self._silent is not None:  # no period advances without an autopilot
                 self._silent.cancel()
                 self._silent = None
@@ -327,16 +388,20 @@ class Server:
 
 
 def _address(peer: Address | None) -> str:
+    if peer is not None and peer[0].startswith("shm:"):  # a ShmLink's peer: (shm:NAME, pid)
+        return f"{peer[0]} (pid {peer[1]})"
     return "?" if peer is None else f"{peer[0]}:{peer[1]}"
 
 
-def serve(config: ServeConfig, vehicle: Vehicle) -> int:
+def serve(config: ServeConfig, vehicle: Vehicle, shm: str | None = None) -> int:
     """Run the simulator process until SIGINT, SIGTERM or ``--duration``; returns the exit code.
 
     0 on a signal or at the end of ``--duration``, 1 when the simulation itself failed.
     """
-    server = Server(SimCore(vehicle, config), config)
+    server = Server(SimCore(vehicle, config), config, shm=shm)
     try:
         return run(server.run())
     except KeyboardInterrupt:
         return 0
+    finally:
+        server.close_segment()

@@ -9,19 +9,35 @@ SIGKILL, they get SIGTERM.  Linux sends it when the thread that started them end
 :class:`Stack` the thread running its event loop (``gcs fly``: the main thread); for
 :class:`StackThread` its loop thread, which ends only in :meth:`StackThread.close`, after
 the children are stopped, or with the whole process.
+
+``transport="shm"``: the two talk through a shared-memory segment of a name unique to
+this process (``sitl serve --shm NAME``, ``autopilot --sim shm:NAME``) instead of TCP:
+the same frames, so the same flights, with no system call per lockstep step.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import itertools
+import os
 import threading
 from collections.abc import Coroutine, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
+from mavlink_dialect.shm_segment import segment_path
 from sitl.processes import START_TIMEOUT_S, Child, ChildError, free_tcp_port, free_udp_port, spawn
 
 T = TypeVar("T")
+TRANSPORTS = ("tcp", "shm")
+"""How the simulator and the autopilot of a :class:`Stack` talk."""
+_SEGMENTS = itertools.count()
+
+
+def unique_shm_name() -> str:
+    """A segment name no other stack of this machine uses now (pid and a counter)."""
+    return f"ba-stack-{os.getpid()}-{next(_SEGMENTS)}"
 
 
 @dataclass
@@ -40,6 +56,15 @@ class Stack:
     autopilot: Child | None = None
     sim_port: int = 0
     api_port: int = 0
+    transport: str = "tcp"
+    """"tcp" (PX4's port 4560, the default) or "shm" (shared memory, :data:`TRANSPORTS`)."""
+    shm_name: str | None = None
+    """The segment of ``transport="shm"`` (picked at start unless given)."""
+
+    def __post_init__(self) -> None:
+        """Reject an unknown transport."""
+        if self.transport not in TRANSPORTS:
+            raise ValueError(f"transport must be one of {TRANSPORTS}, got {self.transport!r}")
 
     async def start(self) -> Stack:
         """Start both children; raises :class:`~sitl.processes.ChildError` when one fails.
@@ -64,25 +89,32 @@ class Stack:
             # Both children start at once (each process takes ~0.2-0.3 s to import): the
             # simulator's port is picked here, and the autopilot retries its connection
             # until the simulator listens.
-            port = free_tcp_port(self.host)
+            port = free_tcp_port(self.host) if self.transport == "tcp" else 0
             self.api_port = free_udp_port(self.host)
+            if self.transport == "shm":
+                self.shm_name = self.shm_name or unique_shm_name()
+                sim_link = ["--shm", self.shm_name]
+                ap_sim, listening = f"shm:{self.shm_name}", r"listening on (shm):(\S+)"
+            else:
+                sim_link = ["--host", self.host, "--port", str(port)]
+                ap_sim, listening = f"tcp:{self.host}:{port}", r"listening on tcp:([\d.]+):(\d+)"
             if self.log_dir is not None:
                 logging = ["--log-dir", self.log_dir]
             else:
                 logging = [] if "--log-dir" in self.autopilot_args else ["--no-log"]
             self.sim = await spawn("simulator", [
-                "-m", "sitl", "serve", "--host", self.host, "--port", str(port),
+                "-m", "sitl", "serve", *sim_link,
                 "--system-id", str(self.system_id), *lock, *self.sim_args], die_with_parent=True)
             self.autopilot = await spawn("autopilot", [
-                "-m", "autopilot", "--sim", f"tcp:{self.host}:{port}", "--host",
+                "-m", "autopilot", "--sim", ap_sim, "--host",
                 self.host, "--gcs-port", str(self.gcs_port), "--gcs-local-port", "0",
                 "--api-port", str(self.api_port), "--api-local-port", "0",
                 "--system-id", str(self.system_id), *lock, *logging, *self.autopilot_args],
                 die_with_parent=True)
             match, _ = await asyncio.gather(
-                self.sim.first_line(r"listening on tcp:([\d.]+):(\d+)"),
+                self.sim.first_line(listening),
                 self.autopilot.first_line(r"^autopilot: system"))
-            self.sim_port = int(match.group(2))
+            self.sim_port = int(match.group(2)) if self.transport == "tcp" else 0
             self.sim.start_draining()
             self.autopilot.start_draining()
         except BaseException:
@@ -91,10 +123,13 @@ class Stack:
         return self
 
     async def stop(self) -> None:
-        """Stop the autopilot, then the simulator."""
+        """Stop the autopilot, then the simulator (and remove a segment it left: killed)."""
         for child in (self.autopilot, self.sim):
             if child is not None:
                 await child.stop()
+        if self.transport == "shm" and self.shm_name is not None and self.sim is not None:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(segment_path(self.shm_name))
 
     async def __aenter__(self) -> Stack:
         return await self.start()

@@ -145,7 +145,7 @@ def test_sitl_fleet_stops_its_children_on_a_signal(sig: int, tmp_path: Path,
     kids = wait_children(proc, ["gcs router", "sitl serve", "-m autopilot"])
     launched.append((proc, kids))
     deadline = time.monotonic() + START_TIMEOUT_S
-    while len(kids) < 5:  # the router, 2 simulators, 2 autopilots
+    while len(kids) < 4:  # the router, the simulator (sitl serve --vehicles 2), 2 autopilots
         assert time.monotonic() < deadline, f"not all children started: {kids}"
         time.sleep(0.1)
         kids = children_of(proc.pid)
@@ -164,7 +164,7 @@ def test_sitl_fleet_killed_leaves_no_orphan(tmp_path: Path, launched: list) -> N
     kids = wait_children(proc, ["gcs router", "sitl serve", "-m autopilot"])
     launched.append((proc, kids))
     deadline = time.monotonic() + START_TIMEOUT_S
-    while len(kids) < 5:
+    while len(kids) < 4:
         assert time.monotonic() < deadline, f"not all children started: {kids}"
         time.sleep(0.1)
         kids = children_of(proc.pid)
