@@ -9,17 +9,17 @@ over Zenoh; ``--zenoh-streams onboard`` for the "onboard" ones.
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Awaitable, Callable
 from typing import TYPE_CHECKING, Any
 
 from autopilot.streams import LinkKind, StreamTable
 from mavlink_dialect.zenoh.keys import DEFAULT_PREFIX
-from mavlink_dialect.zenoh.link import ZenohLink
-from mavlink_dialect.zenoh.node import ZenohNode
 from mavlink_dialect.zenoh.options import ZenohOptions, add_zenoh_options, options_from_args
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # zenoh itself is imported by a --zenoh link only, not by the start-up
     from autopilot.app import Autopilot
+    from mavlink_dialect.zenoh.link import ZenohLink
 
 
 def link_factory(options: ZenohOptions, *, prefix: str = DEFAULT_PREFIX,
@@ -31,6 +31,9 @@ def link_factory(options: ZenohOptions, *, prefix: str = DEFAULT_PREFIX,
     (as the UDP GCS link) or "onboard" (as the UDP API link), changed per link by
     SET_MESSAGE_INTERVAL arriving on this link.
     """
+    from mavlink_dialect.zenoh.link import ZenohLink
+    from mavlink_dialect.zenoh.node import ZenohNode
+
     node = ZenohNode(options, name="zenoh")  # the configuration is checked now
     link_kind = LinkKind(kind)
 
@@ -81,8 +84,11 @@ def links_from_args(args: argparse.Namespace) -> list[Callable[[Autopilot], Any]
 
 def describe_links(autopilot: Autopilot) -> str:
     """``, zenoh fleet/3 (client, connect ...)`` for the start-up line ('' without Zenoh)."""
+    made = sys.modules.get("mavlink_dialect.zenoh.link")  # imported by link_factory only
+    if made is None:  # no Zenoh link (and zenoh not imported for nothing)
+        return ""
     out = ""
     for link in autopilot.gcs_links:
-        if isinstance(link, ZenohLink):
+        if isinstance(link, made.ZenohLink):
             out += f", zenoh {link.prefix}/{link.system_id} ({link.node.describe()})"
     return out

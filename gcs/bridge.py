@@ -19,15 +19,17 @@ from __future__ import annotations
 
 import argparse
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gcs.connection import udp_address
 from gcs.shell import ToolError, stop_signals, wait_stop
 from mavlink_dialect.cliargs import positive_float_arg
 from mavlink_dialect.links import Address, Link, UdpLink
 from mavlink_dialect.zenoh.keys import command_key, fleet_selector
-from mavlink_dialect.zenoh.node import ZenohNode
 from mavlink_dialect.zenoh.options import ZenohOptions, add_zenoh_options, options_from_args
+
+if TYPE_CHECKING:  # zenoh is imported by the bridge's run, not by the parser (gcs --help)
+    from mavlink_dialect.zenoh.node import ZenohNode
 
 DEFAULT_REMOTE = "udp:127.0.0.1:14550"
 DEFAULT_LOCAL = "udp:127.0.0.1:0"
@@ -96,6 +98,8 @@ async def cmd_bridge(args: argparse.Namespace) -> int:
     """``bridge [zenoh options] [--remote URL | --no-remote] [--local URL] [--duration S]``."""
     local = udp_address(args.local, "--local")
     remote = None if args.no_remote else udp_address(args.remote, "--remote")
+    from mavlink_dialect.zenoh.node import ZenohNode
+
     options: ZenohOptions = options_from_args(args)
     bridge = Bridge(ZenohNode(options, name="bridge"), args.zenoh_prefix, local=local,
                     remote=remote)

@@ -12,43 +12,11 @@ see :mod:`gcs.shell`.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import importlib
-import shutil
 import sys
-import tempfile
-import time
 from collections.abc import Callable, Coroutine, Sequence
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from airframe.vehicle import VehicleError
-from autopilot.law import GainError
-from gcs import bridge, fleet_record, record, router, signing_tool
-from gcs.client import GcsClient, LinkTimeout
-from gcs.command_tools import cmd_arm, cmd_mode, mode_arg
-from gcs.connection import (
-    VehicleClient,
-    add_link_options,
-    add_signing_option,
-    connect_endpoint,
-    signing_keys,
-)
-from gcs.disturb import cmd_disturb
-from gcs.fly import (
-    LOCKSTEP_MIN_RATE,
-    LOCKSTEP_OFFBOARD_TIMEOUT_S,
-    START_TIMEOUT_S,
-    FlightError,
-    fly,
-    set_vehicle_gains,
-    simulator_args,
-    vehicle_file_for,
-    vehicle_gains,
-)
-from gcs.param_tool import cmd_param
-from gcs.setpoint_tools import AXES, cmd_attitude, cmd_track
-from gcs.shell import ToolError
 from mavlink_dialect.cliargs import (
     CliParser,
     UsageError,
@@ -59,120 +27,22 @@ from mavlink_dialect.cliargs import (
     positive_float_arg,
 )
 from mavlink_dialect.constants import FORCE_ARM_DISARM_MAGIC
-from mavlink_dialect.links import run
-from mavlink_dialect.tlog import TlogError
-from sitl.cli import add_run_options, write_outputs
-from sitl.metrics import summarize
-from sitl.plant import Model
-from sitl.processes import ChildError, Stopped, stop_on_signals
-from sitl.stack import Stack
 
 if TYPE_CHECKING:
     from gcs.fly_plan import FlyPlan
 
+# Start-up (issue 15): this module imports only what building the parser needs, and
+# ``gcs COMMAND`` builds only COMMAND's parser; each command's modules are imported when it
+# runs (``gcs fly`` starts its simulator and autopilot before it imports numpy and the
+# flight's modules, :func:`gcs.fly_plan.run_fly`).
+
 
 def _stack_args(args: argparse.Namespace, plan: FlyPlan | None = None,
                 vehicle_file: str | None = None) -> tuple[list[str], list[str]]:
-    """Command-line options passed on to the simulator and the autopilot children.
+    """Options of the simulator and autopilot children: :func:`gcs.fly_plan.stack_args`."""
+    from gcs.fly_plan import stack_args
 
-    ``plan`` defaults to :func:`gcs.fly_plan.plan_flight` of ``args``; ``vehicle_file``
-    (default ``--vehicle``) is given to both children.
-    """
-    from gcs.fly_plan import plan_flight
-
-    plan = plan_flight(args) if plan is None else plan
-    sim = simulator_args(plan.scenario, seed=plan.seed, noise=plan.noise)
-    if plan.model is not Model.QUADROTOR:
-        sim += ["--model", plan.model.value]
-    if args.speed is not None and args.speed != 1.0:
-        sim += ["--speed", repr(args.speed)]
-    ap: list[str] = []
-    gains = plan.gains
-    ap += ["--kappa", repr(gains.kappa), "--rho", ",".join(map(repr, gains.rho_rad_s)),
-           "--gamma-max", ",".join(map(repr, gains.gamma_max_nm))]
-    vehicle_file = vehicle_file if vehicle_file is not None else args.vehicle
-    if vehicle_file:
-        sim += ["--vehicle", vehicle_file]
-        ap += ["--vehicle", vehicle_file]
-    return sim, ap
-
-
-async def _fly(args: argparse.Namespace) -> int:
-    from gcs.fly_plan import judge_flight, plan_flight
-
-    if args.speed is not None and not args.realtime:
-        raise UsageError("--speed needs --realtime (lockstep runs as fast as possible)")
-    plan = plan_flight(args)
-    vehicle, gains, scenario = plan.vehicle, plan.gains, plan.scenario
-    lockstep = not args.realtime
-    log_dir = tempfile.mkdtemp(prefix="gcs-fly-") if args.tlog else None
-    vehicle_dir = None
-    recorder = None
-    if args.connect:
-        local, remote = connect_endpoint(args.connect)
-        client = await VehicleClient(local, signing=signing_keys(args), remote=remote).open()
-        stack = None
-        if args.tlog:  # no access to the autopilot's log: keep what this station receives
-            from mavlink_dialect.tlog import TlogWriter
-
-            recorder = TlogWriter(args.tlog)
-            client.subscribe("*", lambda m: recorder.write(time.time_ns() // 1000,
-                                                           m.get_msgbuf()))
-    else:
-        vehicle_file = args.vehicle
-        if plan.spec.vehicle_overrides:  # both children fly the merged airframe
-            vehicle_dir = tempfile.mkdtemp(prefix="gcs-fly-vehicle-")
-            vehicle_file = str(vehicle_file_for(plan.spec, args.vehicle, vehicle_dir))
-        client = await GcsClient(("127.0.0.1", 0), signing=signing_keys(args)).open()
-        sim_args, ap_args = _stack_args(args, plan, vehicle_file)
-        if args.signing_key:  # the stack's autopilot signs with the same key
-            ap_args += ["--signing-key", args.signing_key]
-        stack = Stack(gcs_port=client.local[1], lockstep=lockstep, sim_args=sim_args,
-                      autopilot_args=ap_args, log_dir=log_dir)
-    try:
-        if stack is not None:
-            await stack.start()
-        else:  # the summary gives the gains the vehicle flies, not our defaults
-            try:
-                await client.wait_heartbeat(START_TIMEOUT_S)
-            except LinkTimeout as exc:
-                raise ToolError(str(exc)) from None
-            if plan.gains_given:
-                await set_vehicle_gains(client, gains)
-            gains = await vehicle_gains(client)
-        traj = await fly(client, scenario, vehicle, gains, seed=plan.seed,
-                         noise=plan.noise, lockstep=lockstep,
-                         offboard_timeout_s=LOCKSTEP_OFFBOARD_TIMEOUT_S
-                         if (lockstep and stack is not None) else None,
-                         setup=stack is None)
-    finally:
-        client.close()
-        if recorder is not None:
-            recorder.close()
-        if stack is not None:
-            await stack.stop()
-        if vehicle_dir is not None:
-            shutil.rmtree(vehicle_dir, ignore_errors=True)
-        if log_dir is not None:
-            logs = sorted(Path(log_dir).glob("*.tlog"))
-            if logs and stack is not None:
-                Path(args.tlog).parent.mkdir(parents=True, exist_ok=True)
-                shutil.move(str(logs[-1]), args.tlog)
-            shutil.rmtree(log_dir, ignore_errors=True)
-    if plan.model is not Model.QUADROTOR:  # the telemetry does not say which model flew
-        traj = dataclasses.replace(traj, model=plan.model)
-    summary = summarize(traj)
-    summary["transport"] = "mavlink"
-    summary["lockstep"] = lockstep
-    if stack is None:  # not our stack: its clock as measured
-        summary["lockstep"] = summary["real_time_factor"] >= LOCKSTEP_MIN_RATE
-        summary["clock"] = (f"measured: {summary['real_time_factor']:.1f}x real time "
-                            f"(lockstep when >= {LOCKSTEP_MIN_RATE:g}x)")
-    failed = judge_flight(plan, traj, summary)
-    write_outputs(summary, traj, args)
-    for verdict in failed:
-        print(f"gcs fly: expectation failed: {verdict.text}", file=sys.stderr)
-    return 1 if failed else 0
+    return stack_args(args, plan, vehicle_file)
 
 
 def _lazy(target: str) -> Callable[[argparse.Namespace], Coroutine[Any, Any, int]]:
@@ -206,7 +76,28 @@ def _add_setpoint_options(p: argparse.ArgumentParser) -> None:
                    "the stream stops the vehicle falls back to STABILIZED after COM_OF_LOSS_T")
 
 
+def _fly_command(args: argparse.Namespace) -> Coroutine[Any, Any, int]:
+    """``gcs fly``, its children stopped on SIGTERM, SIGHUP and SIGINT."""
+    from gcs.fly_plan import run_fly
+    from sitl.processes import stop_on_signals
+
+    return stop_on_signals(run_fly(args))
+
+
+def add_signing_key_option(p: argparse.ArgumentParser) -> None:
+    """``--signing-key FILE``, as :func:`gcs.connection.add_signing_option` adds it.
+
+    Here so that ``gcs fly`` parses its options without importing the link code: it starts
+    its children before it needs that.
+    """
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="sign every frame with the MAVLink 2 key in FILE and drop unsigned "
+                   "ones (the vehicle's key: see gcs signing setup)")
+
+
 def _add_fly(sub: Any) -> None:
+    from sitl.cli import add_run_options
+
     fly_p = sub.add_parser("fly", help="fly a built-in scenario or a scenario file over "
                            "MAVLink, judging its [expect]")
     add_run_options(fly_p, files=True)
@@ -227,11 +118,15 @@ def _add_fly(sub: Any) -> None:
                        "PARAM_SET (and stay), else it flies its own ATT_* gains; the summary "
                        "reports them and its clock as measured; a file's [vehicle] overrides "
                        "are refused (a running airframe cannot change)")
+    fly_p.add_argument("--shm", action="store_true",
+                       help="the simulator and the autopilot this command starts talk over "
+                       "shared memory instead of TCP (the same frames, the same flight to the "
+                       "bit; not with --connect)")
     fly_p.add_argument("--tlog", metavar="PATH",
                        help="write the autopilot's flight log (.tlog) here; with --connect, "
                        "the telemetry this ground station received")
-    add_signing_option(fly_p)
-    fly_p.set_defaults(func=lambda args: stop_on_signals(_fly(args)))  # children stopped
+    add_signing_key_option(fly_p)
+    fly_p.set_defaults(func=_fly_command)
 
 
 #: One example per subcommand (``gcs COMMAND --help``), the nested ones as "param set".
@@ -270,150 +165,213 @@ def _add_regress(sub: Any) -> None:
                            "--report report/")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Parser of ``python -m gcs``."""
+COMMANDS = ("fly", "regress", "watch", "attitude", "track", "disturb", "param", "arm",
+            "disarm", "mode", "record", "signing", "bridge", "router", "replay",
+            "check-replay", "plot", "export")
+"""The subcommands, in the order ``gcs --help`` lists them."""
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """Parser of ``python -m gcs``; with ``command`` (one of :data:`COMMANDS`) only its own.
+
+    Each subcommand's options come from the module that runs it; building one parser
+    imports only that subcommand's (``gcs fly`` no zenoh, ``gcs watch`` no scenario files).
+    """
     parser = CliParser(prog="gcs", description="Ground-station tools for the bounded autopilot.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=CliParser)
-    _add_fly(sub)
-    _add_regress(sub)
 
-    p = sub.add_parser("watch", help="live view of the vehicle (mode, attitude, torques, "
-                       "motors, loop timing, messages)")
-    add_link_options(p)
-    p.add_argument("--duration", type=positive_float_arg, metavar="S",
-                   help="stop after S seconds (default: until Ctrl-C)")
-    p.add_argument("--once", action="store_true", help="print one snapshot and exit")
-    p.set_defaults(func=_lazy("gcs.watch:cmd_watch"))
+    def want(name: str) -> bool:
+        return command is None or command == name
 
-    p = sub.add_parser("attitude", help="stream a constant attitude setpoint "
-                       "(SET_ATTITUDE_TARGET)")
-    add_link_options(p)
-    for axis in AXES:
-        p.add_argument(f"--{axis}", type=finite_float_arg, default=0.0, metavar="DEG",
-                       help=f"{axis} angle (deg, ZYX Euler; default 0)")
-    _add_setpoint_options(p)
-    p.set_defaults(func=cmd_attitude)
+    if want("fly"):
+        _add_fly(sub)
+    if want("regress"):
+        _add_regress(sub)
+    if command not in ("fly", "regress"):
+        from gcs.connection import add_link_options
+    if want("watch"):
+        p = sub.add_parser("watch", help="live view of the vehicle (mode, attitude, torques, "
+                           "motors, loop timing, messages)")
+        add_link_options(p)
+        p.add_argument("--duration", type=positive_float_arg, metavar="S",
+                       help="stop after S seconds (default: until Ctrl-C)")
+        p.add_argument("--once", action="store_true", help="print one snapshot and exit")
+        p.set_defaults(func=_lazy("gcs.watch:cmd_watch"))
+    if want("attitude") or want("track"):
+        from gcs.setpoint_tools import AXES
+    if want("attitude"):
+        p = sub.add_parser("attitude", help="stream a constant attitude setpoint "
+                           "(SET_ATTITUDE_TARGET)")
+        add_link_options(p)
+        for axis in AXES:
+            p.add_argument(f"--{axis}", type=finite_float_arg, default=0.0, metavar="DEG",
+                           help=f"{axis} angle (deg, ZYX Euler; default 0)")
+        _add_setpoint_options(p)
+        p.set_defaults(func=_lazy("gcs.setpoint_tools:cmd_attitude"))
+    if want("track"):
+        p = sub.add_parser("track", help="stream a sine or step reference on one axis")
+        add_link_options(p)
+        p.add_argument("--axis", choices=AXES, required=True,
+                       help="the axis the reference moves on (ZYX Euler angle)")
+        p.add_argument("--offset", type=finite_float_arg, default=0.0, metavar="DEG",
+                       help="offset (deg, default 0)")
+        p.add_argument("--amplitude", type=finite_float_arg, required=True, metavar="DEG",
+                       help="amplitude (deg)")
+        p.add_argument("--period", type=positive_float_arg, required=True, metavar="S",
+                       help="period (s)")
+        p.add_argument("--profile", choices=("sine", "step"), default="sine",
+                       help="sine (default) or step (square wave)")
+        _add_setpoint_options(p)
+        p.set_defaults(func=_lazy("gcs.setpoint_tools:cmd_track"))
+    if want("disturb"):
+        p = sub.add_parser("disturb", help="inject a disturbance into the simulator")
+        add_link_options(p)
+        p.add_argument("--torque", type=floats_arg(3, "N m"), required=True, metavar="X,Y,Z",
+                       help="torque (N m)")
+        p.add_argument("--force", type=floats_arg(3, "N"), default=(0.0, 0.0, 0.0),
+                       metavar="X,Y,Z", help="force at the centre of mass (N, default 0)")
+        p.add_argument("--duration", type=positive_float_arg, required=True, metavar="S",
+                       help="duration (s)")
+        p.add_argument("--frame", choices=("body", "world"), default="body",
+                       help="body (FRD, default) or world (NED)")
+        p.add_argument("--at", type=nonnegative_float_arg, metavar="T",
+                       help="start at simulated time T (s; default now)")
+        p.add_argument("--via", choices=("message", "command"), default="message",
+                       help="BA_DISTURBANCE (default) or COMMAND_LONG MAV_CMD_BA_DISTURBANCE "
+                       "(body frame, now, checked against its COMMAND_ACK)")
+        p.set_defaults(func=_lazy("gcs.disturb:cmd_disturb"))
+    if want("param"):
+        p = sub.add_parser("param", help="list, read or set parameters")
+        actions = p.add_subparsers(dest="action", required=True, parser_class=CliParser)
+        a = actions.add_parser("list", help="every parameter (PARAM_REQUEST_LIST)")
+        add_link_options(a)
+        a = actions.add_parser("get", help="one parameter (PARAM_REQUEST_READ)")
+        a.add_argument("name", metavar="NAME", help="parameter name, e.g. ATT_KAPPA")
+        add_link_options(a)
+        a = actions.add_parser("set", help="set one parameter (PARAM_SET) and check the echo")
+        a.add_argument("name", metavar="NAME", help="parameter name, e.g. ATT_KAPPA")
+        a.add_argument("value", metavar="VALUE",
+                       help="new value (a number; checked against the parameter's range)")
+        add_link_options(a)
+        p.set_defaults(func=_lazy("gcs.param_tool:cmd_param"))
+    if want("arm"):
+        p = sub.add_parser("arm", help="arm (MAV_CMD_COMPONENT_ARM_DISARM)")
+        add_link_options(p)
+        p.set_defaults(func=_lazy("gcs.command_tools:cmd_arm"))
+    if want("disarm"):
+        p = sub.add_parser("disarm", help="disarm (MAV_CMD_COMPONENT_ARM_DISARM)")
+        add_link_options(p)
+        p.add_argument("--force", action="store_true",
+                       help=f"force ({FORCE_ARM_DISARM_MAGIC:g}), as in the air")
+        p.set_defaults(func=_lazy("gcs.command_tools:cmd_arm"))
+    if want("mode"):
+        from gcs.command_tools import mode_arg
 
-    p = sub.add_parser("track", help="stream a sine or step reference on one axis")
-    add_link_options(p)
-    p.add_argument("--axis", choices=AXES, required=True,
-                   help="the axis the reference moves on (ZYX Euler angle)")
-    p.add_argument("--offset", type=finite_float_arg, default=0.0, metavar="DEG",
-                   help="offset (deg, default 0)")
-    p.add_argument("--amplitude", type=finite_float_arg, required=True, metavar="DEG",
-                   help="amplitude (deg)")
-    p.add_argument("--period", type=positive_float_arg, required=True, metavar="S",
-                   help="period (s)")
-    p.add_argument("--profile", choices=("sine", "step"), default="sine",
-                   help="sine (default) or step (square wave)")
-    _add_setpoint_options(p)
-    p.set_defaults(func=cmd_track)
+        p = sub.add_parser("mode", help="change the flight mode (MAV_CMD_DO_SET_MODE)")
+        p.add_argument("mode", type=mode_arg, metavar="NAME",
+                       help="stabilized, offboard or hold")
+        add_link_options(p)
+        p.set_defaults(func=_lazy("gcs.command_tools:cmd_mode"))
+    if want("record"):
+        from gcs import fleet_record
 
-    p = sub.add_parser("disturb", help="inject a disturbance into the simulator")
-    add_link_options(p)
-    p.add_argument("--torque", type=floats_arg(3, "N m"), required=True, metavar="X,Y,Z",
-                   help="torque (N m)")
-    p.add_argument("--force", type=floats_arg(3, "N"), default=(0.0, 0.0, 0.0),
-                   metavar="X,Y,Z", help="force at the centre of mass (N, default 0)")
-    p.add_argument("--duration", type=positive_float_arg, required=True, metavar="S",
-                   help="duration (s)")
-    p.add_argument("--frame", choices=("body", "world"), default="body",
-                   help="body (FRD, default) or world (NED)")
-    p.add_argument("--at", type=nonnegative_float_arg, metavar="T",
-                   help="start at simulated time T (s; default now)")
-    p.add_argument("--via", choices=("message", "command"), default="message",
-                   help="BA_DISTURBANCE (default) or COMMAND_LONG MAV_CMD_BA_DISTURBANCE "
-                   "(body frame, now, checked against its COMMAND_ACK)")
-    p.set_defaults(func=cmd_disturb)
+        p = sub.add_parser("record", help="record everything received as a .tlog")
+        p.add_argument("out", metavar="OUT.tlog", nargs="?",
+                       help="the .tlog to write (not with --zenoh: see --out-dir)")
+        add_link_options(p)
+        p.add_argument("--duration", type=positive_float_arg, metavar="S",
+                       help="stop after S seconds (default: until Ctrl-C)")
+        fleet_record.add_options(p)  # record --zenoh --out-dir DIR: a Zenoh fleet
+        p.set_defaults(func=_lazy("gcs.record:cmd_record"))
+    if want("signing"):
+        from gcs import signing_tool
 
-    p = sub.add_parser("param", help="list, read or set parameters")
-    actions = p.add_subparsers(dest="action", required=True, parser_class=CliParser)
-    a = actions.add_parser("list", help="every parameter (PARAM_REQUEST_LIST)")
-    add_link_options(a)
-    a = actions.add_parser("get", help="one parameter (PARAM_REQUEST_READ)")
-    a.add_argument("name", metavar="NAME", help="parameter name, e.g. ATT_KAPPA")
-    add_link_options(a)
-    a = actions.add_parser("set", help="set one parameter (PARAM_SET) and check the echo")
-    a.add_argument("name", metavar="NAME", help="parameter name, e.g. ATT_KAPPA")
-    a.add_argument("value", metavar="VALUE",
-                   help="new value (a number; checked against the parameter's range)")
-    add_link_options(a)
-    p.set_defaults(func=cmd_param)
+        signing_tool.add_parser(sub, add_link_options)  # gcs signing setup|remove
+    if want("bridge"):
+        from gcs import bridge
 
-    p = sub.add_parser("arm", help="arm (MAV_CMD_COMPONENT_ARM_DISARM)")
-    add_link_options(p)
-    p.set_defaults(func=cmd_arm)
-    p = sub.add_parser("disarm", help="disarm (MAV_CMD_COMPONENT_ARM_DISARM)")
-    add_link_options(p)
-    p.add_argument("--force", action="store_true",
-                   help=f"force ({FORCE_ARM_DISARM_MAGIC:g}), as in the air")
-    p.set_defaults(func=cmd_arm)
-    p = sub.add_parser("mode", help="change the flight mode (MAV_CMD_DO_SET_MODE)")
-    p.add_argument("mode", type=mode_arg, metavar="NAME",
-                   help="stabilized, offboard or hold")
-    add_link_options(p)
-    p.set_defaults(func=cmd_mode)
+        bridge.add_parser(sub)  # a Zenoh fleet as one MAVLink UDP link
+    if want("router"):
+        from gcs import router
 
-    p = sub.add_parser("record", help="record everything received as a .tlog")
-    p.add_argument("out", metavar="OUT.tlog", nargs="?",
-                   help="the .tlog to write (not with --zenoh: see --out-dir)")
-    add_link_options(p)
-    p.add_argument("--duration", type=positive_float_arg, metavar="S",
-                   help="stop after S seconds (default: until Ctrl-C)")
-    fleet_record.add_options(p)  # record --zenoh --out-dir DIR: a Zenoh fleet
-    p.set_defaults(func=record.cmd_record)
-
-    signing_tool.add_parser(sub, add_link_options)  # gcs signing setup|remove
-    bridge.add_parser(sub)  # a Zenoh fleet as one MAVLink UDP link
-    router.add_parser(sub)  # a Zenoh router
-
-    p = sub.add_parser("replay", help="send a log's frames to a UDP address again")
-    p.add_argument("log", metavar="LOG.tlog", help="the .tlog to send again")
-    p.add_argument("--to", default="udp:127.0.0.1:14550", metavar="URL",
-                   help="destination (default udp:127.0.0.1:14550)")
-    p.add_argument("--speed", type=positive_float_arg, default=1.0, metavar="X",
-                   help="time scale: X times faster than recorded (default 1)")
-    p.set_defaults(func=_lazy("gcs.replay:cmd_replay"))
-
-    p = sub.add_parser("check-replay", help="re-run the law on a flight log and compare")
-    p.add_argument("log", metavar="LOG.tlog", help="an autopilot flight log (.tlog)")
-    p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the paper's)")
-    p.add_argument("--tolerance", type=nonnegative_float_arg, default=1e-6,
-                   metavar="X", help="largest deviation accepted (default 1e-6)")
-    p.set_defaults(func=_lazy("gcs.replay:cmd_check_replay"))
-
-    p = sub.add_parser("plot", help="paper-style figures of a flight log")
-    p.add_argument("log", metavar="LOG.tlog", help="a flight log (.tlog)")
-    p.add_argument("-o", "--output", required=True, metavar="OUT.png",
-                   help="the PNG to write (with --per-panel: the stem of each panel's)")
-    p.add_argument("--per-panel", action="store_true",
-                   help="one PNG per panel: OUT-angles.png, OUT-rates.png, ...")
-    p.set_defaults(func=_lazy("gcs.plot:cmd_plot"))
-
-    p = sub.add_parser("export", help="a flight log as CSV files (pandas, PlotJuggler)")
-    p.add_argument("log", metavar="LOG.tlog", help="a flight log (.tlog)")
-    p.add_argument("--out", required=True, metavar="DIR",
-                   help="directory of the CSV files (created; files in it are replaced)")
-    p.set_defaults(func=_lazy("gcs.export:cmd_export"))
+        router.add_parser(sub)  # a Zenoh router
+    if want("replay"):
+        p = sub.add_parser("replay", help="send a log's frames to a UDP address again")
+        p.add_argument("log", metavar="LOG.tlog", help="the .tlog to send again")
+        p.add_argument("--to", default="udp:127.0.0.1:14550", metavar="URL",
+                       help="destination (default udp:127.0.0.1:14550)")
+        p.add_argument("--speed", type=positive_float_arg, default=1.0, metavar="X",
+                       help="time scale: X times faster than recorded (default 1)")
+        p.set_defaults(func=_lazy("gcs.replay:cmd_replay"))
+    if want("check-replay"):
+        p = sub.add_parser("check-replay", help="re-run the law on a flight log and compare")
+        p.add_argument("log", metavar="LOG.tlog", help="an autopilot flight log (.tlog)")
+        p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the paper's)")
+        p.add_argument("--tolerance", type=nonnegative_float_arg, default=1e-6,
+                       metavar="X", help="largest deviation accepted (default 1e-6)")
+        p.set_defaults(func=_lazy("gcs.replay:cmd_check_replay"))
+    if want("plot"):
+        p = sub.add_parser("plot", help="paper-style figures of a flight log")
+        p.add_argument("log", metavar="LOG.tlog", help="a flight log (.tlog)")
+        p.add_argument("-o", "--output", required=True, metavar="OUT.png",
+                       help="the PNG to write (with --per-panel: the stem of each panel's)")
+        p.add_argument("--per-panel", action="store_true",
+                       help="one PNG per panel: OUT-angles.png, OUT-rates.png, ...")
+        p.set_defaults(func=_lazy("gcs.plot:cmd_plot"))
+    if want("export"):
+        p = sub.add_parser("export", help="a flight log as CSV files (pandas, PlotJuggler)")
+        p.add_argument("log", metavar="LOG.tlog", help="a flight log (.tlog)")
+        p.add_argument("--out", required=True, metavar="DIR",
+                       help="directory of the CSV files (created; files in it are replaced)")
+        p.set_defaults(func=_lazy("gcs.export:cmd_export"))
     describe_subcommands(sub, EXAMPLES)
     return parser
 
 
+def _usage_errors() -> tuple[type[BaseException], ...]:
+    """Options or files that do not go (exit code 2); imported when one is raised."""
+    from airframe.vehicle import VehicleError
+    from autopilot.law import GainError
+
+    return (GainError, VehicleError, UsageError, ValueError)
+
+
+def _run_errors() -> tuple[type[BaseException], ...]:
+    """A command that could not be carried out (exit code 1)."""
+    from gcs.client import LinkTimeout
+    from gcs.flight_setup import FlightError
+    from gcs.shell import ToolError
+    from mavlink_dialect.tlog import TlogError
+    from sitl.processes import ChildError
+
+    return (FlightError, ChildError, LinkTimeout, ToolError, TlogError, OSError)
+
+
+def _run(main: Coroutine[Any, Any, int]) -> int:
+    """:func:`mavlink_dialect.event_loop.run` (light: no bindings, no codecs before the spawn)."""
+    from mavlink_dialect.event_loop import run
+
+    return run(main)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit code."""
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv[0] if argv and argv[0] in COMMANDS else None)
     args = parser.parse_args(argv)
+    from sitl.processes import Stopped
+
     try:
-        return run(args.func(args))
+        return _run(args.func(args))
     except KeyboardInterrupt:
         print(f"gcs {args.command}: interrupted", file=sys.stderr)
         return 130
     except Stopped as exc:  # SIGTERM, SIGHUP or SIGINT, after its children were stopped
         print(f"gcs {args.command}: {exc}", file=sys.stderr)
         return exc.exit_code
-    except (GainError, VehicleError, UsageError, ValueError) as exc:
+    except _usage_errors() as exc:
         print(f"gcs {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except (FlightError, ChildError, LinkTimeout, ToolError, TlogError, OSError) as exc:
+    except _run_errors() as exc:
         print(f"gcs {args.command}: error: {exc}", file=sys.stderr)
         return 1

@@ -30,7 +30,6 @@ from mavlink_dialect.constants import GCS_COMPONENT_ID, GCS_SYSTEM_ID
 from mavlink_dialect.links import encode_frame, make_codec
 from mavlink_dialect.tlog import TlogWriter
 from mavlink_dialect.zenoh.keys import COMMAND_CHUNK, command_key, fleet_selector
-from mavlink_dialect.zenoh.node import ZenohNode
 from mavlink_dialect.zenoh.options import add_zenoh_options, options_from_args
 
 log = logging.getLogger("gcs.record")
@@ -129,6 +128,8 @@ async def record_fleet(args: argparse.Namespace) -> int:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ToolError(f"cannot create {out_dir}: {exc.strerror or exc}") from None
+    from mavlink_dialect.zenoh.node import ZenohNode  # zenoh: not for the parser
+
     prefix = args.zenoh_prefix
     node = ZenohNode(options_from_args(args), name="record")
     codec = make_codec(GCS_SYSTEM_ID, GCS_COMPONENT_ID)

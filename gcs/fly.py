@@ -38,9 +38,7 @@ import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from airframe.vehicle import Vehicle
 from autopilot import modes
@@ -57,6 +55,7 @@ from gcs.flight_setup import set_vehicle_gains as set_vehicle_gains
 from gcs.flight_setup import setup_simulator
 from gcs.flight_setup import vehicle_file_for as vehicle_file_for
 from gcs.flight_setup import vehicle_gains as vehicle_gains
+from gcs.fly_plan import simulator_args as simulator_args
 from gcs.progress import Progress
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import height_above_home_m
@@ -64,7 +63,11 @@ from mavlink_dialect.fields import text_of
 from sitl.disturbance import Frame
 from sitl.plant import Model
 from sitl.scenarios import Scenario
-from sitl.simulation import Trajectory
+
+if TYPE_CHECKING:  # numpy: imported by the trajectory, once flown
+    import numpy as np
+
+    from sitl.simulation import Trajectory
 
 RELEASED = re.compile(r"released at t=([-\d.eE+]+)")
 START_TIMEOUT_S = 30.0
@@ -157,20 +160,6 @@ class FlightTelemetry:
             self.released.set()
             if self.on_release is not None:
                 self.on_release(self.t0_us)
-
-
-def simulator_args(scenario: Scenario, *, seed: int, noise: bool = True) -> list[str]:
-    """``sitl serve`` options that start the simulator in ``scenario``'s initial state."""
-    args = ["--seed", str(seed), "--altitude-m", repr(scenario.altitude_m),
-            "--init-euler-deg", ",".join(repr(v) for v in scenario.init_euler_deg),
-            "--init-rates-deg-s", ",".join(repr(v) for v in scenario.init_rates_deg_s)]
-    if scenario.rate_range_deg_s is not None:
-        args += ["--rate-range-deg-s", ",".join(repr(v) for v in scenario.rate_range_deg_s)]
-    if not noise:
-        args.append("--no-noise")
-    if scenario.test_stand:
-        args.append("--test-stand")
-    return args
 
 
 async def fly(
@@ -372,6 +361,10 @@ async def _release_time(rec: FlightTelemetry, armed_after: int) -> int:
 
 def _trajectory(rec: FlightTelemetry, scenario: Scenario, vehicle: Vehicle, gains: Gains,
                 t0_us: int, end_us: int, seed: int, noise: bool, wall_s: float) -> Trajectory:
+    import numpy as np
+
+    from sitl.simulation import Trajectory
+
     rows = [r for r in rec.rows if t0_us <= r.t_us <= end_us and r.gamma is not None]
     period_us = vehicle.control_period_s * 1e6
     if not rows:
@@ -415,6 +408,8 @@ def _at_bound(gamma_nm: np.ndarray, gamma_max_nm: tuple[float, ...]) -> np.ndarr
     float32(0.15) = 0.15000000596, above the bound; it is read back as the bound (a
     command beyond it by one float32 step or more stays as received).
     """
+    import numpy as np
+
     bound = np.array(gamma_max_nm)
     wire = bound.astype(np.float32).astype(np.float64)
     at = np.abs(gamma_nm) == wire

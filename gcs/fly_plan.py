@@ -16,12 +16,21 @@ an option given on the command line wins, as in ``sitl simulate FILE``.  Over MA
   running vehicle cannot change);
 - ``[expect]`` is judged (:func:`sitl.expectations.judge`) unless an option changes the
   flight it was written for (:data:`UNJUDGED`).
+
+:func:`run_fly` runs the command.  Its start is ordered for speed (issue 15): the plan and
+the ground station's socket need no numpy; the simulator and the autopilot are spawned,
+and this process imports the flight's modules (numpy, the trajectory, the metrics) while
+they import theirs; at the end the children are stopped while the summary is worked out.
 """
 
 from __future__ import annotations
 
 import argparse
+import socket
+import sys
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from airframe.vehicle import Vehicle
 from autopilot.law import Gains
@@ -31,7 +40,11 @@ from sitl.expectations import Verdict, judge, passed
 from sitl.plant import Model
 from sitl.scenario_files import ScenarioFile, resolve_scenario, scenario_gains
 from sitl.scenarios import Scenario
-from sitl.simulation import Trajectory
+
+if TYPE_CHECKING:  # numpy: a plan is made (and the children started) before it is imported
+    from gcs.client import GcsClient
+    from sitl.simulation import Trajectory
+    from sitl.stack import Stack
 
 UNJUDGED = (("duration", "--duration"), ("init_euler_deg", "--init-euler-deg"),
             ("init_rates_deg_s", "--init-rates-deg-s"))
@@ -91,6 +104,20 @@ def plan_flight(args: argparse.Namespace) -> FlyPlan:
                    spec.vehicle(args.vehicle), unjudged)
 
 
+def simulator_args(scenario: Scenario, *, seed: int, noise: bool = True) -> list[str]:
+    """``sitl serve`` options that start the simulator in ``scenario``'s initial state."""
+    args = ["--seed", str(seed), "--altitude-m", repr(scenario.altitude_m),
+            "--init-euler-deg", ",".join(repr(v) for v in scenario.init_euler_deg),
+            "--init-rates-deg-s", ",".join(repr(v) for v in scenario.init_rates_deg_s)]
+    if scenario.rate_range_deg_s is not None:
+        args += ["--rate-range-deg-s", ",".join(repr(v) for v in scenario.rate_range_deg_s)]
+    if not noise:
+        args.append("--no-noise")
+    if scenario.test_stand:
+        args.append("--test-stand")
+    return args
+
+
 def judge_flight(plan: FlyPlan, traj: Trajectory, summary: dict) -> list[Verdict]:
     """Judge ``[expect]`` into ``summary`` (``expectations``, ``passed``); the failures."""
     if plan.spec.expect.is_empty:
@@ -102,3 +129,203 @@ def judge_flight(plan: FlyPlan, traj: Trajectory, summary: dict) -> list[Verdict
     summary["expectations"] = [v.as_dict() for v in verdicts]
     summary["passed"] = passed(verdicts)
     return [v for v in verdicts if not v.passed]
+
+
+def stack_args(args: argparse.Namespace, plan: FlyPlan | None = None,
+               vehicle_file: str | None = None) -> tuple[list[str], list[str]]:
+    """Command-line options passed on to the simulator and the autopilot children.
+
+    ``plan`` defaults to :func:`gcs.fly_plan.plan_flight` of ``args``; ``vehicle_file``
+    (default ``--vehicle``) is given to both children.
+    """
+    plan = plan_flight(args) if plan is None else plan
+    sim = simulator_args(plan.scenario, seed=plan.seed, noise=plan.noise)
+    if plan.model is not Model.QUADROTOR:
+        sim += ["--model", plan.model.value]
+    if args.speed is not None and args.speed != 1.0:
+        sim += ["--speed", repr(args.speed)]
+    ap: list[str] = []
+    gains = plan.gains
+    ap += ["--kappa", repr(gains.kappa), "--rho", ",".join(map(repr, gains.rho_rad_s)),
+           "--gamma-max", ",".join(map(repr, gains.gamma_max_nm))]
+    vehicle_file = vehicle_file if vehicle_file is not None else args.vehicle
+    if vehicle_file:
+        sim += ["--vehicle", vehicle_file]
+        ap += ["--vehicle", vehicle_file]
+    return sim, ap
+
+
+def _import_flight_modules() -> None:
+    """What the flight and its summary import (numpy, the trajectory, the metrics).
+
+    The cyclic garbage collector is off meanwhile (imports make little garbage, and its
+    passes over what they make cost a few per cent of them), then what they made is frozen
+    out of its view, as :func:`mavlink_dialect.event_loop.run` did for what came before.
+    """
+    import gc
+    import importlib
+
+    gc.disable()
+    try:
+        for name in ("gcs.fly", "sitl.simulation", "sitl.metrics"):
+            importlib.import_module(name)
+    finally:
+        gc.freeze()
+        gc.enable()
+
+
+async def _start_stack(stack: Stack, spawned: Callable[[], Awaitable[None]]) -> None:
+    """Start the children; as soon as both are spawned, ``await spawned()``, then wait.
+
+    ``Stack.start`` sets ``stack.autopilot`` once it has spawned it, then waits for both
+    start-up lines: what ``spawned`` does (the ground station's socket, its imports) runs
+    while the children import theirs, on the other core, instead of before them.
+    """
+    import asyncio
+
+    start = asyncio.ensure_future(stack.start())
+    try:
+        while stack.autopilot is None and not start.done():
+            await asyncio.sleep(0.001)
+        await spawned()
+        await start
+    except BaseException:
+        start.cancel()
+        await asyncio.gather(start, return_exceptions=True)
+        raise
+
+
+async def run_fly(args: argparse.Namespace) -> int:
+    """``gcs fly``: plan, start a stack (or join one, ``--connect``), fly, judge, write."""
+    import asyncio
+    import dataclasses
+    import shutil
+    import tempfile
+    import time
+    from pathlib import Path
+
+    if args.speed is not None and not args.realtime:
+        raise UsageError("--speed needs --realtime (lockstep runs as fast as possible)")
+    if args.shm and args.connect:
+        raise UsageError("--shm is for the stack gcs fly starts: with --connect it flies a "
+                         "running one")
+    plan = plan_flight(args)
+    vehicle, gains, scenario = plan.vehicle, plan.gains, plan.scenario
+    lockstep = not args.realtime
+    log_dir = tempfile.mkdtemp(prefix="gcs-fly-") if args.tlog else None
+    vehicle_dir = None
+    recorder = None
+    stack: Stack | None = None
+    stopping: asyncio.Future[None] | None = None
+    keys = None
+    if args.signing_key:  # read (or refused) before anything is started
+        from gcs.connection import signing_keys
+
+        keys = signing_keys(args)
+    client: GcsClient | None = None
+    if args.connect:
+        from gcs.connection import VehicleClient, connect_endpoint
+
+        local, remote = connect_endpoint(args.connect)
+        client = await VehicleClient(local, signing=keys, remote=remote).open()
+        if args.tlog:  # no access to the autopilot's log: keep what this station receives
+            from mavlink_dialect.tlog import TlogWriter
+
+            recorder = TlogWriter(args.tlog)
+            client.subscribe("*", lambda m: recorder.write(time.time_ns() // 1000,
+                                                           m.get_msgbuf()))
+    else:
+        from sitl.stack import Stack
+
+        vehicle_file = args.vehicle
+        if plan.spec.vehicle_overrides:  # both children fly the merged airframe
+            from gcs.flight_setup import vehicle_file_for
+
+            vehicle_dir = tempfile.mkdtemp(prefix="gcs-fly-vehicle-")
+            vehicle_file = str(vehicle_file_for(plan.spec, args.vehicle, vehicle_dir))
+        sim_args, ap_args = stack_args(args, plan, vehicle_file)
+        if args.signing_key:  # the stack's autopilot signs with the same key
+            ap_args += ["--signing-key", args.signing_key]
+        # The ground station's port, held until its link binds it (after the spawn): the
+        # autopilot greets it at its first step, once the simulator listens, well after.
+        port_holder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        port_holder.bind(("127.0.0.1", 0))
+        gcs_port = port_holder.getsockname()[1]
+        stack = Stack(gcs_port=gcs_port, lockstep=lockstep, sim_args=sim_args,
+                      autopilot_args=ap_args, log_dir=log_dir,
+                      transport="shm" if args.shm else "tcp")
+    try:
+        if stack is not None:
+            async def spawned() -> None:
+                nonlocal client
+                from gcs.client import GcsClient
+
+                port_holder.close()
+                client = await GcsClient(("127.0.0.1", gcs_port), signing=keys).open()
+                _import_flight_modules()
+
+            try:
+                await _start_stack(stack, spawned)
+            finally:
+                port_holder.close()
+        assert client is not None  # a stack's: opened once its children were spawned
+        from gcs.client import LinkTimeout
+        from gcs.fly import (
+            LOCKSTEP_MIN_RATE,
+            LOCKSTEP_OFFBOARD_TIMEOUT_S,
+            START_TIMEOUT_S,
+            fly,
+            set_vehicle_gains,
+            vehicle_gains,
+        )
+        from sitl.metrics import summarize
+
+        if stack is None:  # the summary gives the gains the vehicle flies, not our defaults
+            from gcs.shell import ToolError
+
+            try:
+                await client.wait_heartbeat(START_TIMEOUT_S)
+            except LinkTimeout as exc:
+                raise ToolError(str(exc)) from None
+            if plan.gains_given:
+                await set_vehicle_gains(client, gains)
+            gains = await vehicle_gains(client)
+        traj = await fly(client, scenario, vehicle, gains, seed=plan.seed,
+                         noise=plan.noise, lockstep=lockstep,
+                         offboard_timeout_s=LOCKSTEP_OFFBOARD_TIMEOUT_S
+                         if (lockstep and stack is not None) else None,
+                         setup=stack is None)
+        if stack is not None:  # the children stop while the summary is worked out
+            stopping = asyncio.ensure_future(stack.stop())
+            await asyncio.sleep(0)  # the autopilot's SIGTERM is sent
+        if plan.model is not Model.QUADROTOR:  # the telemetry does not say which model flew
+            traj = dataclasses.replace(traj, model=plan.model)
+        summary = summarize(traj)
+        summary["transport"] = "mavlink"
+        summary["lockstep"] = lockstep
+        if stack is None:  # not our stack: its clock as measured
+            summary["lockstep"] = summary["real_time_factor"] >= LOCKSTEP_MIN_RATE
+            summary["clock"] = (f"measured: {summary['real_time_factor']:.1f}x real time "
+                                f"(lockstep when >= {LOCKSTEP_MIN_RATE:g}x)")
+        failed = judge_flight(plan, traj, summary)
+    finally:
+        if client is not None:
+            client.close()
+        if recorder is not None:
+            recorder.close()
+        if stack is not None:
+            await (stopping if stopping is not None else stack.stop())
+        if vehicle_dir is not None:
+            shutil.rmtree(vehicle_dir, ignore_errors=True)
+        if log_dir is not None:
+            logs = sorted(Path(log_dir).glob("*.tlog"))
+            if logs and stack is not None:
+                Path(args.tlog).parent.mkdir(parents=True, exist_ok=True)
+                shutil.move(str(logs[-1]), args.tlog)
+            shutil.rmtree(log_dir, ignore_errors=True)
+    from sitl.cli import write_outputs
+
+    write_outputs(summary, traj, args)
+    for verdict in failed:
+        print(f"gcs fly: expectation failed: {verdict.text}", file=sys.stderr)
+    return 1 if failed else 0

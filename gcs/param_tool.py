@@ -17,8 +17,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from gcs.client import GcsClient
 from gcs.command_tools import STATUSTEXT_GRACE_S, TextLog
 from gcs.connection import vehicle_link
@@ -59,6 +57,8 @@ class ParamValue:
         """The value as a GCS shows it (float32 shortest form for REAL32)."""
         if isinstance(self.value, int):
             return str(self.value)
+        import numpy as np  # float32's shortest form; numpy is not needed to import the tools
+
         return str(np.float32(self.value))
 
 
@@ -178,6 +178,8 @@ async def set_param(client: GcsClient, name: str, text: str) -> tuple[ParamValue
             raise UsageError(f"{name}: {exc}") from None
         wanted: int | float = decode_wire(wire, ParamType(current.type))
     else:
+        import numpy as np
+
         wire = float(value)
         wanted = float(np.float32(value))
     texts = TextLog(client)

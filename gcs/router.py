@@ -18,7 +18,6 @@ from typing import Any
 
 from gcs.shell import ToolError, stop_signals, wait_stop
 from mavlink_dialect.cliargs import positive_float_arg
-from mavlink_dialect.zenoh.node import open_session
 from mavlink_dialect.zenoh.options import (
     DEFAULT_ROUTER_ENDPOINT,
     ZenohError,
@@ -52,6 +51,8 @@ def router_options(args: argparse.Namespace) -> ZenohOptions:
 
 async def cmd_router(args: argparse.Namespace) -> int:
     """``router [--listen EP]... [--connect EP]... [--zenoh-config FILE] [--duration S]``."""
+    from mavlink_dialect.zenoh.node import open_session  # zenoh: not for the parser
+
     options = router_options(args)
     options.config("router")  # a bad configuration is a usage error (ValueError, exit 2)
     try:

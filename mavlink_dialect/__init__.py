@@ -16,7 +16,6 @@ from __future__ import annotations
 import importlib
 import os
 import sys
-import xml.etree.ElementTree as ET
 from types import ModuleType
 from typing import TYPE_CHECKING
 
@@ -65,6 +64,8 @@ def dialect_messages() -> dict[str, int]:
 
     The compat copies of upstream messages (PROTOCOL_VERSION) are not included.
     """
+    import xml.etree.ElementTree as ET  # not imported by every process that loads the bindings
+
     root = ET.parse(xml_path()).getroot()
     return {m.get("name", ""): int(m.get("id", "-1")) for m in root.iter("message")}
 

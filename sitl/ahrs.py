@@ -19,11 +19,12 @@ import math
 from array import array
 from collections import deque
 from collections.abc import Sequence
-from typing import NamedTuple
-
-import numpy as np
+from typing import TYPE_CHECKING, NamedTuple
 
 from airframe.vehicle import AhrsParams
+
+if TYPE_CHECKING:  # the generator is the caller's: importing this module needs no numpy
+    import numpy as np
 
 _BLOCK = 1024
 

@@ -33,15 +33,14 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from autopilot import quaternion as quat
 from autopilot.law import lyapunov_w
-from sitl.metrics import SETTLE_BAND_DEG, euler_error_deg, geodesic_error_deg, settle_time_s
 from sitl.plant import Model
-from sitl.simulation import Trajectory
+
+if TYPE_CHECKING:  # numpy and the metrics are imported by the judging, not by [expect]
+    from sitl.simulation import Trajectory
 
 LYAPUNOV_TOL_J = 1e-6
 """How far W (eq. (27)) may rise above its running minimum (J), plus
@@ -181,6 +180,10 @@ def _g(x: float) -> str:
 
 def judge(traj: Trajectory, expect: Expect) -> tuple[Verdict, ...]:
     """The verdicts of ``expect`` on ``traj``, in the order of the module docstring."""
+    import numpy as np
+
+    from sitl.metrics import SETTLE_BAND_DEG, euler_error_deg, geodesic_error_deg, settle_time_s
+
     out: list[Verdict] = []
     t = traj.t_s
     geo = geodesic_error_deg(traj.q, traj.q_ref)
@@ -236,6 +239,8 @@ def lyapunov_rise_j(traj: Trajectory) -> tuple[float, float, int]:
     rise allowed is ``LYAPUNOV_TOL_J + LYAPUNOV_REL_TOL W_start``.  The
     rise returned is the one closest to (or furthest beyond) what is allowed.
     """
+    import numpy as np
+
     t = traj.t_s
     law = traj.law
     w = np.asarray(lyapunov_w(quat.error_batch(traj.q, traj.q_ref), traj.omega_rad_s,
@@ -293,6 +298,8 @@ def _ground(traj: Trajectory) -> Verdict:
     if traj.model is Model.RIGID_BODY:
         return Verdict("no_ground_contact", True, None, limit,
                        "no_ground_contact: the rigid body has no translation: pass")
+    import numpy as np
+
     height = -np.asarray(traj.position_m)[:, 2]
     lowest = float(np.nanmin(height)) if np.isfinite(height).any() else math.nan
     ok = bool(lowest > 0.0)

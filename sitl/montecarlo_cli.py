@@ -10,15 +10,14 @@ the gains and vehicle as ``sitl simulate``, ``--workers``, ``--scheduler`` (Dask
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import math
 import os
 import sys
 import time
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from airframe.vehicle import load_vehicle
 from autopilot.gain_params import add_gain_options, paper_gains_with
@@ -28,21 +27,32 @@ from mavlink_dialect.cliargs import (
     positive_float_arg,
     seed_arg,
 )
-from sitl.batch import COLUMNS, LAWS
-from sitl.montecarlo import (
-    BACKENDS,
-    CHUNK_CASES,
-    MODELS,
-    ChunkResult,
-    MonteCarloConfig,
-    MonteCarloError,
-    chunk_results,
-)
-from sitl.montecarlo_report import MAX_HEIGHT_LOSS_M, Aggregate
-from sitl.scenario_files import scenario_toml
 
-CASE_COLUMNS = ("q0", "q1", "q2", "q3", "p_rad_s", "q_rad_s", "r_rad_s", *COLUMNS)
-"""Columns of ``OUT/cases.npy`` (one row per case, in case order)."""
+if TYPE_CHECKING:  # numpy and the batch modules are imported by the run only (issue 15)
+    import numpy as np
+
+    from sitl.montecarlo import ChunkResult, MonteCarloConfig
+
+# The parser's choices and defaults, here so that building it (every ``python -m sitl``,
+# the simulator's start too) imports no numpy; tests/unit/test_start_imports.py checks
+# them against sitl.montecarlo, sitl.batch and sitl.montecarlo_report.
+MODELS = ("rigid-body", "quadrotor")
+"""``sitl.montecarlo.MODELS``."""
+LAW_NAMES = ("bounded", "no-sign-selection", "unbounded")
+"""The keys of ``sitl.batch.LAWS``."""
+BACKENDS = ("numba", "numpy") if importlib.util.find_spec("numba") else ("numpy",)
+"""``sitl.montecarlo.BACKENDS``: the kernels this install has (the first is the default)."""
+CHUNK_CASES = 4096
+"""``sitl.montecarlo.CHUNK_CASES``."""
+MAX_HEIGHT_LOSS_M = 5.0
+"""``sitl.montecarlo_report.MAX_HEIGHT_LOSS_M``."""
+
+
+def case_columns() -> tuple[str, ...]:
+    """Columns of ``OUT/cases.npy`` (one row per case, in case order)."""
+    from sitl.batch import COLUMNS
+
+    return ("q0", "q1", "q2", "q3", "p_rad_s", "q_rad_s", "r_rad_s", *COLUMNS)
 
 
 def _cores() -> int:
@@ -58,7 +68,7 @@ def add_parser(sub: Any) -> None:
                        "convergence, settle times, bounds, unwinding, region of attraction")
     p.add_argument("--model", choices=MODELS, default="rigid-body",
                    help="rigid body (5)-(6) (default) or quadrotor (32)-(42)")
-    p.add_argument("--law", choices=list(LAWS), default="bounded",
+    p.add_argument("--law", choices=LAW_NAMES, default="bounded",
                    help="bounded (26) (default), no-sign-selection (11), unbounded (31)")
     p.add_argument("--cases", type=int_arg("an integer", "cases must be 1..1e9", 1, 10**9),
                    default=1000,
@@ -100,6 +110,8 @@ def add_parser(sub: Any) -> None:
 
 def config_from_args(args: argparse.Namespace) -> MonteCarloConfig:
     """The run the options describe (GainError, VehicleError or MonteCarloError)."""
+    from sitl.montecarlo import MonteCarloConfig, MonteCarloError
+
     gains = paper_gains_with(args.kappa, args.rho, args.gamma_max)
     box = gains.rho_rad_s if args.rates_deg_s is None else tuple(
         math.radians(r) for r in args.rates_deg_s)
@@ -145,12 +157,18 @@ def run(config: MonteCarloConfig, *, workers: int = 1, scheduler: str | None = N
         worst: int = 5, max_height_loss_m: float = MAX_HEIGHT_LOSS_M,
         out_dir: Path | None = None, progress: bool = False) -> dict[str, Any]:
     """Run ``config``; the JSON summary (and ``out_dir/cases.npy`` when given)."""
+    import numpy as np
+
+    from sitl.montecarlo import chunk_results
+    from sitl.montecarlo_report import Aggregate
+
+    columns = case_columns()
     agg = Aggregate(config, worst=worst, max_height_loss_m=max_height_loss_m)
     cases = None
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
         cases = np.lib.format.open_memmap(out_dir / "cases.npy", mode="w+", dtype=np.float64,
-                                          shape=(config.total_cases, len(CASE_COLUMNS)))
+                                          shape=(config.total_cases, len(columns)))
     bar = _Progress(config.chunks, config.total_cases) if progress else None
     t0 = time.perf_counter()
     try:
@@ -168,7 +186,7 @@ def run(config: MonteCarloConfig, *, workers: int = 1, scheduler: str | None = N
         cases.flush()
         del cases
         report["cases_file"] = str(out_dir / "cases.npy")
-        report["cases_columns"] = list(CASE_COLUMNS)
+        report["cases_columns"] = list(columns)
     return report
 
 
@@ -182,6 +200,8 @@ def _store(cases: np.ndarray, res: ChunkResult) -> None:
 
 def write_worst_cases(report: dict[str, Any], config: MonteCarloConfig, out_dir: Path) -> None:
     """Each worst case as a scenario file ``sitl simulate`` replays; paths in the report."""
+    from sitl.scenario_files import scenario_toml
+
     folder = out_dir / "worst"
     folder.mkdir(parents=True, exist_ok=True)
     # High enough that even a free fall over the whole run stays clear of the ground (the

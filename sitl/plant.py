@@ -19,8 +19,6 @@ import math
 from collections.abc import Sequence
 from enum import StrEnum
 
-import numpy as np
-
 from airframe.vehicle import AhrsParams, Vehicle
 from autopilot import quaternion as quat
 from sitl.ahrs import Ahrs, AhrsSample
@@ -67,6 +65,8 @@ class Plant:
         params = ahrs if ahrs is not None else vehicle.ahrs
         self.ahrs_params = params if noise else params.without_noise()
         self.seed = seed
+        import numpy as np  # the noise generator; importing this module needs no numpy
+
         self.ahrs = Ahrs(self.ahrs_params, np.random.default_rng(seed))
         self.period_s = vehicle.control_period_s
         self._h = self.period_s / vehicle.physics_substeps
@@ -177,6 +177,8 @@ class Plant:
 
     def restart_ahrs(self) -> None:
         """Start the AHRS noise sequence again from the seed (and empty its latency)."""
+        import numpy as np
+
         self.ahrs = Ahrs(self.ahrs_params, np.random.default_rng(self.seed))
 
     def sample(self) -> AhrsSample:

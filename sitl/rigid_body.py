@@ -11,9 +11,10 @@ floats or numpy arrays (a batch of vehicles).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+if TYPE_CHECKING:  # numpy is imported where an inertia is inverted, not by the import
+    import numpy as np
 
 Mat3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
 
@@ -26,6 +27,8 @@ class RigidBody:
     SIZE = 7
 
     def __init__(self, inertia_kg_m2: Mat3 | np.ndarray) -> None:
+        import numpy as np
+
         j = np.asarray(inertia_kg_m2, dtype=float)
         self.inertia_kg_m2 = j
         self._j = tuple(float(x) for x in j.ravel())

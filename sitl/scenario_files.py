@@ -50,7 +50,6 @@ from mavlink_dialect.constants import (
     SIM_RESET_MAX_RATE_DEG_S,
 )
 from sitl import scenario_tables as tables
-from sitl.batch import LAWS
 from sitl.expectations import Expect, ExpectError
 from sitl.scenario_tables import TableError
 from sitl.scenarios import Scenario
@@ -196,8 +195,12 @@ def _parse(path: Path, data: dict[str, Any]) -> ScenarioFile:
         raise ScenarioFileError(f"{path}: model: must be one of {', '.join(_MODELS)}, "
                                 f"got {model!r}")
     law = data.get("law")
-    if law is not None and law not in LAWS:
-        raise ScenarioFileError(f"{path}: law: must be one of {', '.join(LAWS)}, got {law!r}")
+    if law is not None:
+        from sitl.batch import LAWS  # numpy: only for a file that names a law
+
+        if law not in LAWS:
+            raise ScenarioFileError(f"{path}: law: must be one of {', '.join(LAWS)}, "
+                                    f"got {law!r}")
     seed = data.get("seed")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)
                              or not 0 <= seed < SEED_LIMIT):

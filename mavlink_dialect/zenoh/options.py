@@ -17,10 +17,12 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-
-import zenoh
+from typing import TYPE_CHECKING
 
 from mavlink_dialect.zenoh.keys import DEFAULT_PREFIX
+
+if TYPE_CHECKING:  # imported where a configuration is built or checked: not by the parsers
+    import zenoh
 
 DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 RECONNECT_RETRY = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5}
@@ -72,6 +74,8 @@ class ZenohOptions:
 
     def config(self, default_mode: str = "client") -> zenoh.Config:
         """The Zenoh configuration; raises ValueError with a readable one-line message."""
+        import zenoh
+
         mode = self.effective_mode(default_mode)
         try:
             if self.config_file is not None:
@@ -118,6 +122,8 @@ class ZenohOptions:
 
 
 def _load_file(path: Path) -> zenoh.Config:
+    import zenoh
+
     if not Path(path).is_file():
         raise ValueError(f"zenoh configuration file not found: {path}")
     try:
@@ -133,6 +139,8 @@ def endpoint_arg(text: str) -> str:
         raise argparse.ArgumentTypeError(
             f"bad zenoh endpoint {text!r}: expected PROTOCOL/ADDRESS, e.g. "
             f"{DEFAULT_ROUTER_ENDPOINT} (protocols: {', '.join(sorted(PROTOCOLS))})")
+    import zenoh
+
     if proto in _HOST_PORT_PROTOCOLS:
         hostport = re.split(r"[?#]", address, maxsplit=1)[0]
         host, _, port = hostport.rpartition(":")
@@ -153,6 +161,8 @@ def prefix_arg(text: str) -> str:
             or any(c in text for c in "*$?#"):
         raise argparse.ArgumentTypeError(
             f"bad key prefix {text!r}: non-empty chunks separated by '/', no wildcards")
+    import zenoh
+
     try:
         zenoh.KeyExpr(text)
     except zenoh.ZError as exc:
