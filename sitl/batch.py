@@ -22,6 +22,7 @@ from airframe.vehicle import Vehicle
 from autopilot import quaternion as quat
 from autopilot.law import AttitudeLaw, BoundedLaw, Gains, UnboundedLaw, lyapunov_w
 from sitl.integrator import renormalise_quaternion, rk4_step
+from sitl.montecarlo_options import LAWS
 from sitl.rigid_body import Mat3, RigidBody
 
 Array = NDArray[np.float64]
@@ -179,8 +180,6 @@ class LoopSpec:
         return cls(self.gains, sign_selection=self.sign_selection)
 
 
-LAWS = {"bounded": (True, True), "no-sign-selection": (True, False), "unbounded": (False, True)}
-"""Law name -> (saturate, sign selection): (26), (11) as printed, (31)."""
 
 
 def band_cosines() -> tuple[float, float]:

@@ -16,7 +16,6 @@ distributed cluster (``scheduler``); the results are reduced here chunk by chunk
 from __future__ import annotations
 
 import concurrent.futures as cf
-import importlib.util
 import math
 import multiprocessing
 from collections.abc import Callable, Iterator
@@ -30,16 +29,12 @@ from airframe.vehicle import Vehicle
 from autopilot import quaternion as quat
 from autopilot.law import Gains
 from mavlink_dialect.cliargs import UsageError
-from sitl.batch import LAWS, LoopSpec, uniform_quaternions
+from sitl.batch import LoopSpec, uniform_quaternions
+from sitl.montecarlo_options import BACKENDS, CHUNK_CASES, LAWS, MODELS
 
 Array = NDArray[np.float64]
 Vec3 = tuple[float, float, float]
 
-CHUNK_CASES = 4096
-"""Cases per chunk (the unit of work and of random streams)."""
-MODELS = ("rigid-body", "quadrotor")
-BACKENDS = ("numba", "numpy") if importlib.util.find_spec("numba") else ("numpy",)
-"""Kernels this install has (the first is the default); numba is imported only to run."""
 
 
 class MonteCarloError(UsageError):

@@ -10,7 +10,6 @@ the gains and vehicle as ``sitl simulate``, ``--workers``, ``--scheduler`` (Dask
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import math
 import os
@@ -27,25 +26,13 @@ from mavlink_dialect.cliargs import (
     positive_float_arg,
     seed_arg,
 )
+from sitl.montecarlo_options import BACKENDS, CHUNK_CASES, LAWS, MAX_HEIGHT_LOSS_M, MODELS
 
 if TYPE_CHECKING:  # numpy and the batch modules are imported by the run only (issue 15)
     import numpy as np
 
     from sitl.montecarlo import ChunkResult, MonteCarloConfig
 
-# The parser's choices and defaults, here so that building it (every ``python -m sitl``,
-# the simulator's start too) imports no numpy; tests/unit/test_start_imports.py checks
-# them against sitl.montecarlo, sitl.batch and sitl.montecarlo_report.
-MODELS = ("rigid-body", "quadrotor")
-"""``sitl.montecarlo.MODELS``."""
-LAW_NAMES = ("bounded", "no-sign-selection", "unbounded")
-"""The keys of ``sitl.batch.LAWS``."""
-BACKENDS = ("numba", "numpy") if importlib.util.find_spec("numba") else ("numpy",)
-"""``sitl.montecarlo.BACKENDS``: the kernels this install has (the first is the default)."""
-CHUNK_CASES = 4096
-"""``sitl.montecarlo.CHUNK_CASES``."""
-MAX_HEIGHT_LOSS_M = 5.0
-"""``sitl.montecarlo_report.MAX_HEIGHT_LOSS_M``."""
 
 
 def case_columns() -> tuple[str, ...]:
@@ -68,7 +55,7 @@ def add_parser(sub: Any) -> None:
                        "convergence, settle times, bounds, unwinding, region of attraction")
     p.add_argument("--model", choices=MODELS, default="rigid-body",
                    help="rigid body (5)-(6) (default) or quadrotor (32)-(42)")
-    p.add_argument("--law", choices=LAW_NAMES, default="bounded",
+    p.add_argument("--law", choices=list(LAWS), default="bounded",
                    help="bounded (26) (default), no-sign-selection (11), unbounded (31)")
     p.add_argument("--cases", type=int_arg("an integer", "cases must be 1..1e9", 1, 10**9),
                    default=1000,

@@ -36,12 +36,11 @@ from sitl.batch import (
     VIOLATIONS,
 )
 from sitl.montecarlo import ChunkResult, MonteCarloConfig
+from sitl.montecarlo_options import MAX_HEIGHT_LOSS_M
 
 Array = NDArray[np.float64]
 
 EQUATIONS = {"bounded": "(26)", "no-sign-selection": "(11)", "unbounded": "(31)"}
-MAX_HEIGHT_LOSS_M = 5.0
-"""Default height a region-of-attraction sample may lose and still count (m)."""
 
 
 def initial_error_deg(q0: Array) -> Array:

@@ -106,14 +106,3 @@ def test_fly_parses_the_same_alone_and_in_the_full_parser() -> None:
     links = argparse.ArgumentParser()
     add_link_options(links)
     assert signing(fly_p) == signing(links)
-
-
-def test_the_montecarlo_parser_constants_are_the_runs() -> None:
-    from sitl import montecarlo, montecarlo_cli, montecarlo_report
-    from sitl.batch import LAWS
-
-    assert montecarlo_cli.MODELS == montecarlo.MODELS
-    assert montecarlo_cli.BACKENDS == montecarlo.BACKENDS
-    assert montecarlo_cli.CHUNK_CASES == montecarlo.CHUNK_CASES
-    assert montecarlo_cli.LAW_NAMES == tuple(LAWS)
-    assert montecarlo_cli.MAX_HEIGHT_LOSS_M == montecarlo_report.MAX_HEIGHT_LOSS_M
