@@ -27,11 +27,10 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 from mavlink_dialect import mavlink
+from mavlink_dialect.frames import IFLAG_SIGNED, MAGIC_V1, MAGIC_V2, SIGNATURE_LEN, V2_OVERHEAD
 
-MAGIC_V1, MAGIC_V2 = 0xFE, 0xFD
-HEADER_LEN = 10
-IFLAG_SIGNED = 0x01
-SIGNATURE_LEN = 13
+HEADER_LEN = V2_OVERHEAD - 2
+"""A MAVLink 2 header: magic, len, incompat, compat, seq, sys, comp, msgid[3]."""
 HOT: tuple[str, ...] = (
     "HEARTBEAT", "ATTITUDE_QUATERNION", "ATTITUDE", "ATTITUDE_TARGET", "HIL_STATE_QUATERNION",
     "HIL_ACTUATOR_CONTROLS", "HIL_SENSOR", "BA_CONTROLLER_STATUS", "SET_ATTITUDE_TARGET",

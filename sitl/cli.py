@@ -259,6 +259,9 @@ def run_serve(args: argparse.Namespace) -> int:
             takeover=args.takeover, model=Model(args.model), test_stand=args.test_stand)
     except ConfigError as exc:
         raise UsageError(str(exc)) from None
+    if args.in_phase and args.lockstep:
+        raise UsageError("--in-phase is for real time: in lockstep each vehicle steps on its "
+                         "own autopilot's answer")
     if args.vehicles is not None:
         return _serve_vehicles(config, args)
     if args.in_phase:

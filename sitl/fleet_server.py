@@ -116,7 +116,7 @@ class FleetServer:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, self.stop)
         runs = [asyncio.create_task(v.run(v.stop)) for v in self.vehicles]
-        ticker = None if self.configs[0].lockstep else asyncio.create_task(self._realtime())
+        ticker = None if self.configs[0].lockstep else asyncio.create_task(self._timer())
         try:
             done, pending = await asyncio.wait(runs, return_when=asyncio.FIRST_EXCEPTION)
             failed = [t for t in done if t.exception() is not None]
@@ -131,6 +131,16 @@ class FleetServer:
                 await asyncio.gather(ticker, return_exceptions=True)
         return max(v.exit_code for v in self.vehicles)
 
+    async def _timer(self) -> None:
+        """:meth:`_realtime`; a failure of the timer itself stops every vehicle (exit 1)."""
+        try:
+            await self._realtime()
+        except Exception as exc:  # noqa: BLE001 - reported, then a clean shutdown
+            print(f"sitl serve: the fleet's timer stopped: {exc!r}", file=self.log, flush=True)
+            for v in self.vehicles:
+                v.exit_code = 1
+            self.stop()
+
     async def _realtime(self) -> None:
         """One absolute-deadline timer for the fleet, from the first connection.
 
@@ -142,33 +152,35 @@ class FleetServer:
         spin = self.configs[0].spin_s
         slots = 1 if self.in_phase else len(self.vehicles)
         sub = period / slots
+        spin = min(spin, sub / 2)  # the event loop gets a turn in every slot, whatever N
         start, m = time.monotonic(), 0  # m: slots run so far
         while any(not v.core.done and not v.stop.is_set() for v in self.vehicles):
             deadline = start + (m + 1) * sub
-            delay = deadline - time.monotonic()
-            if delay > spin:  # the event loop's timers wake up to a millisecond off ...
-                await asyncio.sleep(delay - spin)
+            # the event loop's timers wake up to a millisecond off (a turn at least) ...
+            await asyncio.sleep(max(0.0, deadline - time.monotonic() - spin))
             left = deadline - time.monotonic()
             if left > 0.0:  # ... so the last part is a precise sleep, not a spin
                 time.sleep(left)
             self.wakeups += 1
             due = max(1, int((time.monotonic() - start) / sub) - m)
             if due > MAX_BURST * slots:  # re-anchored by whole periods: phases kept
-                skip = (due - MAX_BURST * slots) // slots * slots
+                skip = -(-(due - MAX_BURST * slots) // slots) * slots  # whole periods, up
                 for v in self.vehicles:
                     if v.ticking:
                         v.slipped += skip // slots
                 start += skip * sub
                 due -= skip
-            stepped: set[int] = set()
+            steps: dict[int, int] = {}  # vehicle index -> periods run on this wake-up
             for _ in range(due):
-                for v in self.vehicles[m % slots::slots]:
+                for i in range(m % slots, len(self.vehicles), slots):
+                    v = self.vehicles[i]
                     if v.ticking:
-                        if due > slots and id(v) not in stepped:  # over a period behind
-                            v.late_ticks += 1
-                        stepped.add(id(v))
+                        steps[i] = steps.get(i, 0) + 1
                         self._tick(v)
                 m += 1
+            for i, count in steps.items():  # late: more than its one period on a wake-up
+                if count > 1:
+                    self.vehicles[i].late_ticks += 1
 
     def _tick(self, v: FleetVehicle) -> None:
         """One period of ``v``; an exception stops ``v`` alone (exit code 1 at the end)."""

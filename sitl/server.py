@@ -362,15 +362,15 @@ class Server:
 
     async def _tick(self) -> None:
         period = self.core.plant.period_s / self.config.speed
-        spin = self.config.spin_s
+        # At most half a period spun: the event loop gets its turn every period, also at
+        # --speed 10 (1.3 ms periods) with the default 2 ms spin.
+        spin = min(self.config.spin_s, period / 2)
         start, n = time.monotonic(), 0
         while not self.core.done:
             deadline = start + (n + 1) * period
-            delay = deadline - time.monotonic()
-            if delay > spin:
-                # Event-loop timers have a resolution of about a millisecond: sleep until
-                # just before the deadline, then spin on the clock for the rest.
-                await asyncio.sleep(delay - spin)
+            # Event-loop timers have a resolution of about a millisecond: sleep until just
+            # before the deadline (a turn of the loop at least), then spin on the clock.
+            await asyncio.sleep(max(0.0, deadline - time.monotonic() - spin))
             while time.monotonic() < deadline:
                 pass
             due = max(1, int((time.monotonic() - start) / period) - n)

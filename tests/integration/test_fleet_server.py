@@ -174,18 +174,42 @@ def test_real_time_one_timer_steps_every_connected_vehicle(serves: list[Serve]) 
     connection; a vehicle never connected does not advance."""
     fleet = Serve("--vehicles", "3", "--spin-ms", "0", count=3)
     serves.append(fleet)
+    t0 = time.monotonic()  # before the connections: each vehicle's clock starts at its own
     peers = {sid: Peer(fleet.ports[sid]) for sid in (1, 3)}
     period_us = round(1e6 / 76.0)
     for peer in peers.values():
         times = [peer.step().time_usec for _ in range(40)]
+        wall_us = (time.monotonic() - t0) * 1e6
         steps = {round((b - a) / period_us) for a, b in zip(times, times[1:], strict=False)}
         assert steps <= {1, 2, 3, 4}, steps  # one period per sample, bursts when late
         assert times[-1] > times[0]
+        # real time: simulated time (0 at the connection) never runs ahead of the wall clock
+        # since then (a busy machine only makes it lag)
+        assert times[-1] <= wall_us + period_us, (times[-1], wall_us)
     for peer in peers.values():
         peer.close()
     code, err = fleet.stop()
     assert code == 0, err
     assert re.search(r"system 2 stopped at t=0\.000 s after 0 periods: 0 connections", err), err
+
+
+@pytest.mark.parametrize("args", [("--vehicles", "10"), ("--speed", "10")],
+                         ids=["10-vehicles", "speed-10"])
+def test_short_real_time_periods_still_read_commands_and_signals(
+        serves: list[Serve], args: tuple[str, ...]) -> None:
+    """Periods shorter than the 2 ms spin (10 vehicles' phases: 1.3 ms; --speed 10: 1.3 ms)
+    still give the event loop its turn: a command is answered, SIGTERM ends the process."""
+    sim = Serve(*args, count=10 if "--vehicles" in args else 1)
+    serves.append(sim)
+    peer = Peer(sim.ports[1] if 1 in sim.ports else sim.ports[None])
+    peer.sock.sendall(mavlink.MAVLink_command_long_message(
+        1, 0, 31000, 0, 0, 0, 0, 0, 0, 0, 0).pack(peer.codec))
+    while (msg := peer.recv()).get_type() != "COMMAND_ACK":
+        pass
+    assert msg.command == 31000
+    peer.close()
+    code, err = sim.stop()
+    assert code == 0, err
 
 
 @pytest.mark.parametrize(("args", "says"), [
@@ -194,6 +218,7 @@ def test_real_time_one_timer_steps_every_connected_vehicle(serves: list[Serve]) 
     (("--vehicles", "3", "--system-id", "254"), "system ids 254..256 go past 255"),
     (("--vehicles", "3", "--port", "65534"), "ports 65534..65536 go past 65535"),
     (("--in-phase",), "--in-phase is for --vehicles N"),
+    (("--vehicles", "2", "--lockstep", "--in-phase"), "--in-phase is for real time"),
 ])
 def test_bad_vehicle_counts_are_one_line_errors(args: tuple[str, ...], says: str) -> None:
     r = run_module("sitl", "serve", *args)

@@ -30,9 +30,12 @@ def pieces(draw: st.DrawFn) -> bytes:
     """One piece of a stream: a hot frame (maybe corrupted), another type's frame, a signed
     one, a MAVLink 1 one, or garbage."""
     kind = draw(st.sampled_from(["hot", "hot", "hot", "bad_crc", "other", "signed", "v1",
-                                 "junk"]))
+                                 "junk", "cut", "flags", "magic"]))
     seq = draw(st.integers(0, 255))
-    if kind in ("hot", "bad_crc", "signed", "v1"):
+    if kind == "magic":  # a start byte, a length and little else: a frame that never ends
+        return bytes([draw(st.sampled_from([0xFD, 0xFE])), draw(st.integers(0, 255)),
+                      draw(st.integers(0, 3))])
+    if kind in ("hot", "bad_crc", "signed", "v1", "cut", "flags"):
         ids = [i for i in HOT_IDS if i < 256] if kind == "v1" else HOT_IDS  # 8-bit in v1
         msg = draw(message(fastcodec.CODECS[draw(st.sampled_from(ids))]))
         codec = signed_codec() if kind == "signed" else make_codec(draw(st.integers(1, 255)),
@@ -41,6 +44,10 @@ def pieces(draw: st.DrawFn) -> bytes:
         frame = bytearray(msg.pack(codec, force_mavlink1=kind == "v1"))
         if kind == "bad_crc":
             frame[-1] ^= 0x5A
+        if kind == "cut":
+            frame = frame[:draw(st.integers(1, len(frame) - 1))]
+        if kind == "flags":  # an incompatibility flag nobody knows
+            frame[2] |= 0x04
         return bytes(frame)
     if kind == "other":
         codec = make_codec(1, 1)
@@ -51,18 +58,22 @@ def pieces(draw: st.DrawFn) -> bytes:
 
 
 def seen(msg: Any) -> tuple[Any, ...]:
-    return (msg.get_type(), bytes(msg.get_msgbuf()), msg.get_srcSystem(), msg.get_seq(),
-            sorted(msg.to_dict().items()) if msg.get_type() != "BAD_DATA" else None)
+    """Everything a caller may read of a message: fields, frame, header, payload, CRC."""
+    h = getattr(msg, "_header", None)
+    header = None if h is None else (h.msgId, h.incompat_flags, h.compat_flags, h.mlen, h.seq,
+                                     h.srcSystem, h.srcComponent)
+    fields = None if msg.get_type() == "BAD_DATA" else [
+        (k, repr(v)) for k, v in sorted(msg.to_dict().items())]
+    return (msg.get_type(), bytes(msg.get_msgbuf()), msg.get_srcSystem(),
+            msg.get_srcComponent(), msg.get_seq(), msg.get_msgId(), fields, header,
+            bytes(getattr(msg, "_payload", b"") or b""), getattr(msg, "_crc", None),
+            msg.get_signed() if hasattr(msg, "get_signed") else None, str(msg))
 
 
 def reference(stream: bytes, cuts: list[int]) -> list[Any]:
-    """The stream as the splitter hands it: hot frames decoded, the rest to pymavlink."""
-    parser, splitter, out = make_codec(1, 1), fastcodec.FrameSplitter(), []
-    for chunk in chunks(stream, cuts):
-        for is_frame, piece in splitter.feed(chunk):
-            msg = fastcodec.decode(piece) if is_frame else None
-            out.extend([msg] if msg is not None else parser.parse_buffer(piece) or ())
-    return out
+    """The stream as pymavlink alone parses it, chunk by chunk (no code of ours between)."""
+    parser = make_codec(1, 1)
+    return [m for chunk in chunks(stream, cuts) for m in parser.parse_buffer(chunk) or ()]
 
 
 def chunks(stream: bytes, cuts: list[int]) -> list[bytes]:
@@ -70,10 +81,10 @@ def chunks(stream: bytes, cuts: list[int]) -> list[bytes]:
     return [stream[a:b] for a, b in zip(bounds, bounds[1:], strict=False)]
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=300, deadline=None)
 @given(st.lists(pieces(), max_size=10), st.lists(st.integers(0, 10_000), max_size=4),
        st.sampled_from([bytes, bytearray, memoryview]))
-def test_a_stream_parses_as_through_the_splitter(parts: list[bytes], cuts: list[int],
+def test_a_stream_parses_as_pymavlink_parses_it(parts: list[bytes], cuts: list[int],
                                                  kind: type) -> None:
     """Any data (bytes, or the buffers a transport may hand over), cut anywhere."""
     stream = b"".join(parts)
@@ -148,6 +159,16 @@ def test_a_decoded_message_packs_again_as_pymavlinks() -> None:
         assert fast.get_msgbuf() == slow.get_msgbuf() and fast.get_crc() == slow.get_crc()
         assert fast.get_header().seq == slow.get_header().seq == 0
     assert same(fast.controls, slow.controls) and fast.mode == 0
+
+
+def test_a_signed_frame_between_hot_frames_is_cut_at_its_signature() -> None:
+    """The 13 signature bytes belong to the signed frame: the next frame starts after them."""
+    plain, signed = make_codec(1, 1), signed_codec()
+    hot = mavlink.MAVLink_attitude_quaternion_message(1, 1.0, 0.0, 0.0, 0.0, 0.1, 0.2, 0.3)
+    stream = encode_frame(plain, hot) + hot.pack(signed) + encode_frame(plain, hot)
+    got = fastcodec.StreamParser(make_codec(1, 1)).parse(stream)
+    assert [seen(m) for m in got] == [seen(m) for m in reference(stream, [])]
+    assert [m.get_type() for m in got] == ["ATTITUDE_QUATERNION"] * 3
 
 
 def test_a_bad_crc_in_a_stream_is_pymavlinks_to_report() -> None:
