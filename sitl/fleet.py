@@ -262,7 +262,8 @@ count_arg = int_arg("a number of vehicles", "must be 1..255", 1, 255)
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Register ``fleet`` on the ``sitl`` subcommands."""
-    p = sub.add_parser("fleet", help="run N vehicles (one simulator process, N autopilots) on one Zenoh network")
+    p = sub.add_parser("fleet", help="run N vehicles (one simulator process, N autopilots) "
+                       "on one Zenoh network")
     p.add_argument("--count", type=count_arg, default=1, metavar="N",
                    help="number of vehicles (default 1); system ids 1..N")
     p.add_argument("--first-system-id", type=count_arg, default=1, metavar="ID",
