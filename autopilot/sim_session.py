@@ -64,6 +64,7 @@ from mavlink_dialect import fastcodec, mavlink
 from mavlink_dialect.constants import HIL_LOCKSTEP_FLAG
 from mavlink_dialect.fields import text_of
 from mavlink_dialect.links import Address, Link, TcpLink
+from mavlink_dialect.reply_spin import SPIN_S as REPLY_SPIN_S
 from mavlink_dialect.shm_link import SPIN_S, ShmLink
 from mavlink_dialect.shm_segment import connect_socket
 from mavlink_dialect.statustext import StatusTextAssembler
@@ -161,7 +162,8 @@ class SimSession:
             return shm_link
         _, link = await loop.create_connection(
             lambda: TcpLink("sim", core.system_id, core.component_id,
-                            self._on_link_message, on_open=self._connected),
+                            self._on_link_message, on_open=self._connected,
+                            reply_spin_s=REPLY_SPIN_S if core.lockstep else 0.0),
             *self.address)
         return link
 
@@ -187,6 +189,13 @@ class SimSession:
             await link.wait_closed()
             self.link = None
             core.state.sim_connected = False
+            attach_error = getattr(link, "attach_error", None)
+            if attach_error is not None:  # the segment cannot be mapped: as a refusal
+                self._refusals += 1
+                if self._refusals == 1:
+                    _status(f"{attach_error}; retrying every {SIM_REFUSED_RETRY_S:g} s")
+                await asyncio.sleep(SIM_REFUSED_RETRY_S)
+                continue
             if self._refused_now:
                 self._refusals += 1
                 if self._refusals == 1:

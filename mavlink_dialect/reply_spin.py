@@ -10,8 +10,9 @@ have run (one more turn of the loop), it reads the socket without blocking, yiel
 CPU at each turn, until data comes, :attr:`ReplySpin.spin_s` is up or another process took
 the CPU (:data:`YIELDED_S`: the wait is then left to the event loop, whose wake-up the
 scheduler favours, so a busy machine is not made busier); the bytes go to the link as the
-loop would hand them (``on_data``), in order.  :data:`MISSES_BEFORE_SKIP` spins in a row
-that saw nothing skip the next :data:`SKIP_WRITES` writes.  Only the loop's other
+loop would hand them (``on_data``), in order.  A :class:`~mavlink_dialect.spin_gate.SpinGate`
+decides from the last spins' outcomes whether the next write is followed by one (misses
+in a row or a lost core close it, for longer each time).  Only the loop's other
 callbacks wait on a spin, for at most ``spin_s``; a process with several links open (a
 fleet's simulator) does not spin.
 
@@ -28,6 +29,8 @@ import sys
 import time
 from collections.abc import Callable
 
+from mavlink_dialect.spin_gate import CAUGHT, LOST, MISSED, SpinGate
+
 #: The environment variable that sets the spin's default length in microseconds (0: off).
 SPIN_ENV = "BA_TCP_SPIN_US"
 #: The spin's default length (s): a lockstep answer over loopback comes well within it.
@@ -35,11 +38,6 @@ DEFAULT_SPIN_S = 0.001
 #: A write this long (s) after the previous one is not followed by a spin: the exchange is
 #: paced by a clock (real time, a held vehicle), not by the answers.
 TIGHT_S = 0.002
-#: Spins in a row that saw nothing before the spin pauses (a peer that answers late, or a
-#: machine whose CPUs are all wanted).
-MISSES_BEFORE_SKIP = 3
-#: Writes not followed by a spin after :data:`MISSES_BEFORE_SKIP` misses in a row.
-SKIP_WRITES = 64
 #: A turn of the spin longer than this (s) means another process used the CPU it yielded
 #: for longer than a ground station's wake-up takes: a time slice of a busy machine.
 YIELDED_S = 200e-6
@@ -87,8 +85,7 @@ class ReplySpin:
         self._armed = False
         self._again = False  # a write since the spin was armed: it waits behind that one too
         self._last_write = -math.inf  # perf_counter() of the last write
-        self._skip = 0  # writes left without a spin
-        self._misses = 0  # consecutive spins that saw nothing
+        self.gate = SpinGate()
         self._open = True
         ReplySpin.open_spins += 1
         self.stats = {"hits": 0, "misses": 0, "yielded": 0, "skipped": 0, "spin_s": 0.0}
@@ -118,8 +115,8 @@ class ReplySpin:
             return
         if self.spin_s <= 0.0 or apart > TIGHT_S or ReplySpin.open_spins != 1:
             return  # not a lockstep exchange, or not the process's only one
-        if self._skip:
-            self._skip -= 1
+        if not self.gate.open:
+            self.gate.skip()
             self.stats["skipped"] += 1
             return
         self._armed = True
@@ -149,11 +146,11 @@ class ReplySpin:
                 now = clock()
                 if now - last > YIELDED_S:  # one did: the CPU is wanted, wait in the loop
                     stats["yielded"] += 1
-                    self._missed(now - start)
+                    self._missed(now - start, LOST)
                     return
                 if now > deadline:
                     stats["misses"] += 1
-                    self._missed(now - start)
+                    self._missed(now - start, MISSED)
                     return
                 last = now
             except OSError:  # a reset connection: the transport sees and reports it
@@ -162,12 +159,10 @@ class ReplySpin:
         if not data:  # the peer closed: left to the transport, which reads the end too
             return
         stats["hits"] += 1
-        self._misses = 0
+        self.gate.spun(CAUGHT)
         self._on_data(data)
 
-    def _missed(self, spun_s: float) -> None:
-        """A spin that saw nothing: after a few in a row, the next writes go without one."""
+    def _missed(self, spun_s: float, outcome: str) -> None:
+        """A spin that saw nothing (its time up, or the core lost): told to the gate."""
         self.stats["spin_s"] += spun_s
-        self._misses += 1
-        if self._misses >= MISSES_BEFORE_SKIP:
-            self._misses, self._skip = 0, SKIP_WRITES
+        self.gate.spun(outcome)

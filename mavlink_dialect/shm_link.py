@@ -36,6 +36,7 @@ from mavlink_dialect.links import Address, Link, MessageHandler, make_codec
 from mavlink_dialect.shm_ring import ByteRing
 from mavlink_dialect.shm_segment import ShmError, ShmSegment
 from mavlink_dialect.signing import DROP, LinkSigning
+from mavlink_dialect.spin_gate import CAUGHT, SpinGate
 
 log = logging.getLogger("mavlink_dialect.shm_link")
 
@@ -47,51 +48,10 @@ about 200 us of the writer's time on this 2-core VM (cProfile of ``bench_loop``,
 and over the doorbell alike), besides the sleeper's scheduler latency.  Between two looks
 the spinner yields its core (``sched_yield``, made only while there is nothing to read):
 when the peer shares that core it runs at once, not at the end of the spinner's time
-slice.  :class:`SpinGate` stops the spin where it does not pay."""
+slice.  :class:`~mavlink_dialect.spin_gate.SpinGate` stops the spin where it does not pay."""
 LOST_S = 200e-6
 """A spin whose yield came back this much later (s) ends: another process had the core for
 a time slice, and the blocking wait (woken first by the scheduler) takes over."""
-
-
-class SpinGate:
-    """Whether to spin for the next answer, from how the last spins went (pure).
-
-    A spin that saw nothing (its time was up, or a yield lost the core for a time slice)
-    is a miss; :data:`MISSES` misses in a row close the gate for the next :data:`SKIPS`
-    answers (a peer that answers late, a machine whose cores are all wanted), then it
-    tries again.  A caught answer clears the misses.
-    """
-
-    MISSES = 3
-    SKIPS = 64
-
-    def __init__(self) -> None:
-        self._misses = 0
-        self._skips = 0
-        self.caught = 0  # answers caught by the spin
-        self.missed = 0  # spins that saw nothing
-        self.skipped = 0  # answers waited for without a spin
-
-    @property
-    def open(self) -> bool:
-        """True when the next answer is to be spun for."""
-        return self._skips == 0
-
-    def spun(self, caught: bool) -> None:
-        """The outcome of one spin."""
-        if caught:
-            self.caught += 1
-            self._misses = 0
-            return
-        self.missed += 1
-        self._misses += 1
-        if self._misses >= self.MISSES:
-            self._misses, self._skips = 0, self.SKIPS
-
-    def skip(self) -> None:
-        """One answer waited for without a spin (the gate was closed)."""
-        self.skipped += 1
-        self._skips = max(0, self._skips - 1)
 
 
 ACCEPT = b"A"
@@ -146,13 +106,16 @@ class ShmLink(Link, asyncio.Protocol):
         self.spin_s = 0.0  # wall time spent spinning for answers
         self.spin_cpu_s = 0.0  # CPU time of that spin (the rest went to other processes)
         self.gate = SpinGate()
+        self.attach_error: str | None = None
+        """Why the autopilot could not map the simulator's segment (the link then closed)."""
 
     def stats(self) -> str:
         """The doorbells and the spin, for a status line."""
         g = self.gate
         return (f"{self.doorbells} doorbells rung, {g.caught} answers caught by the "
                 f"spin ({self.spin_s:.3f} s spinning, {self.spin_cpu_s:.3f} s of CPU; "
-                f"{g.missed} spins missed, {g.skipped} answers not spun for)")
+                f"{g.missed} spins missed, {g.lost} lost the core, {g.skipped} answers not "
+                f"spun for)")
 
     # ----------------------------------------------------------------- connection
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
@@ -189,7 +152,7 @@ class ShmLink(Link, asyncio.Protocol):
         try:
             self._segment = ShmSegment.attach(self.shm)
         except ShmError as exc:
-            log.error("%s", exc)
+            self.attach_error = str(exc)  # said once by the owner, retried slowly
             self.abort()
             return False
         self._tx, self._rx = self._segment.rings("autopilot")
@@ -289,12 +252,12 @@ class ShmLink(Link, asyncio.Protocol):
             self._expect = False
             if self.gate.open:
                 t0, c0 = time.perf_counter(), time.process_time()  # only with no answer yet
-                caught = rx.wait_readable(self.spin_limit_s, pause=os.sched_yield,
-                                          lost_s=LOST_S)
+                outcome = rx.wait_readable(self.spin_limit_s, pause=os.sched_yield,
+                                           lost_s=LOST_S)
                 self.spin_s += time.perf_counter() - t0
                 self.spin_cpu_s += time.process_time() - c0
-                self.gate.spun(caught)
-                if caught:
+                self.gate.spun(outcome)
+                if outcome == CAUGHT or rx.readable_b():  # a lost core may have brought it too
                     data, room = rx.read()
             else:
                 self.gate.skip()

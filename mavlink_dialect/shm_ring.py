@@ -35,6 +35,8 @@ import threading
 import time
 from collections.abc import Callable
 
+from mavlink_dialect.spin_gate import CAUGHT, LOST, MISSED
+
 MAGIC = b"BASHM\x00v1"
 """First 8 bytes of a segment made by ``sitl serve --shm`` (a file without them is not ours)."""
 HEADER_B = 64
@@ -142,7 +144,9 @@ class ByteRing:
         if first < n:  # wrap around
             self._data[:n - first] = data[first:]
         self._head = head + n
-        self._ctl[_HEAD] = head + n  # published after the data
+        full_fence()  # the data before the head that publishes it (x86-64 keeps store
+        # order by itself; a weaker memory model, aarch64, does not)
+        self._ctl[_HEAD] = head + n
         full_fence()
         if self._ctl[_SLEEPING]:
             self._ctl[_SLEEPING] = 0
@@ -183,7 +187,8 @@ class ByteRing:
         else:  # wrap around
             out = bytes(self._data[pos:]) + bytes(self._data[:n - first])
         self._tail = head
-        self._ctl[_TAIL] = head  # published after the copy
+        full_fence()  # the copy's loads before the tail that frees the room
+        self._ctl[_TAIL] = head
         full_fence()
         if self._ctl[_WAITING]:  # rare: a full ring
             self._ctl[_WAITING] = 0
@@ -192,28 +197,30 @@ class ByteRing:
 
     def wait_readable(self, spin_s: float, clock: Callable[[], float] = time.perf_counter,
                       pause: Callable[[], object] | None = None,
-                      lost_s: float = math.inf) -> bool:
-        """Spin up to ``spin_s`` (``clock`` seconds) for data; True when there is some.
+                      lost_s: float = math.inf) -> str:
+        """Spin up to ``spin_s`` (``clock`` seconds) for data; the outcome for a SpinGate.
 
+        ``CAUGHT`` when data came, ``MISSED`` when the time was up, ``LOST`` when a look
+        came more than ``lost_s`` after the previous one: the core went to another process
+        for a time slice (a busy machine), and a blocking wait, which the scheduler wakes
+        first, is faster (data may have come meanwhile: :meth:`readable_b` says).
         ``pause`` is called between two looks (``os.sched_yield``: the core goes to the
-        writer when both share it).  A look that comes more than ``lost_s`` after the
-        previous one ends the spin: the core went to another process for a time slice
-        (a busy machine), and a blocking wait, which the scheduler wakes first, is faster.
+        writer when both share it).
         """
         ctl, tail = self._ctl, self._tail
         if ctl[_HEAD] != tail:
-            return True
+            return CAUGHT
         now = clock()
         deadline = now + spin_s
         while now < deadline:
             if ctl[_HEAD] != tail:
-                return True
+                return CAUGHT
             if pause is not None:
                 pause()
             last, now = now, clock()
             if now - last > lost_s:
-                break
-        return ctl[_HEAD] != tail
+                return LOST
+        return CAUGHT if ctl[_HEAD] != tail else MISSED
 
     def prepare_sleep(self) -> bool:
         """Set ``reader_sleeping``; True when the ring is still empty: sleep.

@@ -90,6 +90,9 @@ class ShmSegment:
             raise ShmError(f"shm:{name}: no {SHM_DIR} on this system") from None
         try:
             os.ftruncate(fd, size)
+            # the pages reserved now: a full tmpfs (Docker's /dev/shm is 64 MiB) is an error
+            # here, not a SIGBUS at a ring write later
+            os.posix_fallocate(fd, 0, size)
         except OSError:
             os.close(fd)
             os.unlink(path)
@@ -175,10 +178,10 @@ def listen_socket(name: str) -> socket.socket:
 def connect_socket(name: str) -> socket.socket:
     """A socket connected to the simulator of ``name`` (ConnectionRefusedError: none yet)."""
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    sock.setblocking(False)  # a full backlog is EAGAIN (retried), never a wait in the kernel
     try:
         sock.connect(control_address(name))
     except OSError:
         sock.close()
         raise
-    sock.setblocking(False)
     return sock

@@ -60,6 +60,7 @@ from mavlink_dialect import mavlink
 from mavlink_dialect.constants import HIL_LOCKSTEP_FLAG, SIM_COMPONENT_ID
 from mavlink_dialect.event_loop import run
 from mavlink_dialect.links import Address, TcpLink
+from mavlink_dialect.reply_spin import SPIN_S as REPLY_SPIN_S
 from mavlink_dialect.shm_link import SPIN_S, ShmLink
 from mavlink_dialect.shm_segment import ShmSegment, listen_socket
 from mavlink_dialect.statustext import statustext_messages
@@ -208,8 +209,10 @@ class Server:
                        spin_s=SPIN_S if self.config.lockstep else 0.0)
 
     def _make_link(self) -> TcpLink:
+        # the reply spin in lockstep only: a real-time burst (catching up) must not spin
         return TcpLink("autopilot", self.config.system_id, SIM_COMPONENT_ID,
-                       self._on_link_message, self._on_link_closed, self._on_link_open)
+                       self._on_link_message, self._on_link_closed, self._on_link_open,
+                       reply_spin_s=REPLY_SPIN_S if self.config.lockstep else 0.0)
 
     def _on_link_open(self, link: TcpLink) -> None:
         if self.link is None or self.config.takeover:

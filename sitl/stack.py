@@ -23,7 +23,7 @@ import itertools
 import os
 import threading
 from collections.abc import Coroutine, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 from mavlink_dialect.shm_segment import segment_path
@@ -60,6 +60,8 @@ class Stack:
     """"tcp" (PX4's port 4560, the default) or "shm" (shared memory, :data:`TRANSPORTS`)."""
     shm_name: str | None = None
     """The segment of ``transport="shm"`` (picked at start unless given)."""
+    _sim_listened: bool = field(default=False, init=False, repr=False)
+    """Our simulator said it listens: a segment of ``shm_name`` is then its own."""
 
     def __post_init__(self) -> None:
         """Reject an unknown transport."""
@@ -84,6 +86,7 @@ class Stack:
         raise AssertionError("unreachable")
 
     async def _start(self) -> Stack:
+        self._sim_listened = False
         try:
             lock = ["--lockstep"] if self.lockstep else []
             # Both children start at once (each process takes ~0.2-0.3 s to import): the
@@ -115,6 +118,7 @@ class Stack:
                 self.sim.first_line(listening),
                 self.autopilot.first_line(r"^autopilot: system"))
             self.sim_port = int(match.group(2)) if self.transport == "tcp" else 0
+            self._sim_listened = True
             self.sim.start_draining()
             self.autopilot.start_draining()
         except BaseException:
@@ -127,7 +131,9 @@ class Stack:
         for child in (self.autopilot, self.sim):
             if child is not None:
                 await child.stop()
-        if self.transport == "shm" and self.shm_name is not None and self.sim is not None:
+        # only a segment our own simulator made: one that failed to start ("in use") may
+        # have met another simulator's live segment of that name
+        if self.transport == "shm" and self.shm_name is not None and self._sim_listened:
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(segment_path(self.shm_name))
 

@@ -98,8 +98,7 @@ def procs() -> Iterator[list[Proc]]:
     started: list[Proc] = []
     yield started
     for p in reversed(started):
-        if p.proc.poll() is None:
-            p.proc.kill()
+        stop_process(p.proc)  # SIGTERM first: a simulator removes its segment
         p.proc.communicate()
         p.err.close()
 

@@ -9,7 +9,7 @@ import threading
 
 import pytest
 
-from mavlink_dialect.shm_link import SpinGate
+from mavlink_dialect import spin_gate
 from mavlink_dialect.shm_ring import (
     MAGIC,
     ByteRing,
@@ -17,6 +17,7 @@ from mavlink_dialect.shm_ring import (
     segment_size,
     write_header,
 )
+from mavlink_dialect.spin_gate import CAUGHT, LOST, MISSED, SpinGate
 
 CAP = 4096
 
@@ -104,10 +105,10 @@ def test_spin_sees_data_and_gives_up_at_its_deadline() -> None:
         return now[0]
 
     looks: list[int] = []
-    assert not rx.wait_readable(50e-6, clock=clock, pause=lambda: looks.append(1))
+    assert rx.wait_readable(50e-6, clock=clock, pause=lambda: looks.append(1)) == MISSED
     assert 45 <= len(looks) <= 51  # 1 us a look: it stopped at the deadline of the clock
     tx.write(b"z")
-    assert rx.wait_readable(50e-6, clock=clock)
+    assert rx.wait_readable(50e-6, clock=clock) == CAUGHT
 
 
 def test_writer_and_reader_threads_lose_no_byte_and_no_wake_up() -> None:
@@ -161,20 +162,47 @@ def test_writer_and_reader_threads_lose_no_byte_and_no_wake_up() -> None:
 def test_spin_gate_closes_after_misses_in_a_row_and_tries_again() -> None:
     gate = SpinGate()
     assert gate.open
-    gate.spun(False)
-    gate.spun(False)
-    gate.spun(True)  # caught: the misses start again from 0
-    gate.spun(False)
-    gate.spun(False)
+    gate.spun(MISSED)
+    gate.spun(MISSED)
+    gate.spun(CAUGHT)  # caught: the misses start again from 0
+    gate.spun(MISSED)
+    gate.spun(MISSED)
     assert gate.open
-    gate.spun(False)  # 3 in a row: the next SKIPS answers are not spun for
+    gate.spun(MISSED)  # 3 in a row: the next SKIPS answers are not spun for
     assert not gate.open
-    for _ in range(SpinGate.SKIPS - 1):
+    for _ in range(spin_gate.SKIPS - 1):
         gate.skip()
         assert not gate.open
     gate.skip()
     assert gate.open  # then it tries again
-    assert (gate.caught, gate.missed, gate.skipped) == (1, 5, SpinGate.SKIPS)
+    assert (gate.caught, gate.missed, gate.skipped) == (1, 5, spin_gate.SKIPS)
+
+
+def closed_for(gate: SpinGate) -> int:
+    """Answers the closed gate lets go without a spin before it opens again."""
+    n = 0
+    while not gate.open:
+        gate.skip()
+        n += 1
+    return n
+
+
+def test_a_lost_core_closes_the_gate_at_once_and_the_back_off_doubles() -> None:
+    """On a busy machine the spin dies out: each closing without a caught answer between
+    doubles the answers not spun for, up to MAX_SKIPS; a caught answer starts again."""
+    gate = SpinGate()
+    closes = []
+    for _ in range(10):
+        gate.spun(LOST)
+        closes.append(closed_for(gate))
+    assert closes[:4] == [64, 128, 256, 512]
+    assert closes[-1] == spin_gate.MAX_SKIPS == max(closes)
+    gate.spun(CAUGHT)
+    gate.spun(LOST)
+    assert closed_for(gate) == spin_gate.SKIPS
+    for _ in range(spin_gate.MISSES):  # misses in a row back off the same way
+        gate.spun(MISSED)
+    assert closed_for(gate) == 2 * spin_gate.SKIPS
 
 
 def test_spin_ends_when_a_yield_lost_the_core() -> None:
@@ -193,5 +221,5 @@ def test_spin_ends_when_a_yield_lost_the_core() -> None:
         looks.append(1)
         slice_lost()
 
-    assert not rx.wait_readable(1.0, clock=clock, pause=counted, lost_s=200e-6)
+    assert rx.wait_readable(1.0, clock=clock, pause=counted, lost_s=200e-6) == LOST
     assert len(looks) == 1  # not 333 more time slices: the blocking wait takes over
