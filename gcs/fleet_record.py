@@ -33,9 +33,11 @@ from mavlink_dialect.zenoh.keys import COMMAND_CHUNK, command_key, fleet_selecto
 from mavlink_dialect.zenoh.options import add_zenoh_options, options_from_args
 
 log = logging.getLogger("gcs.record")
-PARAM_RETRY_S = 2.0
-"""Ask a vehicle for its parameters again after this long without a PARAM_VALUE (s)."""
-PARAM_REQUESTS = 5
+PARAM_RETRY_S = 0.5
+"""Ask a vehicle for its parameters again after this long without a PARAM_VALUE (s): a
+vehicle's subscription can match a second after it is first heard on a loaded machine, and
+a short recording must still get its parameters (a repeated list costs the vehicle little)."""
+PARAM_REQUESTS = 20
 """At most this many PARAM_REQUEST_LIST to one vehicle."""
 
 
