@@ -5,10 +5,11 @@ the shared-memory link's (:mod:`mavlink_dialect.shm_link`).  A spin pays only wh
 answer comes while it looks, on a core nobody else wants.  Outcomes:
 
 - ``CAUGHT``: the answer came during the spin; the misses and the back-off are cleared.
-- ``MISSED``: the spin's time was up; :data:`MISSES` in a row close the gate.
+- ``MISSED``: the spin's time was up.
 - ``LOST``: a yield of the spin lost the core to another process for a time slice (a
-  machine whose cores are all wanted): the gate closes at once, whatever came meanwhile.
+  machine whose cores are all wanted), whatever came meanwhile.
 
+:data:`MISSES` spins in a row that missed or lost close the gate.
 A closed gate lets the next answers be waited for without a spin (the event loop's
 blocking wait, which the scheduler favours): :data:`SKIPS` of them the first time, twice
 as many each time it closes again without a caught answer between, up to
@@ -55,9 +56,9 @@ class SpinGate:
             self.lost += 1
         else:
             self.missed += 1
-            self._misses += 1
-            if self._misses < MISSES:
-                return
+        self._misses += 1
+        if self._misses < MISSES:
+            return
         self._misses, self._skips = 0, self._backoff
         self._backoff = min(2 * self._backoff, MAX_SKIPS)
 

@@ -149,17 +149,15 @@ def test_a_silent_peer_costs_a_bounded_spin_then_none() -> None:
     peer = Peer(answer=False)
     peer.start()
     # the first write has no previous one (no spin), then 3 misses, 64 skipped, 1 miss (a
-    # spin that lost the core to another process closes the gate at once, for longer)
+    # spin that lost the core to another process counts as a miss)
     writes = 1 + spin_gate.MISSES + spin_gate.SKIPS + 1
     t0 = time.perf_counter()
     link, got = asyncio.run(_exchange(peer, spin_s=0.002, requests=writes))
     assert got == []
     assert link.spin is not None
     stats = link.spin.stats
-    spins = stats["misses"] + stats["yielded"]
-    assert 2 <= spins <= spin_gate.MISSES + 1, stats
-    assert spins + stats["skipped"] == writes - 1, stats
-    assert stats["skipped"] >= spin_gate.SKIPS, stats
+    assert stats["misses"] + stats["yielded"] == spin_gate.MISSES + 1, stats
+    assert stats["skipped"] == spin_gate.SKIPS, stats
     assert stats["hits"] == 0
     # each spin ends at its deadline (a turn of the spin is one non-blocking read)
     assert stats["spin_s"] < 4 * 0.002 + 1.0

@@ -187,22 +187,24 @@ def closed_for(gate: SpinGate) -> int:
     return n
 
 
-def test_a_lost_core_closes_the_gate_at_once_and_the_back_off_doubles() -> None:
+def test_lost_cores_close_the_gate_as_misses_and_the_back_off_doubles() -> None:
     """On a busy machine the spin dies out: each closing without a caught answer between
     doubles the answers not spun for, up to MAX_SKIPS; a caught answer starts again."""
     gate = SpinGate()
     closes = []
     for _ in range(10):
         gate.spun(LOST)
+        gate.spun(MISSED)
+        assert gate.open  # two in a row: not yet
+        gate.spun(LOST)
         closes.append(closed_for(gate))
     assert closes[:4] == [64, 128, 256, 512]
     assert closes[-1] == spin_gate.MAX_SKIPS == max(closes)
+    assert (gate.lost, gate.missed) == (20, 10)
     gate.spun(CAUGHT)
-    gate.spun(LOST)
+    for _ in range(spin_gate.MISSES):
+        gate.spun(LOST)
     assert closed_for(gate) == spin_gate.SKIPS
-    for _ in range(spin_gate.MISSES):  # misses in a row back off the same way
-        gate.spun(MISSED)
-    assert closed_for(gate) == 2 * spin_gate.SKIPS
 
 
 def test_spin_ends_when_a_yield_lost_the_core() -> None:
