@@ -37,7 +37,14 @@ from typing import Any
 
 import numpy as np
 import zenoh
-from bench_zenoh import LatencyProbe, cpu_seconds, free_tcp_port, pct, zenoh_config
+from bench_zenoh import (
+    LatencyProbe,
+    arm_fleet,
+    cpu_seconds,
+    free_tcp_port,
+    pct,
+    zenoh_config,
+)
 
 from airframe.vehicle import load_vehicle
 from mavlink_dialect import mavlink as M
@@ -174,23 +181,7 @@ async def fleet_run(count: int, seconds: float, mode: str,
         fleet.start_draining()
         session = zenoh.open(zenoh_config(ep))
         codec = make_codec(255, 190)
-        acks: set[int] = set()
-
-        def on_ack(sample: zenoh.Sample) -> None:
-            msg = codec.decode(bytearray(sample.payload.to_bytes()))
-            if msg.command == M.MAV_CMD_COMPONENT_ARM_DISARM and msg.result == 0:
-                acks.add(msg.get_srcSystem())
-
-        sub = session.declare_subscriber("fleet/*/1/COMMAND_ACK", on_ack)
-        t_arm = time.monotonic()
-        while len(acks) < count and time.monotonic() - t_arm < 30:
-            for sysid in range(1, count + 1):
-                if sysid not in acks:
-                    session.put(f"fleet/{sysid}/in", M.MAVLink_command_long_message(
-                        sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0,
-                        0).pack(codec))
-            await asyncio.sleep(0.5)
-        sub.undeclare()
+        acks = await arm_fleet(session, codec, count)
         await asyncio.sleep(1.0)  # released and flying
         everyone = sims + autopilots + router
         cpu0 = {p: cpu_seconds(p) for p in everyone}

@@ -43,6 +43,17 @@ from mavlink_dialect.statustext import StatusTextAssembler
 from sitl.stack import Stack
 
 
+async def arm_watching(client: GcsClient, watch: bool) -> None:
+    """Wait for the vehicle, ask for what ``gcs fly`` watches (``watch``), arm, let it fly."""
+    await client.wait_heartbeat(20)
+    if watch:
+        for msg_id in WATCHED:
+            await client.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1000))
+    while await client.arm() != mavlink.MAV_RESULT_ACCEPTED:
+        await asyncio.sleep(0.1)
+    await asyncio.sleep(0.2)
+
+
 def profile_children(directory: str) -> None:
     """Run the children of every :class:`Stack` under cProfile, stats into ``directory``.
 
@@ -87,13 +98,7 @@ async def lockstep(seconds: float, watch: bool, transport: str = "tcp") -> dict[
                   sim_args=["--init-euler-deg", "-28,13,-23"], transport=transport)
     await stack.start()
     try:
-        await client.wait_heartbeat(20)
-        if watch:
-            for msg_id in WATCHED:
-                await client.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1000))
-        while await client.arm() != mavlink.MAV_RESULT_ACCEPTED:
-            await asyncio.sleep(0.1)
-        await asyncio.sleep(0.2)
+        await arm_watching(client, watch)
         assert stack.sim and stack.autopilot
         pids = {"simulator": stack.sim.process.pid, "autopilot": stack.autopilot.process.pid}
         t0 = await sim_time_s(client)

@@ -21,15 +21,13 @@ import subprocess
 import time
 from typing import Any
 
+from bench_loop import arm_watching
+
 from gcs.client import GcsClient
 from mavlink_dialect import mavlink
 from mavlink_dialect.reply_spin import SPIN_ENV
 from sitl.stack import Stack
 
-WATCHED = (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
-           mavlink.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS,
-           mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS)
-"""What ``gcs fly`` asks for every loop (gcs/fly.py)."""
 STEPS_PER_S = 76.0
 
 
@@ -78,13 +76,7 @@ async def measure(seconds: float, watch: bool, tool: str | None,
     await stack.start()
     tracers: dict[str, subprocess.Popen[str]] = {}
     try:
-        await client.wait_heartbeat(20)
-        if watch:
-            for msg_id in WATCHED:
-                await client.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1000))
-        while await client.arm() != mavlink.MAV_RESULT_ACCEPTED:
-            await asyncio.sleep(0.1)
-        await asyncio.sleep(0.2)
+        await arm_watching(client, watch)
         assert stack.sim and stack.autopilot
         pids = {"simulator": stack.sim.process.pid, "autopilot": stack.autopilot.process.pid}
         if pin:

@@ -262,6 +262,28 @@ if os.environ.get("BENCH_SIM_SPIN_S"):
 """
 
 
+async def arm_fleet(session: zenoh.Session, codec: Any, count: int) -> set[int]:
+    """Arm vehicles 1..count over Zenoh (asked again every 0.5 s, 30 s at most): the armed."""
+    acks: set[int] = set()
+
+    def on_ack(sample: zenoh.Sample) -> None:
+        msg = codec.decode(bytearray(sample.payload.to_bytes()))
+        if msg.command == M.MAV_CMD_COMPONENT_ARM_DISARM and msg.result == 0:
+            acks.add(msg.get_srcSystem())
+
+    sub = session.declare_subscriber("fleet/*/1/COMMAND_ACK", on_ack)
+    t_arm = time.monotonic()
+    while len(acks) < count and time.monotonic() - t_arm < 30:
+        for sysid in range(1, count + 1):
+            if sysid not in acks:
+                session.put(f"fleet/{sysid}/in", M.MAVLink_command_long_message(
+                    sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0,
+                    0).pack(codec))
+        await asyncio.sleep(0.5)
+    sub.undeclare()
+    return acks
+
+
 async def fleet_run(count: int, seconds: float, spin_ms: float | None) -> dict[str, Any]:
     port = free_tcp_port()
     ep = f"tcp/127.0.0.1:{port}"
@@ -295,24 +317,7 @@ async def fleet_run(count: int, seconds: float, spin_ms: float | None) -> dict[s
         fleet.start_draining()
         session = zenoh.open(zenoh_config(ep))
         codec = make_codec(255, 190)
-        acks: set[int] = set()
-
-        def on_ack(sample: zenoh.Sample) -> None:
-            frame = sample.payload.to_bytes()
-            msg = codec.decode(bytearray(frame))
-            if msg.command == M.MAV_CMD_COMPONENT_ARM_DISARM and msg.result == 0:
-                acks.add(msg.get_srcSystem())
-
-        sub = session.declare_subscriber("fleet/*/1/COMMAND_ACK", on_ack)
-        t_arm = time.monotonic()
-        while len(acks) < count and time.monotonic() - t_arm < 30:
-            for sysid in range(1, count + 1):
-                if sysid not in acks:
-                    session.put(f"fleet/{sysid}/in", M.MAVLink_command_long_message(
-                        sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0,
-                        0).pack(codec))
-            await asyncio.sleep(0.5)
-        sub.undeclare()
+        acks = await arm_fleet(session, codec, count)
         everyone = [p for group in pids.values() for p in group]
         cpu0 = {p: cpu_seconds(p) for p in everyone}
         busy0, steal0, total0 = machine_cpu_s()

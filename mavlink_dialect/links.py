@@ -151,7 +151,37 @@ class BatchedLink(Link):
         raise NotImplementedError
 
 
-class TcpLink(Link, asyncio.Protocol):
+class StreamLink(Link):
+    """A link over a byte stream to one peer (TCP, the shared-memory rings): frame dispatch.
+
+    Subclasses set ``_parser`` (a :class:`~mavlink_dialect.fastcodec.StreamParser`),
+    ``_on_message``, ``peer`` and ``_transport`` (None once closed).
+    """
+
+    _parser: Any
+    _on_message: MessageHandler
+    peer: Address | None
+    _transport: Any
+
+    def dispatch(self, data: bytes) -> None:
+        """Parse and dispatch every complete frame of ``data`` (signing checked)."""
+        signing = self.signing
+        for msg in self._parser.parse(data):
+            if msg.get_type() == "BAD_DATA":
+                self.dropped["bad_data"] += 1
+                continue
+            if signing is not None and signing.check(msg) == DROP:
+                continue
+            self.received += 1
+            try:
+                self._on_message(msg, self, self.peer)
+            except Exception:  # a bad handler must not drop the connection
+                log.exception("handler failed on %s from %s", msg.get_type(), self.peer)
+            if self._transport is None:
+                return
+
+
+class TcpLink(StreamLink, asyncio.Protocol):
     """MAVLink over one TCP connection (client or accepted server side).
 
     An asyncio protocol: ``on_open(link)`` is called when connected, each decoded message
@@ -194,20 +224,7 @@ class TcpLink(Link, asyncio.Protocol):
 
     def data_received(self, data: bytes) -> None:
         """Parse and dispatch every complete frame."""
-        signing = self.signing
-        for msg in self._parser.parse(data):
-            if msg.get_type() == "BAD_DATA":
-                self.dropped["bad_data"] += 1
-                continue
-            if signing is not None and signing.check(msg) == DROP:
-                continue
-            self.received += 1
-            try:
-                self._on_message(msg, self, self.peer)
-            except Exception:  # a bad handler must not drop the connection
-                log.exception("handler failed on %s from %s", msg.get_type(), self.peer)
-            if self._transport is None:
-                return
+        self.dispatch(data)
 
     def connection_lost(self, exc: Exception | None) -> None:
         """Note the end of the connection and tell the owner."""

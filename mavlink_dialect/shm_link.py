@@ -32,10 +32,10 @@ from collections.abc import Callable
 from typing import Any
 
 from mavlink_dialect import fastcodec
-from mavlink_dialect.links import Address, Link, MessageHandler, make_codec
+from mavlink_dialect.links import Address, MessageHandler, StreamLink, make_codec
 from mavlink_dialect.shm_ring import ByteRing
 from mavlink_dialect.shm_segment import ShmError, ShmSegment
-from mavlink_dialect.signing import DROP, LinkSigning
+from mavlink_dialect.signing import LinkSigning
 from mavlink_dialect.spin_gate import CAUGHT, SpinGate
 
 log = logging.getLogger("mavlink_dialect.shm_link")
@@ -60,7 +60,7 @@ DOORBELL = b"!"
 """Any later byte on the socket: data is waiting in a ring (or room was made in one)."""
 
 
-class ShmLink(Link, asyncio.Protocol):
+class ShmLink(StreamLink, asyncio.Protocol):
     """One end of the connection: the control socket's protocol and the rings' reader/writer.
 
     The interface of :class:`~mavlink_dialect.links.TcpLink` (``on_open``, ``on_message``,
@@ -141,7 +141,7 @@ class ShmLink(Link, asyncio.Protocol):
                     return
                 data = data[1:]
             else:
-                self._deliver(data)  # a refusal (frames over the socket) or stray bytes
+                self.dispatch(data)  # a refusal (frames over the socket) or stray bytes
                 return
         self._rx.woken()
         if self._pump_handle is not None:  # looked at now instead
@@ -165,7 +165,7 @@ class ShmLink(Link, asyncio.Protocol):
         if self._rx is not None:
             data, _ = self._rx.read()
             if data:
-                self._deliver(data)
+                self.dispatch(data)
         self._transport = None
         self._drop_rings()
         if not self._closed.done():
@@ -267,7 +267,7 @@ class ShmLink(Link, asyncio.Protocol):
             self._expect = False
             self._pumping = True
             try:
-                self._deliver(data)  # a step: its send sets _expect
+                self.dispatch(data)  # a step: its send sets _expect
             finally:
                 self._pumping = False
             # The next look is queued after what the step queued (the ground stations'
@@ -277,23 +277,6 @@ class ShmLink(Link, asyncio.Protocol):
             return
         if not rx.prepare_sleep():  # came meanwhile: the next turn reads it
             self._pump_handle = self._loop.call_soon(self._pump)
-
-    def _deliver(self, data: bytes) -> None:
-        """Parse and dispatch every complete frame (as TcpLink.data_received)."""
-        signing = self.signing
-        for msg in self._parser.parse(data):
-            if msg.get_type() == "BAD_DATA":
-                self.dropped["bad_data"] += 1
-                continue
-            if signing is not None and signing.check(msg) == DROP:
-                continue
-            self.received += 1
-            try:
-                self._on_message(msg, self, self.peer)
-            except Exception:  # a bad handler must not drop the connection
-                log.exception("handler failed on %s from %s", msg.get_type(), self.peer)
-            if self._transport is None:
-                return
 
     # ----------------------------------------------------------------- state
     @property
