@@ -155,13 +155,29 @@ class StreamLink(Link):
     """A link over a byte stream to one peer (TCP, the shared-memory rings): frame dispatch.
 
     Subclasses set ``_parser`` (a :class:`~mavlink_dialect.fastcodec.StreamParser`),
-    ``_on_message``, ``peer`` and ``_transport`` (None once closed).
+    ``_on_message``, ``peer``, ``_transport`` (None once closed) and ``_closed`` (a future
+    done when the connection has ended).
     """
 
     _parser: Any
     _on_message: MessageHandler
     peer: Address | None
     _transport: Any
+    _closed: asyncio.Future[None]
+
+    def abort(self) -> None:
+        """Drop the connection now, discarding what is unsent."""
+        if self._transport is not None:
+            self._transport.abort()
+
+    def close(self) -> None:
+        """Close after what is buffered (a ring's content stays readable for the peer)."""
+        if self._transport is not None:
+            self._transport.close()
+
+    async def wait_closed(self) -> None:
+        """Wait until the connection has ended."""
+        await asyncio.shield(self._closed)
 
     def dispatch(self, data: bytes) -> None:
         """Parse and dispatch every complete frame of ``data`` (signing checked)."""
@@ -256,19 +272,6 @@ class TcpLink(StreamLink, asyncio.Protocol):
         """Bytes written but not yet taken by the kernel."""
         return self._transport.get_write_buffer_size() if self._transport is not None else 0
 
-    def abort(self) -> None:
-        """Drop the connection now, discarding unsent data."""
-        if self._transport is not None:
-            self._transport.abort()
-
-    def close(self) -> None:
-        """Close after sending what is buffered."""
-        if self._transport is not None:
-            self._transport.close()
-
-    async def wait_closed(self) -> None:
-        """Wait until the connection has ended."""
-        await asyncio.shield(self._closed)
 
 
 class _UdpProtocol(asyncio.DatagramProtocol):

@@ -290,19 +290,6 @@ class ShmLink(StreamLink, asyncio.Protocol):
         tx = self._tx
         return self._queued_b + (tx.capacity_b - tx.free_b() if tx is not None else 0)
 
-    def abort(self) -> None:
-        """Drop the connection now."""
-        if self._transport is not None:
-            self._transport.abort()
-
-    def close(self) -> None:
-        """Close; what is in the ring stays readable for the peer until it sees the close."""
-        if self._transport is not None:
-            self._transport.close()
-
-    async def wait_closed(self) -> None:
-        """Wait until the connection has ended."""
-        await asyncio.shield(self._closed)
 
 
 def _peer_pid(transport: asyncio.BaseTransport) -> int:
