@@ -150,6 +150,8 @@ def _stale_pid(path: str) -> int:
     try:
         with open(path, "rb") as fh:
             head = fh.read(HEADER_B)
+        if not head.strip(b"\0"):  # empty or zeros: a simulator killed before its header
+            return 0
         if head[:8] != MAGIC or len(head) < HEADER_B:
             raise ValueError("not ours")
         return int.from_bytes(head[8:16], "little")

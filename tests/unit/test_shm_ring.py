@@ -225,3 +225,24 @@ def test_spin_ends_when_a_yield_lost_the_core() -> None:
 
     assert rx.wait_readable(1.0, clock=clock, pause=counted, lost_s=200e-6) == LOST
     assert len(looks) == 1  # not 333 more time slices: the blocking wait takes over
+
+
+@pytest.mark.parametrize("content", [b"", bytes(64)], ids=["empty", "zeros"])
+def test_a_segment_file_without_its_header_is_taken_over(content: bytes) -> None:
+    """A simulator killed between creating the file and writing its header left it: ours."""
+    import os
+
+    from mavlink_dialect.shm_segment import ShmSegment, segment_path
+
+    name = f"ba-test-headerless-{os.getpid()}"
+    with open(segment_path(name), "wb") as fh:
+        fh.write(content)
+    said: list[str] = []
+    try:
+        seg = ShmSegment.create(name, capacity_b=4096, on_stale=said.append)
+        assert said and "taking over the segment" in said[0]
+        assert seg.owner and seg.pid == os.getpid()
+        seg.close()
+    finally:
+        if os.path.exists(segment_path(name)):
+            os.unlink(segment_path(name))
