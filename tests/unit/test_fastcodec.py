@@ -13,6 +13,8 @@ from hypothesis import strategies as st
 from mavlink_dialect import fastcodec, mavlink
 from mavlink_dialect.links import encode_frame, make_codec
 
+NEEDS_CODEC = pytest.mark.skipif(not fastcodec.ENABLED, reason="BA_FASTCODEC=0: no fast codec")
+
 INTS = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-2**15, 2**15 - 1),
         "uint16_t": (0, 2**16 - 1), "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1),
         "int64_t": (-2**63, 2**63 - 1), "uint64_t": (0, 2**64 - 1)}
@@ -66,6 +68,7 @@ def interface(msg: Any) -> dict[str, Any]:
             "header": vars(msg.get_header())}
 
 
+@NEEDS_CODEC
 def test_the_hot_types_are_compiled() -> None:
     names = {c.cls.msgname for c in fastcodec.CODECS.values()}
     assert {"ATTITUDE_QUATERNION", "HIL_STATE_QUATERNION", "HIL_ACTUATOR_CONTROLS",
@@ -155,6 +158,7 @@ def test_the_splitter_cuts_frames_and_keeps_the_rest_in_order(kinds: list[str],
     assert joined == expect
 
 
+@NEEDS_CODEC
 @settings(max_examples=30, deadline=None)
 @given(data=st.data(), seq=st.integers(0, 255))
 def test_a_packer_gives_the_frame_of_the_message_it_does_not_build(data: st.DataObject,

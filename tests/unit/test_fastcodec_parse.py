@@ -14,6 +14,9 @@ from test_fastcodec import message, same
 from mavlink_dialect import fastcodec, fastcodec_parse, mavlink
 from mavlink_dialect.links import encode_frame, make_codec
 
+#: These test the fast codec itself: with ``BA_FASTCODEC=0`` there is none to test.
+pytestmark = pytest.mark.skipif(not fastcodec.ENABLED, reason="BA_FASTCODEC=0: no fast codec")
+
 HOT_IDS = sorted(fastcodec.CODECS)
 
 

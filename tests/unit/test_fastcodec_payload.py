@@ -12,6 +12,9 @@ from test_fastcodec import message, same
 from mavlink_dialect import fastcodec, mavlink
 from mavlink_dialect.links import encode_frame, make_codec
 
+#: These test the fast codec itself: with ``BA_FASTCODEC=0`` there is none to test.
+pytestmark = pytest.mark.skipif(not fastcodec.ENABLED, reason="BA_FASTCODEC=0: no fast codec")
+
 
 def fields(msg: Any) -> list[Any]:
     """The arguments of the message's class, read back from the message."""

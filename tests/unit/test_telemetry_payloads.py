@@ -28,7 +28,8 @@ def test_every_fast_message_frames_as_its_pymavlink_message(armed: bool) -> None
             assert fast is None
             continue
         built += 1
-        assert isinstance(fast, fastcodec.Payload) and fast.id == msg_id
+        if fastcodec.ENABLED:  # BA_FASTCODEC=0: the fast path builds pymavlink's messages
+            assert isinstance(fast, fastcodec.Payload) and fast.id == msg_id
         assert encode_frame(make_codec(1, 1), fast) == encode_frame(make_codec(1, 1), slow)
     assert built >= len(telemetry_source.FAST) - 1  # RC_CHANNELS: no sticks
 
