@@ -21,10 +21,9 @@ import subprocess
 import time
 from typing import Any
 
-from bench_loop import arm_watching
+from bench_loop import arm_watching, sim_time_s
 
 from gcs.client import GcsClient
-from mavlink_dialect import mavlink
 from mavlink_dialect.reply_spin import SPIN_ENV
 from sitl.stack import Stack
 
@@ -47,15 +46,6 @@ def switches(pid: int) -> tuple[int, int]:
         vol += int(re.search(r"^voluntary_ctxt_switches:\s+(\d+)", text, re.M).group(1))
         inv += int(re.search(r"^nonvoluntary_ctxt_switches:\s+(\d+)", text, re.M).group(1))
     return vol, inv
-
-
-async def sim_time_s(client: GcsClient) -> float:
-    """The simulator's time (s), asked of the autopilot with REQUEST_MESSAGE."""
-    waiter = asyncio.create_task(client.wait_message("HIL_STATE_QUATERNION", 5))
-    await asyncio.sleep(0)
-    await client.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE,
-                              (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,))
-    return (await waiter).time_usec * 1e-6
 
 
 def _strace_table(text: str) -> dict[str, int]:
