@@ -41,6 +41,7 @@ from bench_zenoh import (
     LatencyProbe,
     arm_fleet,
     cpu_seconds,
+    fleet_pids,
     free_tcp_port,
     pct,
     zenoh_config,
@@ -169,15 +170,8 @@ async def fleet_run(count: int, seconds: float, mode: str,
         t_start = time.monotonic()
         await fleet.first_line(rf"^fleet: {count} vehicles running", 180)
         startup_s = time.monotonic() - t_start
-        for line in fleet.tail:
-            m = re.search(r"vehicle \d+: .*\(pid (\d+)\), autopilot pid (\d+)", line)
-            if m:
-                sims.append(int(m.group(1)))
-                autopilots.append(int(m.group(2)))
-            m = re.search(r"router listening .*\(pid (\d+)\)", line)
-            if m:
-                router.append(int(m.group(1)))
-        sims = sorted(set(sims))
+        pids = fleet_pids(fleet.tail)
+        sims, autopilots, router = pids["simulators"], pids["autopilots"], pids["router"]
         fleet.start_draining()
         session = zenoh.open(zenoh_config(ep))
         codec = make_codec(255, 190)

@@ -39,6 +39,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -262,6 +263,24 @@ if os.environ.get("BENCH_SIM_SPIN_S"):
 """
 
 
+def fleet_pids(lines: Iterable[str]) -> dict[str, list[int]]:
+    """The pids in ``sitl fleet``'s start-up lines: simulators, autopilots, router.
+
+    One simulator for ``sitl serve --vehicles N`` (the default), else one per vehicle.
+    """
+    pids: dict[str, list[int]] = {"simulators": [], "autopilots": [], "router": []}
+    for line in lines:
+        m = re.search(r"vehicle \d+: .*\(pid (\d+)\), autopilot pid (\d+)", line)
+        if m:
+            if int(m.group(1)) not in pids["simulators"]:
+                pids["simulators"].append(int(m.group(1)))
+            pids["autopilots"].append(int(m.group(2)))
+        m = re.search(r"router listening .*\(pid (\d+)\)", line)
+        if m:
+            pids["router"].append(int(m.group(1)))
+    return pids
+
+
 async def arm_fleet(session: zenoh.Session, codec: Any, count: int) -> set[int]:
     """Arm vehicles 1..count over Zenoh (asked again every 0.5 s, 30 s at most): the armed."""
     acks: set[int] = set()
@@ -299,21 +318,13 @@ async def fleet_run(count: int, seconds: float, spin_ms: float | None) -> dict[s
         "--zenoh-connect", ep, "--log-dir", str(work / "logs"), stdin=asyncio.subprocess.DEVNULL,
         stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT, env=env)
     fleet = Child("fleet", proc)
-    pids: dict[str, list[int]] = {"simulators": [], "autopilots": [], "router": []}
+    pids: dict[str, list[int]] = {}
     session = None
     try:
         t_start = time.monotonic()
         await fleet.first_line(rf"^fleet: {count} vehicles running", 120)
         startup_s = time.monotonic() - t_start
-        for line in fleet.tail:
-            m = re.search(r"vehicle \d+: .*\(pid (\d+)\), autopilot pid (\d+)", line)
-            if m:
-                if int(m.group(1)) not in pids["simulators"]:  # one sitl serve --vehicles N
-                    pids["simulators"].append(int(m.group(1)))
-                pids["autopilots"].append(int(m.group(2)))
-            m = re.search(r"router listening .*\(pid (\d+)\)", line)
-            if m:
-                pids["router"].append(int(m.group(1)))
+        pids = fleet_pids(fleet.tail)
         fleet.start_draining()
         session = zenoh.open(zenoh_config(ep))
         codec = make_codec(255, 190)
