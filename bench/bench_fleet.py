@@ -37,15 +37,8 @@ from typing import Any
 
 import numpy as np
 import zenoh
-from bench_zenoh import (
-    LatencyProbe,
-    arm_fleet,
-    cpu_seconds,
-    fleet_pids,
-    free_tcp_port,
-    pct,
-    zenoh_config,
-)
+from bench_zenoh import LatencyProbe, cpu_seconds, free_tcp_port, pct, zenoh_config
+from fleet_tools import arm_fleet, fleet_pids
 
 from airframe.vehicle import load_vehicle
 from mavlink_dialect import mavlink as M

@@ -39,12 +39,12 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import zenoh
+from fleet_tools import arm_fleet, fleet_pids
 
 from mavlink_dialect import mavlink
 from mavlink_dialect.frames import frame_header, split_frames
@@ -261,46 +261,6 @@ if os.environ.get("BENCH_SIM_SPIN_S"):
     import sitl.server
     sitl.server.SPIN_S = float(os.environ["BENCH_SIM_SPIN_S"])
 """
-
-
-def fleet_pids(lines: Iterable[str]) -> dict[str, list[int]]:
-    """The pids in ``sitl fleet``'s start-up lines: simulators, autopilots, router.
-
-    One simulator for ``sitl serve --vehicles N`` (the default), else one per vehicle.
-    """
-    pids: dict[str, list[int]] = {"simulators": [], "autopilots": [], "router": []}
-    for line in lines:
-        m = re.search(r"vehicle \d+: .*\(pid (\d+)\), autopilot pid (\d+)", line)
-        if m:
-            if int(m.group(1)) not in pids["simulators"]:
-                pids["simulators"].append(int(m.group(1)))
-            pids["autopilots"].append(int(m.group(2)))
-        m = re.search(r"router listening .*\(pid (\d+)\)", line)
-        if m:
-            pids["router"].append(int(m.group(1)))
-    return pids
-
-
-async def arm_fleet(session: zenoh.Session, codec: Any, count: int) -> set[int]:
-    """Arm vehicles 1..count over Zenoh (asked again every 0.5 s, 30 s at most): the armed."""
-    acks: set[int] = set()
-
-    def on_ack(sample: zenoh.Sample) -> None:
-        msg = codec.decode(bytearray(sample.payload.to_bytes()))
-        if msg.command == M.MAV_CMD_COMPONENT_ARM_DISARM and msg.result == 0:
-            acks.add(msg.get_srcSystem())
-
-    sub = session.declare_subscriber("fleet/*/1/COMMAND_ACK", on_ack)
-    t_arm = time.monotonic()
-    while len(acks) < count and time.monotonic() - t_arm < 30:
-        for sysid in range(1, count + 1):
-            if sysid not in acks:
-                session.put(f"fleet/{sysid}/in", M.MAVLink_command_long_message(
-                    sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0,
-                    0).pack(codec))
-        await asyncio.sleep(0.5)
-    sub.undeclare()
-    return acks
 
 
 async def fleet_run(count: int, seconds: float, spin_ms: float | None) -> dict[str, Any]:
