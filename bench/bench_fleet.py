@@ -28,7 +28,6 @@ import asyncio
 import json
 import os
 import re
-import signal
 import sys
 import tempfile
 import time
@@ -38,7 +37,7 @@ from typing import Any
 import numpy as np
 import zenoh
 from bench_zenoh import LatencyProbe, cpu_seconds, free_tcp_port, pct, zenoh_config
-from fleet_tools import arm_fleet, fleet_pids
+from fleet_tools import arm_fleet, fleet_pids, stop_fleet
 
 from airframe.vehicle import load_vehicle
 from mavlink_dialect import mavlink as M
@@ -184,11 +183,7 @@ async def fleet_run(count: int, seconds: float, mode: str,
         ctx = (sum(ctx_switches(p) for p in sims) - ctx0) / wall
         load1 = os.getloadavg()[0]
     finally:
-        if session is not None:
-            session.close()
-        if proc.returncode is None:
-            proc.send_signal(signal.SIGTERM)
-        await asyncio.wait_for(proc.wait(), 60)
+        await stop_fleet(session, proc)
     vehicles = []
     t_end_us = None
     for path in sorted((work / "logs").glob("*.tlog")):

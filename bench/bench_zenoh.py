@@ -32,7 +32,6 @@ import asyncio
 import json
 import os
 import re
-import signal
 import socket
 import struct
 import sys
@@ -44,7 +43,7 @@ from typing import Any
 
 import numpy as np
 import zenoh
-from fleet_tools import arm_fleet, fleet_pids
+from fleet_tools import arm_fleet, fleet_pids, stop_fleet
 
 from mavlink_dialect import mavlink
 from mavlink_dialect.frames import frame_header, split_frames
@@ -305,11 +304,7 @@ async def fleet_run(count: int, seconds: float, spin_ms: float | None) -> dict[s
         machine = (busy1 - busy0) / wall
         load1 = os.getloadavg()[0]
     finally:
-        if session is not None:
-            session.close()
-        if proc.returncode is None:
-            proc.send_signal(signal.SIGTERM)
-        await asyncio.wait_for(proc.wait(), 60)
+        await stop_fleet(session, proc)
     per_vehicle = []
     for path in sorted((work / "logs").glob("*.tlog")):
         stamps = np.array([r.t_us for r in read_tlog(path, types={"BA_CONTROLLER_STATUS"})])

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import re
+import signal
 import time
 from collections.abc import Iterable
 from typing import Any
@@ -55,3 +56,12 @@ async def arm_fleet(session: zenoh.Session, codec: Any, count: int) -> set[int]:
         await asyncio.sleep(0.5)
     sub.undeclare()
     return acks
+
+
+async def stop_fleet(session: zenoh.Session | None, proc: asyncio.subprocess.Process) -> None:
+    """Close the bench's Zenoh session, then stop ``sitl fleet`` (SIGTERM, 60 s at most)."""
+    if session is not None:
+        session.close()
+    if proc.returncode is None:
+        proc.send_signal(signal.SIGTERM)
+    await asyncio.wait_for(proc.wait(), 60)

@@ -20,6 +20,15 @@ INTS = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-2**15, 2**15 - 
         "int64_t": (-2**63, 2**63 - 1), "uint64_t": (0, 2**64 - 1)}
 
 
+def signed_codec() -> Any:
+    """A codec that signs what it packs (a fixed key, link 1, timestamp 1000)."""
+    codec = make_codec(1, 1)
+    codec.signing.sign_outgoing = True
+    codec.signing.secret_key = bytes(range(32))
+    codec.signing.link_id, codec.signing.timestamp = 1, 1000
+    return codec
+
+
 def _f32(x: float) -> float:
     return struct.unpack("<f", struct.pack("<f", x))[0]
 

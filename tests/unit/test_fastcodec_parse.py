@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_fastcodec import message, same
+from test_fastcodec import message, same, signed_codec
 
 from mavlink_dialect import fastcodec, fastcodec_parse, mavlink
 from mavlink_dialect.links import encode_frame, make_codec
@@ -18,14 +18,6 @@ from mavlink_dialect.links import encode_frame, make_codec
 pytestmark = pytest.mark.skipif(not fastcodec.ENABLED, reason="BA_FASTCODEC=0: no fast codec")
 
 HOT_IDS = sorted(fastcodec.CODECS)
-
-
-def signed_codec() -> Any:
-    codec = make_codec(1, 1)
-    codec.signing.sign_outgoing = True
-    codec.signing.secret_key = bytes(range(32))
-    codec.signing.link_id, codec.signing.timestamp = 1, 1000
-    return codec
 
 
 @st.composite

@@ -7,7 +7,7 @@ from typing import Any
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_fastcodec import message, same
+from test_fastcodec import message, same, signed_codec
 
 from mavlink_dialect import fastcodec, mavlink
 from mavlink_dialect.links import encode_frame, make_codec
@@ -47,13 +47,6 @@ def test_a_payload_frames_as_pymavlink_packs_the_message(msg_id: int, data: st.D
 
 
 def test_a_signed_link_signs_the_payloads_message() -> None:
-    def signed_codec() -> Any:
-        codec = make_codec(1, 1)
-        codec.signing.sign_outgoing = True
-        codec.signing.secret_key = bytes(range(32))
-        codec.signing.link_id, codec.signing.timestamp = 1, 1000
-        return codec
-
     args = (1234, 0.5, 0.5, 0.5, 0.5, 0.1, 0.2, 0.3, [0.0] * 4)
     payload = fastcodec.payload_packer("ATTITUDE_QUATERNION")(*args)
     msg = mavlink.MAVLink_attitude_quaternion_message(*args)
