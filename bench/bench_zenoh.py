@@ -56,6 +56,10 @@ from sitl.stack import Stack
 M = mavlink
 NOMINAL_S = 1.0 / 76.0
 P99_LIMIT_MS = 2.0
+WARM_UP_S = 3.0
+"""The first seconds of each log left out of the periods (start, arming, first contacts)."""
+MIN_FLEET_S = WARM_UP_S + 2.0
+"""The shortest flight with periods left to measure after the warm-up and the tail."""
 SYSTEM_TIME = M.MAVLINK_MSG_ID_SYSTEM_TIME
 COMMAND_ACK = M.MAVLINK_MSG_ID_COMMAND_ACK
 
@@ -310,7 +314,7 @@ async def fleet_run(count: int, seconds: float, spin_ms: float | None) -> dict[s
         stamps = np.array([r.t_us for r in read_tlog(path, types={"BA_CONTROLLER_STATUS"})])
         if len(stamps) < 10:
             continue
-        keep = stamps[(stamps > stamps[0] + 3e6) & (stamps < stamps[-1] - 0.5e6)]
+        keep = stamps[(stamps > stamps[0] + WARM_UP_S * 1e6) & (stamps < stamps[-1] - 0.5e6)]
         err = np.abs(np.diff(keep) * 1e-6 - NOMINAL_S) * 1e3
         sysid = int(re.search(r"sys(\d+)", path.name).group(1))
         per_vehicle.append({"sysid": sysid, "periods": len(err),
@@ -355,7 +359,9 @@ def main() -> None:
     parser.add_argument("--rate-hz", type=float, default=50.0, help="SYSTEM_TIME rate")
     parser.add_argument("--rtt-count", type=int, default=200)
     parser.add_argument("--fleet", default="1,5,10", help="fleet sizes, e.g. 1,5,10")
-    parser.add_argument("--fleet-seconds", type=float, default=15.0)
+    parser.add_argument("--fleet-seconds", type=float, default=15.0,
+                        help=f"armed flight per fleet (s, at least {MIN_FLEET_S:g}: the first "
+                             f"{WARM_UP_S:g} s of each log are the warm-up, not measured)")
     parser.add_argument("--repeat", type=int, default=1,
                         help="runs per fleet size; the best one counts (default 1)")
     parser.add_argument("--sweep", action="store_true",
@@ -365,6 +371,9 @@ def main() -> None:
     parser.add_argument("--no-latency", action="store_true")
     parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
     args = parser.parse_args()
+    if args.fleet_seconds < MIN_FLEET_S:
+        parser.error(f"--fleet-seconds must be at least {MIN_FLEET_S:g} (got "
+                     f"{args.fleet_seconds:g}): the first {WARM_UP_S:g} s are not measured")
     out: dict[str, Any] = {"loadavg_start": os.getloadavg(), "ncpu": os.cpu_count()}
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start")
     if not args.no_latency:

@@ -148,9 +148,13 @@ def payload_split(steps: int = 5000) -> dict[str, float]:
 
     The four messages ``gcs fly`` asks for plus ATTITUDE_TARGET, built from the same
     fields, framed for a GCS link and an offboard link (each its own sequence numbers);
-    bytes checked identical.
+    bytes checked identical.  With ``BA_FASTCODEC=0`` there is no fast path to compare:
+    no rows.
     """
     from mavlink_dialect import fastcodec
+
+    if not fastcodec.ENABLED:
+        return {}
 
     q = [0.99, 0.05, -0.08, 0.02]
     m = mavlink
@@ -221,14 +225,16 @@ def round_trips_us(n: int = 20000, frame_b: int = 200) -> dict[str, float]:
 
     frame = bytes(range(256))[:frame_b]
     chunks = 5
+    per_chunk = max(1, n // chunks)
+    total_b = chunks * per_chunk * frame_b  # the bytes each echo sends back, in all
 
     def timed(step: Any) -> float:
         per = []
         for _ in range(chunks):
             t0 = time.perf_counter()
-            for _ in range(n // chunks):
+            for _ in range(per_chunk):
                 step()
-            per.append((time.perf_counter() - t0) / (n // chunks) * 1e6)
+            per.append((time.perf_counter() - t0) / per_chunk * 1e6)
         return statistics.median(per)
 
     # TCP over loopback
@@ -238,8 +244,13 @@ def round_trips_us(n: int = 20000, frame_b: int = 200) -> dict[str, float]:
     if pid == 0:  # the echo
         conn, _ = lsock.accept()
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        for _ in range(n):
-            conn.sendall(conn.recv(65536))
+        echoed = 0
+        while echoed < total_b:  # bytes, not reads: TCP may split or join frames
+            data = conn.recv(65536)
+            if not data:  # the timing side is gone
+                break
+            conn.sendall(data)
+            echoed += len(data)
         os._exit(0)
     sock = socket.create_connection(("127.0.0.1", port))
     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
@@ -262,10 +273,13 @@ def round_trips_us(n: int = 20000, frame_b: int = 200) -> dict[str, float]:
     pid = os.fork()
     if pid == 0:
         tx, rx = ByteRing(buf, 1, cap), ByteRing(buf, 0, cap)
-        for _ in range(n):
+        echoed = 0
+        while echoed < total_b:
             while not rx.wait_readable(1.0, pause=os.sched_yield):
                 pass
-            tx.write(rx.read()[0])
+            data = rx.read()[0]
+            tx.write(data)
+            echoed += len(data)
         os._exit(0)
     tx, rx = ByteRing(buf, 0, cap), ByteRing(buf, 1, cap)
 
