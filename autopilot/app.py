@@ -60,6 +60,8 @@ from mavlink_dialect.signing import KeyFile, link_signing
 log = logging.getLogger("autopilot")
 
 WATCHDOG_PERIODS = 3
+WATCHDOG_SLACK_S = 0.001
+"""The watchdog looks this long after the last sample's timeout could have run out."""
 IDLE_HEARTBEAT_S = 1.0
 _M = mavlink
 _TARGET = _M.MAVLINK_MSG_ID_ATTITUDE_TARGET
@@ -166,7 +168,13 @@ class Autopilot:
         timeout_us = int(WATCHDOG_PERIODS * self.period_s * 1e6)
         st = self.core.state
         while not self._stopping.is_set():
-            await asyncio.sleep(self.period_s)
+            last = st.sample.received_us
+            if last is None or st.fault_watchdog:  # no sample yet, or zeros every period
+                wait_s = self.period_s
+            else:  # wake once the timeout could have run out, not every period (a fleet's CPU)
+                wait_s = max(self.period_s,
+                             (last + timeout_us - self.core.now_us) * 1e-6 + WATCHDOG_SLACK_S)
+            await asyncio.sleep(wait_s)
             now = self.core.now_us
             last = st.sample.received_us
             if last is not None and now - last > timeout_us and not st.fault_watchdog:

@@ -40,7 +40,9 @@ there, refused as over TCP, lost when the simulator's process ends).
   :data:`SIM_REFUSED_RETRY_S`, silently, until it accepts.
 - While a ground station is in the lockstep gate (:mod:`autopilot.gcs_lockstep`), the
   simulator's next period is held, in order, until that station answered the last step.
-Every message is logged once the clock has its time.
+Every message is logged once the clock has its time.  In real time the garbage collector
+runs after a control step, once its answer and telemetry are out
+(:data:`~mavlink_dialect.event_loop.QUIET_GC`), not in the middle of the next sample.
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ import logging
 import sys
 import time
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 from autopilot.altitude import baro_height_m
@@ -62,6 +65,7 @@ from autopilot.services import failure_injection
 from autopilot.state import Sample
 from mavlink_dialect import fastcodec, mavlink
 from mavlink_dialect.constants import HIL_LOCKSTEP_FLAG
+from mavlink_dialect.event_loop import QUIET_GC
 from mavlink_dialect.fields import text_of
 from mavlink_dialect.links import Address, Link, TcpLink
 from mavlink_dialect.reply_spin import SPIN_S as REPLY_SPIN_S
@@ -115,6 +119,8 @@ class SimSession:
         self._refusals = 0  # consecutive refused connections (said once, at the first)
         # the lockstep gate: a joined ground station's turn between two control steps
         self.gate = GcsLockstep(core, ground, flight_log, self.on_message)
+        self._collect_soon: Callable[[], Any] | None = None
+        """Real time: schedules the quiet collection after the step's own callbacks."""
 
     def send(self, msg: Any) -> bool:
         """Send a message to the simulator and log it; False when it is not connected."""
@@ -169,6 +175,20 @@ class SimSession:
 
     async def run(self, stopping: asyncio.Event) -> None:
         """Connect, serve until the link closes, and again, until ``stopping`` is set."""
+        quiet = not self.core.lockstep  # real time: collections between two steps
+        if quiet:
+            QUIET_GC.start()
+            # after the callbacks the step queued (the ground links' batched telemetry)
+            self._collect_soon = partial(asyncio.get_running_loop().call_soon,
+                                         QUIET_GC.collect)
+        try:
+            await self._serve(stopping)
+        finally:
+            if quiet:
+                self._collect_soon = None
+                QUIET_GC.stop()
+
+    async def _serve(self, stopping: asyncio.Event) -> None:
         core = self.core
         where = self.where
         waiting, outage_s = False, None
@@ -325,6 +345,8 @@ class SimSession:
             self._reset_progress(msg, kind)
             self.on_sample()
             self.gate.stepped(sim_us)  # owed to a joined ground station
+            if self._collect_soon is not None:  # real time: a collection due runs next
+                self._collect_soon()
         else:
             self.flight_log.write(core.now_us, msg.get_msgbuf())
             self._reset_progress(msg, kind)

@@ -19,6 +19,11 @@
    simulator process(es) per vehicle, of each autopilot (mean and max) and the router
    (``/proc/PID/stat``), the simulators' voluntary context switches per second (their
    wake-ups), the load average.  Acceptance (issue 15): worst p99 <= probe p99 + 0.5 ms.
+   Per control period (1/76 s): the user and system CPU of an autopilot and of the
+   simulator per vehicle, and an autopilot's context switches (voluntary: its wake-ups;
+   involuntary: preempted), every thread.
+3. ``--base TREE``: each mode also run from another checkout of the project (``git worktree
+   add /tmp/base HEAD``: the old path), alternated with this one in the same run.
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ from typing import Any
 import numpy as np
 import zenoh
 from bench_zenoh import LatencyProbe, cpu_seconds, free_tcp_port, pct, zenoh_config
-from fleet_tools import arm_fleet, fleet_pids, stop_fleet
+from fleet_tools import arm_fleet, cpu_split, fleet_pids, stop_fleet
 
 from airframe.vehicle import load_vehicle
 from mavlink_dialect import mavlink as M
@@ -139,20 +144,27 @@ MODES = {"one simulator": [], "one sim in phase": ["--sim-arg=--in-phase"],
          "sim per vehicle": ["--sim-per-vehicle"]}
 
 
-async def fleet_run(count: int, seconds: float, mode: str,
-                    sim_spin_ms: float | None) -> dict[str, Any]:
-    """One real-time fleet, armed, ``seconds`` measured; see the module docstring."""
+async def fleet_run(count: int, seconds: float, mode: str, sim_spin_ms: float | None,
+                    tree: str | None = None) -> dict[str, Any]:
+    """One real-time fleet, armed, ``seconds`` measured; see the module docstring.
+
+    ``tree``: run that checkout's ``sitl fleet`` (its directory first on ``PYTHONPATH``).
+    """
     port = free_tcp_port()
     ep = f"tcp/127.0.0.1:{port}"
     work = Path(tempfile.mkdtemp(prefix="bench-fleet-"))
     extra = list(MODES[mode])
     if sim_spin_ms is not None:
         extra.append(f"--sim-arg=--spin-ms={sim_spin_ms:g}")
+    env = None
+    if tree is not None:
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+            [str(Path(tree).resolve()), *filter(None, [os.environ.get("PYTHONPATH")])])}
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "sitl", "fleet", "--count", str(count), "--router",
         "--zenoh-connect", ep, "--log-dir", str(work / "logs"), *extra,
         stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE,
-        stderr=asyncio.subprocess.STDOUT)
+        stderr=asyncio.subprocess.STDOUT, cwd=tree, env=env)
     fleet = Child("fleet", proc)
     sims: list[int] = []
     autopilots: list[int] = []
@@ -171,6 +183,7 @@ async def fleet_run(count: int, seconds: float, mode: str,
         await asyncio.sleep(1.0)  # released and flying
         everyone = sims + autopilots + router
         cpu0 = {p: cpu_seconds(p) for p in everyone}
+        split0 = {p: cpu_split(p) for p in sims + autopilots}
         ctx0 = sum(ctx_switches(p) for p in sims)
         load0 = os.getloadavg()[0]
         probe = LatencyProbe()
@@ -180,6 +193,9 @@ async def fleet_run(count: int, seconds: float, mode: str,
         wall = time.monotonic() - w0
         probe.stop.set()
         cpu = {p: (cpu_seconds(p) - cpu0[p]) / wall for p in everyone}
+        split = {p: [(b - a) / (wall / NOMINAL_S) for a, b in zip(split0[p], cpu_split(p),
+                                                                  strict=True)]
+                 for p in sims + autopilots}  # per control period
         ctx = (sum(ctx_switches(p) for p in sims) - ctx0) / wall
         load1 = os.getloadavg()[0]
     finally:
@@ -198,7 +214,13 @@ async def fleet_run(count: int, seconds: float, mode: str,
                          "periods": len(err), "p99_ms": float(np.percentile(err, 99)),
                          "max_ms": float(err.max())})
     ap = [cpu[p] for p in autopilots]
-    return {"count": count, "mode": mode,
+    per_ap = np.mean([split[p] for p in autopilots], axis=0)
+    per_sim = np.sum([split[p] for p in sims], axis=0) / count
+    return {"count": count, "mode": mode, "tree": tree or "this",
+            "autopilot_period": {"user_us": per_ap[0] * 1e6, "sys_us": per_ap[1] * 1e6,
+                                 "voluntary": per_ap[2], "involuntary": per_ap[3]},
+            "sim_period_per_vehicle": {"user_us": per_sim[0] * 1e6,
+                                       "sys_us": per_sim[1] * 1e6},
             "processes": len(sims) + len(autopilots) + len(router), "armed": len(acks),
             "startup_s": startup_s, "vehicles": vehicles,
             "sim_cpu_per_vehicle": sum(cpu[p] for p in sims) / count,
@@ -216,7 +238,8 @@ def print_run(r: dict[str, Any]) -> bool:
         return False
     worst = max(v, key=lambda x: x["p99_ms"])
     ok = len(v) == r["count"] and worst["p99_ms"] <= r["probe_p99_ms"] + MARGIN_MS
-    print(f"  {r['mode']:16s} ({r['processes']} processes): worst vehicle (sys "
+    tree = "" if r["tree"] == "this" else f" [{r['tree']}]"
+    print(f"  {r['mode']:16s}{tree} ({r['processes']} processes): worst vehicle (sys "
           f"{worst['sysid']}) p99 {worst['p99_ms']:.3f} ms (max {worst['max_ms']:.2f}), probe "
           f"p99 {r['probe_p99_ms']:.3f} ms (max {r['probe_max_ms']:.2f}): "
           f"{'OK' if ok else 'over'} (p99 - probe {worst['p99_ms'] - r['probe_p99_ms']:+.3f} "
@@ -226,6 +249,10 @@ def print_run(r: dict[str, Any]) -> bool:
           f"autopilot each {r['autopilot_cpu_mean']:.4f} (max {r['autopilot_cpu_max']:.4f}), "
           f"router {r['router_cpu']:.3f}; simulator wake-ups {r['sim_wakeups_hz']:.0f}/s; "
           f"load average {r['loadavg'][0]:.1f} -> {r['loadavg'][1]:.1f}")
+    a, sv = r["autopilot_period"], r["sim_period_per_vehicle"]
+    print(f"  {'':16s} per period: autopilot user {a['user_us']:.0f} + system {a['sys_us']:.0f} "
+          f"us, {a['voluntary']:.2f} wake-ups, {a['involuntary']:.2f} preempted; simulator "
+          f"per vehicle user {sv['user_us']:.0f} + system {sv['sys_us']:.0f} us")
     return ok
 
 
@@ -241,6 +268,8 @@ def main() -> None:
     parser.add_argument("--modes", default=",".join(MODES),
                         help=f"comma-separated, of: {', '.join(MODES)}")
     parser.add_argument("--no-realtime", action="store_true")
+    parser.add_argument("--base", metavar="TREE",
+                        help="also run each mode from this checkout (the old path), alternated")
     parser.add_argument("--json", metavar="PATH")
     args = parser.parse_args()
     out: dict[str, Any] = {"ncpu": os.cpu_count(), "loadavg_start": os.getloadavg()}
@@ -256,9 +285,11 @@ def main() -> None:
         print(f"real time, sitl fleet --count {args.count}, {args.seconds:g} s armed:")
         for _ in range(max(1, args.repeat)):
             for mode in args.modes.split(","):
-                run = asyncio.run(fleet_run(args.count, args.seconds, mode, args.sim_spin_ms))
-                run["ok"] = print_run(run)
-                runs.append(run)
+                for tree in ([args.base] if args.base else []) + [None]:
+                    run = asyncio.run(fleet_run(args.count, args.seconds, mode,
+                                                args.sim_spin_ms, tree))
+                    run["ok"] = print_run(run)
+                    runs.append(run)
         out["realtime"] = runs
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1, default=float) + "\n")

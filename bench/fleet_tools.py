@@ -1,12 +1,14 @@
-"""What the fleet benchmarks share: arming a fleet, the pids of its processes.
+"""What the fleet benchmarks share: arming a fleet, the pids of its processes, their CPU.
 
-Used by ``bench_zenoh.py`` and ``bench_fleet.py``: arming over Zenoh, and the pids in
-``sitl fleet``'s start-up lines.
+Used by ``bench_zenoh.py`` and ``bench_fleet.py``: arming over Zenoh, the pids in
+``sitl fleet``'s start-up lines, and each process's user and system CPU and context
+switches (``/proc``, every thread).
 """
 
 from __future__ import annotations
 
 import asyncio
+import os
 import re
 import signal
 import time
@@ -34,6 +36,33 @@ def fleet_pids(lines: Iterable[str]) -> dict[str, list[int]]:
         if m:
             pids["router"].append(int(m.group(1)))
     return pids
+
+
+def cpu_split(pid: int) -> tuple[float, float, int, int]:
+    """User and system CPU seconds of a process so far, and its context switches.
+
+    Voluntary (its wake-ups) and involuntary (preempted), summed over its threads (Linux
+    ``/proc``); zeros when it is gone.
+    """
+    tick = os.sysconf("SC_CLK_TCK")
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return 0.0, 0.0, 0, 0
+    vol = invol = 0
+    for tid in tids:
+        try:
+            with open(f"/proc/{pid}/task/{tid}/status") as fh:
+                text = fh.read()
+        except OSError:
+            continue  # a thread that ended meanwhile
+        v = re.search(r"^voluntary_ctxt_switches:\s+(\d+)", text, re.M)
+        n = re.search(r"^nonvoluntary_ctxt_switches:\s+(\d+)", text, re.M)
+        vol += int(v.group(1)) if v else 0
+        invol += int(n.group(1)) if n else 0
+    return int(fields[11]) / tick, int(fields[12]) / tick, vol, invol
 
 
 async def arm_fleet(session: zenoh.Session, codec: Any, count: int) -> set[int]:

@@ -22,7 +22,8 @@ message is read meanwhile (as during a spin).  Each tick advances one period of 
 vehicles of its phase that have had a connection (a vehicle's clock starts there, as a
 separate server's starts at its first connection), with the late, burst and slip rule of
 :mod:`sitl.server` counted per vehicle (re-anchored by whole periods, phases kept).  A
-vehicle whose simulation raises is stopped alone.
+vehicle whose simulation raises is stopped alone.  The garbage collector runs right after a
+slot's periods (:data:`~mavlink_dialect.event_loop.QUIET_GC`), not inside the next one's.
 
 Output (stdout): one line per vehicle, ``sitl serve: system S listening on tcp:HOST:PORT``
 (the single server's line with the system id: a parser of that line still reads the port),
@@ -39,7 +40,7 @@ from dataclasses import replace
 from typing import TextIO
 
 from airframe.vehicle import Vehicle
-from mavlink_dialect.event_loop import run
+from mavlink_dialect.event_loop import QUIET_GC, run
 from mavlink_dialect.links import TcpLink
 from sitl.server import MAX_BURST, Server
 from sitl.sim_core import ConfigError, ServeConfig, SimCore
@@ -148,6 +149,14 @@ class FleetServer:
         phase; ``in_phase``: every vehicle at ``start + (n + 1) T / speed``).
         """
         await self.first_connection.wait()
+        QUIET_GC.start()
+        try:
+            await self._slots()
+        finally:
+            QUIET_GC.stop()
+
+    async def _slots(self) -> None:
+        """The loop of :meth:`_realtime`: a wake-up per slot, its due periods, a collection."""
         period = self.vehicles[0].core.plant.period_s / self.configs[0].speed
         spin = self.configs[0].spin_s
         slots = 1 if self.in_phase else len(self.vehicles)
@@ -181,6 +190,7 @@ class FleetServer:
             for i, count in steps.items():  # late: more than its one period on a wake-up
                 if count > 1:
                     self.vehicles[i].late_ticks += 1
+            QUIET_GC.collect()  # the slot's samples are out: the next deadline is a slot away
 
     def _tick(self, v: FleetVehicle) -> None:
         """One period of ``v``; an exception stops ``v`` alone (exit code 1 at the end)."""
