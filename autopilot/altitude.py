@@ -37,7 +37,7 @@ until :data:`BARO_TIMEOUT_US` passes without one.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from autopilot.atmosphere import altitude_m
 from mavlink_dialect.constants import HOME_ALT_MM
@@ -118,7 +118,7 @@ class HeightEstimate:
         h = self.height_m + self.climb_m_s * dt_s
         v = self.climb_m_s + (a + b) * dt_s
         if baro_height is None:
-            return replace(self, height_m=h, climb_m_s=v)
+            return HeightEstimate(h, v, b, last, tau, self.interval_us, self.last_sample_us)
         prev = self.last_sample_us
         own = sample_us is not None and prev is not None and sample_us > prev
         interval = sample_us - prev if own and sample_us is not None and prev is not None \
@@ -129,8 +129,7 @@ class HeightEstimate:
         w = min(periods * dt_s, tau / 3.0) if periods > 0 else dt_s
         e = baro_height - h
         h, v, b = h + 3.0 / tau * e * w, v + 3.0 / tau**2 * e * w, b + e / tau**3 * w
-        return replace(self, height_m=h, climb_m_s=v, bias_m_s2=b, interval_us=interval,
-                       last_baro_us=now_us, last_sample_us=sample_us)
+        return HeightEstimate(h, v, b, now_us, tau, interval, sample_us)  # every field, in order
 
 
 def model_accel_up_m_s2(thrust_n: float, cos_tilt: float, mass_kg: float,

@@ -122,6 +122,12 @@ class GroundStations:
         texts go out as they occur; SET_MESSAGE_INTERVAL -1 stops them on a link).
         """
         logged = False
+        try:
+            packed = fastcodec.text_payload_of(msg)  # NAMED_VALUE_FLOAT ...: packed once
+        except Exception:  # noqa: BLE001 - left to each link's own encode, which fails alone
+            packed = None
+        if packed is not None:
+            msg = packed
         for g in self.links:
             if stream is not None and g.streams.interval_us(stream) == DISABLED:
                 continue

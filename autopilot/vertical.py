@@ -22,7 +22,7 @@ once when the caller gives a height to hold (:meth:`VerticalState.holding`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import NamedTuple
 
 TILT_COMP_MAX_DEG = 60.0
@@ -111,6 +111,5 @@ def vertical_step(state: VerticalState, cfg: VerticalConfig, *, climb_cmd_m_s: f
     integral = state.integral_m_s2
     if not (high and err > 0.0) and not (low and err < 0.0):
         integral = min(max(integral + cfg.vel_i_acc * err * dt_s, -g), g)
-    new = replace(state, integral_m_s2=integral, height_sp_m=height_sp,
-                  last_climb_m_s=climb_m_s)
+    new = VerticalState(integral, height_sp, climb_m_s)  # every field: no replace() per step
     return new, VerticalOutput(thrust, v_sp, a_sp, high or low)

@@ -50,12 +50,19 @@ def _wire(core: SimCore) -> tuple[object, ...]:
     return wire() if wire is not None else core.messages()
 
 
+def _rotors(core: SimCore) -> tuple[object, ...]:
+    """The rotor report as the server sends it: ``SimCore.rotor_wire`` where it exists."""
+    rotor_wire = getattr(core, "rotor_wire", None)
+    return rotor_wire() if rotor_wire is not None else core.rotor_report()
+
+
 def chunk(core: SimCore, n: int, frames: list[bytes]) -> dict[str, float]:
     """``n`` lockstep steps of ``core``; seconds spent per phase."""
     parser = fastcodec.StreamParser(make_codec(1, SIM_COMPONENT_ID))
     codec = make_codec(1, SIM_COMPONENT_ID)
     clock = time.perf_counter
     spent = dict.fromkeys(("parse", "actuator", "step", "encode"), 0.0)
+    frame_all = getattr(fastcodec, "frame_all", None)  # the server's one call, where it is
     t_total = clock()
     for i in range(n):
         t0 = clock()
@@ -65,8 +72,9 @@ def chunk(core: SimCore, n: int, frames: list[bytes]) -> dict[str, float]:
         t2 = clock()
         events = core.step()
         t3 = clock()
-        sent = (*events, *core.rotor_report(), *_wire(core))
-        out = b"".join(encode_frame(codec, m) for m in sent)
+        sent = (*events, *_rotors(core), *_wire(core))
+        out = frame_all(codec, sent) if frame_all is not None \
+            else b"".join(encode_frame(codec, m) for m in sent)
         t4 = clock()
         spent["parse"] += t1 - t0
         spent["actuator"] += t2 - t1

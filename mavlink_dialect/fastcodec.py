@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import inspect
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 from mavlink_dialect import mavlink
@@ -54,8 +54,8 @@ from mavlink_dialect.fastcodec_parse import (
 
 __all__ = ["ENABLED", "HEADER_LEN", "HOT", "IFLAG_SIGNED", "MAGIC_V1", "MAGIC_V2",
            "SIGNATURE_LEN", "Codec", "FrameSplitter", "Payload", "StreamParser", "TextCodec",
-           "crc16", "decode", "encode", "frame_payload", "packer", "payload_of",
-           "payload_packer", "text_payload_packer"]
+           "crc16", "decode", "encode", "frame_all", "frame_payload", "packer", "payload_of",
+           "payload_packer", "text_payload_of", "text_payload_packer"]
 
 _HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
@@ -151,7 +151,7 @@ class TextCodec:
     pymavlink decodes these types.
     """
 
-    __slots__ = ("cls", "msg_id", "crc_extra", "id_low", "id_high", "payload")
+    __slots__ = ("cls", "msg_id", "crc_extra", "id_low", "id_high", "payload", "of")
 
     def __init__(self, cls: Any) -> None:
         arrays = [n for n, k in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True)
@@ -163,12 +163,19 @@ class TextCodec:
         self.crc_extra = bytes((cls.crc_extra,))
         self.id_low, self.id_high = cls.id & 0xFFFF, cls.id >> 16
         order = ", ".join(f"f[{cls.fieldnames.index(n)}]" for n in cls.ordered_fieldnames)
+        # of(m): a message's fields as its pack() takes them (text: the raw bytes it keeps).
+        fields = ", ".join(f"m._{n}_raw" if t == "char" else f"m.{n}"
+                           for n, t in zip(cls.fieldnames, cls.fieldtypes, strict=True))
         source = (f"def payload(*f):\n"
-                  f"    return Payload(CODEC, pack({order}).rstrip(ZERO) or ZERO, f)\n")
+                  f"    return Payload(CODEC, pack({order}).rstrip(ZERO) or ZERO, f)\n"
+                  f"def of(m):\n"
+                  f"    return payload({fields})\n")
         scope: dict[str, Any] = {"pack": cls.unpacker.pack, "ZERO": b"\0",
                                  "Payload": Payload, "CODEC": self}
         exec(compile(source, f"<fastcodec {cls.msgname}>", "exec"), scope)  # noqa: S102
         self.payload: Callable[..., Payload] = scope["payload"]
+        self.of: Callable[[Any], Payload] = scope["of"]
+        """The :class:`Payload` of a message of this type: ``msg.pack``'s frame."""
 
 
 def text_payload_packer(name: str) -> Callable[..., Any]:
@@ -179,6 +186,23 @@ def text_payload_packer(name: str) -> Callable[..., Any]:
     """
     cls = getattr(mavlink, f"MAVLink_{name.lower()}_message")
     return TextCodec(cls).payload if ENABLED else cls
+
+
+TEXT_CODECS: dict[int, TextCodec] = {
+    cls.id: TextCodec(cls) for cls in hot_classes(HOT, text=True)
+    if "char" in cls.fieldtypes} if ENABLED else {}
+"""Message id -> the packer of a hot type with text (NAMED_VALUE_FLOAT, DEBUG_VECT)."""
+
+
+def text_payload_of(msg: Any) -> Payload | None:
+    """``msg`` (a pymavlink message of a hot type with text) packed once; None otherwise.
+
+    Its frame is ``msg.pack``'s (the text as the message keeps it, ``_name_raw`` ...).
+    """
+    if type(msg) is Payload:
+        return None
+    c = TEXT_CODECS.get(getattr(type(msg), "id", None))  # type: ignore[arg-type]
+    return None if c is None else c.of(msg)
 
 
 _COMPILED = frozenset(("values", "fill", "frame", "payload"))
@@ -300,6 +324,14 @@ def frame_payload(codec: Any, p: Payload) -> bytes:
                         c.id_low, c.id_high) + data
     codec.seq = (seq + 1) & 0xFF
     return body + _crc_pack(mcrf4xx(body[1:] + c.crc_extra, 0xFFFF))
+
+
+def frame_all(codec: Any, msgs: Iterable[Any]) -> bytes:
+    """The frames of ``msgs`` joined (one write): :func:`encode` of each, in order."""
+    if codec.signing.sign_outgoing:
+        return b"".join([encode(codec, m) for m in msgs])
+    return b"".join([frame_payload(codec, m) if type(m) is Payload else encode(codec, m)
+                     for m in msgs])
 
 
 _header_pack = _HEADER.pack

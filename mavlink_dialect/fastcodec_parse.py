@@ -36,10 +36,11 @@ HOT: tuple[str, ...] = (
     "HIL_ACTUATOR_CONTROLS", "HIL_SENSOR", "BA_CONTROLLER_STATUS", "SET_ATTITUDE_TARGET",
     "ACTUATOR_OUTPUT_STATUS", "NAMED_VALUE_FLOAT", "DEBUG_VECT", "SYS_STATUS", "ALTITUDE",
     "VFR_HUD", "EXTENDED_SYS_STATE", "MANUAL_CONTROL", "RC_CHANNELS", "TIMESYNC",
-    "SYSTEM_TIME",
+    "SYSTEM_TIME", "BA_LOCKSTEP",
 )
-"""The message types of the fast path (those of them the dialect has and that carry no
-text: char fields go to pymavlink)."""
+"""The message types of the fast path (those of them the dialect has).  Packing
+(:mod:`mavlink_dialect.fastcodec`) takes those without text; decoding also those whose
+only arrays are text (NAMED_VALUE_FLOAT, DEBUG_VECT: the name as pymavlink gives it)."""
 
 ENABLED = os.environ.get("BA_FASTCODEC", "1") != "0"
 """``BA_FASTCODEC=0`` in the environment leaves every frame to pymavlink (a process then
@@ -66,14 +67,26 @@ except ImportError:  # pragma: no cover - fastcrc ships with pymavlink's extras
     mcrf4xx = _mcrf4xx_py
 
 
-def hot_classes(names: Iterable[str] = HOT) -> list[Any]:
-    """The dialect's message classes of ``names`` that the fast path serves (no char field)."""
+def hot_classes(names: Iterable[str] = HOT, *, text: bool = False) -> list[Any]:
+    """The dialect's message classes of ``names`` that the fast path serves (no char field).
+
+    ``text``: also those whose char fields are their only arrays (the decoders take them).
+    """
     out = []
     for name in names:
         cls = getattr(mavlink, f"MAVLink_{name.lower()}_message", None)
-        if cls is not None and "char" not in cls.fieldtypes:
+        if cls is None:
+            continue
+        if "char" not in cls.fieldtypes or (text and _only_text_arrays(cls)):
             out.append(cls)
     return out
+
+
+def _only_text_arrays(cls: Any) -> bool:
+    """True when every array field of ``cls`` is text (``char[N]``)."""
+    types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+    return all(types[name] == "char" or n == 0
+               for name, n in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
 
 
 class _FromFrame:
@@ -194,15 +207,22 @@ def _first_use(cls: Any) -> Decoder:
 def _compile(cls: Any) -> Decoder:
     """The generated decoder of one message type (see :data:`Decoder`)."""
     lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+    types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
     names: dict[str, str] = {}
     k = 0
     for name in cls.ordered_fieldnames:  # wire order: the struct's
-        n = lengths[name]
+        n = 0 if types[name] == "char" else lengths[name]  # text: one bytes value ("Ns")
         local = [f"f{k + i}" for i in range(max(n, 1))]
         names[name] = local[0] if n == 0 else f"[{', '.join(local)}]"
         k += len(local)
     targets = ", ".join(f"f{i}" for i in range(k))
-    stores = "".join(f"    m.{name} = {names[name]}\n" for name in cls.fieldnames)
+    stores = ""
+    for name in cls.fieldnames:
+        if types[name] == "char":  # as pymavlink's decode and the class's __init__
+            stores += (f"    m._{name}_raw = raw = {names[name]}.rstrip(ZERO)\n"
+                       f"    m.{name} = raw.split(ZERO, 1)[0].decode('ascii', errors='replace')\n")
+        else:
+            stores += f"    m.{name} = {names[name]}\n"
     size = cls.unpacker.size
     source = (
         "def decoder(data, pos, stop, mlen):\n"
@@ -221,16 +241,16 @@ def _compile(cls: Any) -> Decoder:
                              "unpack_from": cls.unpacker.unpack_from,
                              "unpack": cls.unpacker.unpack,
                              "ZEROS": [bytes(i) for i in range(size + 1)],
-                             "new": object.__new__, "CLS": DECODED[cls.id]}
+                             "new": object.__new__, "CLS": DECODED[cls.id], "ZERO": b"\0"}
     exec(compile(source, f"<fastcodec decode {cls.msgname}>", "exec"), scope)  # noqa: S102
     decoder: Decoder = scope["decoder"]
     return decoder
 
 
-DECODED: dict[int, type] = {cls.id: decoded_class(cls) for cls in hot_classes()} \
+DECODED: dict[int, type] = {cls.id: decoded_class(cls) for cls in hot_classes(text=True)} \
     if ENABLED else {}
 """Message id -> the class of its decoded messages (:func:`decoded_class`)."""
-DECODERS: dict[int, Decoder] = {cls.id: _first_use(cls) for cls in hot_classes()} \
+DECODERS: dict[int, Decoder] = {cls.id: _first_use(cls) for cls in hot_classes(text=True)} \
     if ENABLED else {}
 """Message id -> its decoder (compiled at the first frame of the type)."""
 

@@ -29,6 +29,7 @@ from typing import Any
 
 from mavlink_dialect import fastcodec, mavlink
 from mavlink_dialect.endpoints import parse_endpoint as parse_endpoint  # re-exported
+from mavlink_dialect.event_loop import loop_key
 from mavlink_dialect.reply_spin import SPIN_S, ReplySpin
 from mavlink_dialect.signing import DROP, LIVENESS, LinkSigning
 
@@ -124,6 +125,8 @@ class BatchedLink(Link):
         self._pending: list[bytes] = []
         self._pending_bytes = 0
         self._flush_handle: asyncio.Handle | None = None
+        self._batch_loop: Any = None  # the running loop, kept: get_running_loop() is a getpid()
+        self._batch_key: tuple[int, int] | None = None  # its thread and fork (loop_key)
 
     def send_bytes(self, frame: bytes) -> None:
         """Queue one or several frames; they leave with the others of this callback."""
@@ -132,7 +135,11 @@ class BatchedLink(Link):
         self._pending.append(frame)
         self._pending_bytes += len(frame)
         if self._flush_handle is None:
-            self._flush_handle = asyncio.get_running_loop().call_soon(self.flush)
+            loop, key = self._batch_loop, loop_key()
+            if loop is None or key != self._batch_key or not loop.is_running():
+                loop, self._batch_key = asyncio.get_running_loop(), key
+                self._batch_loop = loop
+            self._flush_handle = loop.call_soon(self.flush)
 
     def flush(self) -> None:
         """Send the queued frames now."""
@@ -322,11 +329,11 @@ class UdpLink(BatchedLink):
         #: Called as ``(link, address)`` when a sender becomes a peer (the autopilot greets it).
         self.on_new_peer: Callable[[UdpLink, Address], None] | None = None
 
-    async def open(self) -> UdpLink:
-        """Bind the local port."""
+    async def open(self, sock: socket.socket | None = None) -> UdpLink:
+        """Bind the local port, or take ``sock``, bound already (held with no gap: ``gcs fly``)."""
         loop = asyncio.get_running_loop()
-        transport, _ = await loop.create_datagram_endpoint(
-            lambda: _UdpProtocol(self), local_addr=self.local)
+        where: dict[str, Any] = {"local_addr": self.local} if sock is None else {"sock": sock}
+        transport, _ = await loop.create_datagram_endpoint(lambda: _UdpProtocol(self), **where)
         self._transport = transport
         sock = transport.get_extra_info("socket")
         if sock is not None:  # room for bursts (lockstep runs many times faster than real time)

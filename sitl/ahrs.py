@@ -16,7 +16,7 @@ samples.  No clock: the caller decides when a sample is taken.
 from __future__ import annotations
 
 import math
-from array import array
+import struct
 from collections import deque
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, NamedTuple
@@ -26,6 +26,7 @@ from airframe.vehicle import AhrsParams
 if TYPE_CHECKING:  # the generator is the caller's: importing this module needs no numpy
     import numpy as np
 
+_FLOAT32X7 = struct.Struct("7f")
 _BLOCK = 1024
 
 
@@ -84,8 +85,8 @@ class Ahrs:
             q0 * inv, q1 * inv, q2 * inv, q3 * inv,
             min(max(w1, -r1), r1), min(max(w2, -r2), r2), min(max(w3, -r3), r3),
         )
-        if self.params.float32:
-            values = tuple(array("f", values).tolist())
+        if self.params.float32:  # rounded to float32 and back (as array("f") would)
+            values = _FLOAT32X7.unpack(_FLOAT32X7.pack(*values))
         return AhrsSample(values[0:4], values[4:7])  # type: ignore[arg-type]
 
     def sample(self, q: Sequence[float], omega_rad_s: Sequence[float]) -> AhrsSample:

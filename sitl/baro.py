@@ -15,8 +15,9 @@ PX4's simulator fills HIL_SENSOR.
 Rate: samples fall on the control-period grid, sample ``n`` at the first period ``j`` with
 ``j >= n f_c / f_b`` (``f_b`` the barometer rate, ``f_c`` the control rate), the first at
 ``j = 0``; at ``f_b = f_c`` (the default) every period.  Noise comes from a seeded
-:class:`numpy.random.Generator` drawn once per sample taken: the same seed gives the same
-samples.  No clock, no I/O: the caller calls :meth:`Baro.step` once per control period.
+:class:`numpy.random.Generator`, one value per sample taken (drawn in blocks, the same
+values in the same order): the same seed gives the same samples.  No clock, no I/O: the
+caller calls :meth:`Baro.step` once per control period.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from mavlink_dialect.constants import HOME_ALT_MM
 HOME_ALT_M = HOME_ALT_MM / 1000.0
 """Altitude of the home ground above mean sea level (m)."""
 _EPS = 1e-9  # rounding of j f_b / f_c on the grid
+_BLOCK = 256  # noise values drawn at once (one draw of N costs about one of 1)
 
 
 class BaroSample(NamedTuple):
@@ -82,6 +84,8 @@ class Baro:
         self._rng = rng
         self.periods = 0
         """Control periods stepped since the start of the sequence."""
+        self._last = (-1, 0)  # (j, sample_index(j)) of the last step: the next one's j - 1
+        self._noise: list[float] = []  # standard normal draws, in reverse order
 
     def due(self) -> bool:
         """True when the next :meth:`step` takes a sample."""
@@ -90,9 +94,24 @@ class Baro:
     def step(self, height_m: float) -> BaroSample | None:
         """The sample of true ``height_m`` (m) if one is due this period, else None."""
         j = self.periods
-        self.periods += 1
-        if not due(j, self.params.rate_hz, self.control_rate_hz):
-            return None
-        sigma = self.params.noise_pa
-        noise = sigma * float(self._rng.standard_normal()) if sigma > 0.0 else 0.0
-        return measure(self.params, height_m, j / self.control_rate_hz, noise)
+        self.periods = j + 1
+        params, control_rate_hz = self.params, self.control_rate_hz
+        # due(j), with sample_index(j - 1) kept from the previous period's step.
+        index = sample_index(j, params.rate_hz, control_rate_hz)
+        last_j, last_index = self._last
+        self._last = (j, index)
+        if j != 0:
+            if last_j != j - 1:
+                last_index = sample_index(j - 1, params.rate_hz, control_rate_hz)
+            if not index > last_index:
+                return None
+        sigma = params.noise_pa
+        noise = sigma * self._draw() if sigma > 0.0 else 0.0
+        return measure(params, height_m, j / control_rate_hz, noise)
+
+    def _draw(self) -> float:
+        """The generator's next standard normal, drawn in blocks: the same numbers in order."""
+        if not self._noise:
+            self._noise = self._rng.standard_normal(_BLOCK).tolist()
+            self._noise.reverse()
+        return self._noise.pop()

@@ -40,7 +40,7 @@ from airframe.vehicle import load_vehicle
 from autopilot.quaternion import ned_to_body
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import HOME_ALT_MM, HOME_LAT_DEG, HOME_LON_DEG
-from mavlink_dialect.fastcodec import payload_packer
+from mavlink_dialect.fastcodec import payload_packer, text_payload_packer
 from sitl.ahrs import AhrsSample
 from sitl.baro import BaroSample
 from sitl.disturbance import Disturbance, Frame
@@ -136,13 +136,26 @@ def hil_state_quaternion_fields(
     fx, fy, fz = specific_force_m_s2
     g = STANDARD_GRAVITY_M_S2
     ax, ay, az = fx * 1000.0 / g, fy * 1000.0 / g, fz * 1000.0 / g
-    airspeed = _int(100.0 * math.hypot(vx, vy), _UINT16)
+    speed = 100.0 * math.hypot(vx, vy)
     q0, q1, q2, q3 = q
+    # _int(value, bounds) written out (one call less per field): inside the range, round.
+    lat7, lon7, alt_mm = lat * 1e7, lon * 1e7, HOME_ALT_MM - 1000.0 * down
+    v1, v2, v3 = 100.0 * vx, 100.0 * vy, 100.0 * vz
+    lo32, hi32 = _INT32
+    lo16, hi16 = _INT16
+    lo_u16, hi_u16 = _UINT16
+    airspeed = round(speed) if lo_u16 < speed < hi_u16 else clamp_int(speed, _UINT16)
     return (t_us, [float(q0), float(q1), float(q2), float(q3)], w1, w2, w3,
-            _int(lat * 1e7, _INT32), _int(lon * 1e7, _INT32),
-            _int(HOME_ALT_MM - 1000.0 * down, _INT32),
-            _int(100.0 * vx, _INT16), _int(100.0 * vy, _INT16), _int(100.0 * vz, _INT16),
-            airspeed, airspeed, _int(ax, _INT16), _int(ay, _INT16), _int(az, _INT16))
+            round(lat7) if lo32 < lat7 < hi32 else clamp_int(lat7, _INT32),
+            round(lon7) if lo32 < lon7 < hi32 else clamp_int(lon7, _INT32),
+            round(alt_mm) if lo32 < alt_mm < hi32 else clamp_int(alt_mm, _INT32),
+            round(v1) if lo16 < v1 < hi16 else clamp_int(v1, _INT16),
+            round(v2) if lo16 < v2 < hi16 else clamp_int(v2, _INT16),
+            round(v3) if lo16 < v3 < hi16 else clamp_int(v3, _INT16),
+            airspeed, airspeed,
+            round(ax) if lo16 < ax < hi16 else clamp_int(ax, _INT16),
+            round(ay) if lo16 < ay < hi16 else clamp_int(ay, _INT16),
+            round(az) if lo16 < az < hi16 else clamp_int(az, _INT16))
 
 
 def hil_state_quaternion(
@@ -173,6 +186,8 @@ def attitude_quaternion(t_us: int, sample: AhrsSample) -> Any:
 
 ROTOR_NAMES = tuple(f"ROT{i}_RAD_S" for i in range(1, 5))
 """NAMED_VALUE_FLOAT names of the rotor speeds (rad/s), rotors 1 front, 2 left, 3 rear, 4 right."""
+_ROTOR_NAMES_B = tuple(name.encode() for name in ROTOR_NAMES)
+_PACK_NAMED = text_payload_packer("NAMED_VALUE_FLOAT")
 
 
 def rotor_speed_messages(t_us: int, speeds_rad_s: Sequence[float]) -> tuple[Any, ...]:
@@ -180,6 +195,16 @@ def rotor_speed_messages(t_us: int, speeds_rad_s: Sequence[float]) -> tuple[Any,
     t_ms = (t_us // 1000) % 2**32
     return tuple(mavlink.MAVLink_named_value_float_message(t_ms, name.encode(), float(w))
                  for name, w in zip(ROTOR_NAMES, speeds_rad_s, strict=True))
+
+
+def rotor_speed_payloads(t_us: int, speeds_rad_s: Sequence[float]) -> tuple[Any, ...]:
+    """:func:`rotor_speed_messages` packed once (fast-codec payloads): the same frames."""
+    t_ms = (t_us // 1000) % 2**32
+    n1, n2, n3, n4 = _ROTOR_NAMES_B
+    w1, w2, w3, w4 = speeds_rad_s
+    pack = _PACK_NAMED
+    return (pack(t_ms, n1, float(w1)), pack(t_ms, n2, float(w2)), pack(t_ms, n3, float(w3)),
+            pack(t_ms, n4, float(w4)))
 
 
 #: ``fields_updated`` of a barometer-only HIL_SENSOR (bits 9, 11, 12).

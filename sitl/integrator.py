@@ -7,6 +7,7 @@ renormalised, which keeps ``|q| = 1`` to rounding error (the drift is bounded in
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -26,6 +27,35 @@ def rk4_step(f: Derivative, y: Sequence[Any], h: float, *args: Any) -> State:
         a + h6 * (b1 + 2.0 * (b2 + b3) + b4)
         for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4, strict=True)
     ]
+
+
+@functools.lru_cache(maxsize=8)
+def unrolled_rk4(n: int) -> Callable[..., State]:
+    """:func:`rk4_step` for states of ``n`` components, written out (compiled once per ``n``).
+
+    The same operations in the same order, so the same results to the bit, without the
+    per-component loops (about 3 us less per step of the 17 quadrotor states).
+    """
+    def names(letter: str) -> str:
+        return "".join(f"{letter}{i}, " for i in range(n))
+
+    def stage(step: str, k: str) -> str:
+        return ", ".join(f"y{i} + {step} * {k}{i}" for i in range(n))
+
+    final = ", ".join(f"y{i} + h6 * (a{i} + 2.0 * (b{i} + c{i}) + d{i})" for i in range(n))
+    source = (f"def rk4(f, y, h, *args):\n"
+              f"    {names('y')}= y\n"
+              f"    hh = 0.5 * h\n"
+              f"    {names('a')}= f(y, *args)\n"
+              f"    {names('b')}= f([{stage('hh', 'a')}], *args)\n"
+              f"    {names('c')}= f([{stage('hh', 'b')}], *args)\n"
+              f"    {names('d')}= f([{stage('h', 'c')}], *args)\n"
+              f"    h6 = h / 6.0\n"
+              f"    return [{final}]\n")
+    scope: dict[str, Any] = {}
+    exec(compile(source, f"<rk4 of {n} components>", "exec"), scope)  # noqa: S102
+    rk4: Callable[..., State] = scope["rk4"]
+    return rk4
 
 
 def renormalise_quaternion(y: State, start: int) -> State:

@@ -24,7 +24,7 @@ from autopilot import quaternion as quat
 from sitl.ahrs import Ahrs, AhrsSample
 from sitl.disturbance import ZERO3, Disturbance, resultant
 from sitl.ground import AIRBORNE, Contact, ContactEvent, Ground, contact, rest_pose
-from sitl.integrator import renormalise_quaternion, rk4_step
+from sitl.integrator import renormalise_quaternion, unrolled_rk4
 from sitl.quadrotor import Quadrotor
 from sitl.rigid_body import RigidBody
 
@@ -170,6 +170,8 @@ class Plant:
             return None
         if self.locked_translation:  # the test stand never meets the ground
             return Contact(self.state, self.ground, ContactEvent.NONE, 0.0)
+        if self.ground.rest is None and not self.state[2] > 0.0:  # contact()'s airborne case
+            return Contact(self.state, self.ground, ContactEvent.NONE, 0.0)  # (no thrust needed)
         c = contact(self.state, self.ground, thrust_n=self.rotor_wrench()[3],
                     weight_n=self.vehicle.hover_thrust_n)
         self.state, self.ground = c.state, c.ground
@@ -204,11 +206,12 @@ class Plant:
         """
         y = self.state
         h, q_start = self._h, self._q_start
+        rk4 = unrolled_rk4(len(y))  # rk4_step written out: the same results
         if self.quadrotor:
             f = self._dyn.derivative
             for _ in self._substeps:
                 y = renormalise_quaternion(
-                    rk4_step(f, y, h, command, torque_ext_nm, force_ext_n), q_start)
+                    rk4(f, y, h, command, torque_ext_nm, force_ext_n), q_start)
             if self.locked_translation:
                 y = [*self.fixed_position_m, 0.0, 0.0, 0.0, *y[Quadrotor.Q_START:]]
         else:
@@ -216,6 +219,6 @@ class Plant:
             torque = (g1 + torque_ext_nm[0], g2 + torque_ext_nm[1], g3 + torque_ext_nm[2])
             f = self._body.derivative
             for _ in self._substeps:
-                y = renormalise_quaternion(rk4_step(f, y, h, torque), q_start)
+                y = renormalise_quaternion(rk4(f, y, h, torque), q_start)
         self.state = y
         self.k += 1

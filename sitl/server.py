@@ -56,7 +56,7 @@ from collections.abc import Sequence
 from typing import Any, TextIO
 
 from airframe.vehicle import Vehicle
-from mavlink_dialect import mavlink
+from mavlink_dialect import fastcodec, mavlink
 from mavlink_dialect.constants import HIL_LOCKSTEP_FLAG, SIM_COMPONENT_ID
 from mavlink_dialect.event_loop import run
 from mavlink_dialect.links import Address, TcpLink
@@ -326,7 +326,7 @@ class Server:
         if self.core.done:
             return
         events = self.core.step()
-        self._send(self.link, (*events, *self.core.rotor_report()), self.core.wire())
+        self._send(self.link, (*events, *self.core.rotor_wire()), self.core.wire())
         if self.core.done and self._stop is not None:
             self._stop.set()
         self._pace_silent()
@@ -350,7 +350,11 @@ class Server:
         if link.write_buffer_size > WRITE_BUFFER_LIMIT_B:
             self.dropped += 1
             return
-        link.send_bytes(b"".join(link.encode(m) for m in (*events, *sample)))
+        signing = link.signing
+        if signing is None or signing.keys.key is None:  # Link.encode of each, one call
+            link.send_bytes(fastcodec.frame_all(link.codec, (*events, *sample)))
+        else:
+            link.send_bytes(b"".join(link.encode(m) for m in (*events, *sample)))
 
     async def _realtime(self) -> None:
         """Absolute-deadline ticks from the first connection (see the module docstring)."""

@@ -79,6 +79,7 @@ from sitl.hil_messages import (
     hil_state_quaternion_fields,
     motor_commands,
     rotor_speed_messages,
+    rotor_speed_payloads,
     specific_force_body,
 )
 from sitl.plant import Model, Plant
@@ -233,6 +234,12 @@ class SimCore:
         """The rotor speeds (NAMED_VALUE_FLOAT) when this period reports them, else ()."""
         p = self.plant
         return rotor_speed_messages(p.t_us, self.rotor_speeds_rad_s) \
+            if p.k % ROTOR_REPORT_PERIODS == 0 else ()
+
+    def rotor_wire(self) -> tuple[Any, ...]:
+        """:meth:`rotor_report` packed once (fast-codec payloads), what the server sends."""
+        p = self.plant
+        return rotor_speed_payloads(p.t_us, self.rotor_speeds_rad_s) \
             if p.k % ROTOR_REPORT_PERIODS == 0 else ()
 
     @property
@@ -394,25 +401,33 @@ class SimCore:
     def _make_sample(self) -> PeriodMessages:
         p = self.plant
         held = self.hold.held
-        resting = held or p.ground.on_ground or p.locked_translation or not p.quadrotor
+        quadrotor, locked = p.quadrotor, p.locked_translation
+        resting = held or p.ground.rest is not None or locked or not quadrotor
+        hold_sample = self._hold_sample
         ahrs = self.failures.ahrs(
-            self._hold_sample if held and self._hold_sample is not None else p.sample())
+            hold_sample if held and hold_sample is not None else p.sample())
+        position = p.position_m if quadrotor else p.fixed_position_m  # _position_m()
         if held and self._hold_baro is not None:
             rate = self.baro_params.rate_hz
             due = barometer.due(self._hold_j, rate, self.vehicle.ahrs.rate_hz)
             baro = self._hold_baro if due else None
         else:
-            baro = self.baro.step(self._height_m())
+            baro = self.baro.step(-position[2])  # _height_m()
         baro = self.failures.baro(baro)
-        force = ZERO3 if resting else p.disturbance(self.disturbances)[1]
-        f = specific_force_body(p.q, p.rotor_wrench()[3], force, mass_kg=self.vehicle.mass_kg,
-                                gravity_m_s2=self.vehicle.gravity_m_s2, resting=resting)
-        velocity = ZERO3 if p.locked_translation else p.velocity_m_s
+        q = p.q
+        if resting:  # the accelerometer at rest: no thrust, no disturbance force
+            f = specific_force_body(q, 0.0, ZERO3, mass_kg=self.vehicle.mass_kg,
+                                    gravity_m_s2=self.vehicle.gravity_m_s2, resting=True)
+        else:
+            f = specific_force_body(q, p.rotor_wrench()[3], p.disturbance(self.disturbances)[1],
+                                    mass_kg=self.vehicle.mass_kg,
+                                    gravity_m_s2=self.vehicle.gravity_m_s2, resting=False)
+        velocity = ZERO3 if locked else p.velocity_m_s
         t_us = p.t_us
         return PeriodMessages(
             None if baro is None else hil_sensor_fields(t_us, baro),
-            hil_state_quaternion_fields(t_us=t_us, q=p.q, omega_rad_s=p.omega_rad_s,
-                                        position_m=self._position_m(), velocity_m_s=velocity,
+            hil_state_quaternion_fields(t_us=t_us, q=q, omega_rad_s=p.omega_rad_s,
+                                        position_m=position, velocity_m_s=velocity,
                                         specific_force_m_s2=f),
             None if ahrs is None else attitude_quaternion_fields(t_us, ahrs))
 

@@ -97,3 +97,24 @@ def test_plant_falls_lands_and_rests_with_rotors_stopped() -> None:
     assert plant.position_m[2] == 0.0 and plant.velocity_m_s == (0.0, 0.0, 0.0)
     assert max(plant.rotor_speeds_rad_s) < 1.0
     assert math.isclose(math.degrees(quat.to_euler_zyx(plant.q)[2]), 30.0, abs_tol=0.5)
+
+
+def test_plant_apply_ground_is_contact_through_touchdown_rest_and_lift_off() -> None:
+    """``Plant.apply_ground`` (its airborne shortcut included) against ``contact`` itself."""
+    plant = Plant(VEHICLE, altitude_m=1.0, init_euler_deg=(5.0, 0.0, 30.0), noise=False)
+    twin = Plant(VEHICLE, altitude_m=1.0, init_euler_deg=(5.0, 0.0, 30.0), noise=False)
+    ground, events = AIRBORNE, []
+    full = VEHICLE.geometry.speeds_from_commands((1.0, 1.0, 1.0, 1.0))
+    for k in range(200):
+        speeds = (0.0, 0.0, 0.0, 0.0) if k < 120 else full  # fall and rest, then full thrust
+        plant.advance(speeds)
+        twin.advance(speeds)
+        c = plant.apply_ground()
+        assert c is not None
+        expected = contact(twin.state, ground, thrust_n=twin.rotor_wrench()[3], weight_n=WEIGHT)
+        twin.state, ground = expected.state, expected.ground
+        assert (c.event, plant.state, plant.ground) == (expected.event, twin.state, ground), k
+        if c.event is not ContactEvent.NONE:
+            events.append(c.event)
+    assert events == [ContactEvent.TOUCHDOWN, ContactEvent.LIFTOFF]
+    assert plant.position_m[2] < -0.1 and not plant.ground.on_ground  # climbing away
