@@ -12,11 +12,13 @@ Prints, best of ``--repeat`` runs each (wall seconds, this interpreter):
   fields aside).
 
 ``--base DIR``: a copy of the packages (e.g. taken before a change) is measured beside
-this tree, run for run alternated, so that both see the same load.  ``--timeline``: one
-run of each under ``strace -f`` (when installed; it slows every system call it traces, so
-its times are longer than the bench's) prints when each process was started, its imports
-done (its first line), the simulator listening and connected, the first step, the
-release (armed), the last step, the children stopped and the summary written.
+this tree, run for run alternated, so that both see the same load; ``--spawn``: this tree
+also with ``BA_FORK_START=0`` (children spawned instead of forked, ``sitl/forked.py``).
+``--timeline``: one run of each under ``strace -f`` (when installed; it slows every system
+call it traces, so its times are longer than the bench's) prints when each process was
+started (spawned, or forked: a forked child is known by its first line), its imports done
+(its first line), the simulator listening and connected, the first step, the release
+(armed), the last step, the children stopped and the summary written.
 
 The packages' bytecode is written first (``compileall``), as a wheel install has it:
 with ``PYTHONDONTWRITEBYTECODE`` set and no ``.pyc``, every process would compile the
@@ -61,11 +63,13 @@ def _env(tree: Path) -> dict[str, str]:
     return env
 
 
-def timed(args: list[str], tree: Path, cwd: Path) -> tuple[float, float, str]:
+def timed(args: list[str], tree: Path, cwd: Path, extra_env: dict[str, str] | None = None
+          ) -> tuple[float, float, str]:
     """Wall time (s), CPU time of the process tree (s) and stdout of ``python ARGS``."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, *args], cwd=cwd, env=_env(tree), capture_output=True,
+    r = subprocess.run([sys.executable, *args], cwd=cwd, env=_env(tree) | (extra_env or {}),
+                       capture_output=True,
                        text=True, check=False)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -106,8 +110,9 @@ def imports_numpy(prog: str, tree: Path) -> bool:
     return r.stderr.strip().splitlines()[-1] == "True"
 
 
-Variant = tuple[str, Path, tuple[str, ...]]
-"""A way of running ``gcs fly``: its name, the tree of packages, extra options."""
+Variant = tuple[str, Path, tuple[str, ...], dict[str, str]]
+"""A way of running ``gcs fly``: its name, the tree of packages, extra options, extra
+environment."""
 
 
 def fly_runs(variants: list[Variant], repeat: int
@@ -120,8 +125,8 @@ def fly_runs(variants: list[Variant], repeat: int
     runs: dict[str, list[tuple[float, float, float, dict]]] = {v[0]: [] for v in variants}
     with tempfile.TemporaryDirectory(prefix="bench-start-") as tmp:
         for _ in range(repeat):
-            for label, tree, extra in variants:
-                wall, cpu, out = timed([*FLY, *extra], tree, Path(tmp))
+            for label, tree, extra, env in variants:
+                wall, cpu, out = timed([*FLY, *extra], tree, Path(tmp), env)
                 summary = json.loads(out)
                 flight = float(summary["wall_time_s"])
                 for key in CLOCK_FIELDS:
@@ -130,7 +135,8 @@ def fly_runs(variants: list[Variant], repeat: int
     return runs
 
 
-TRACE_SYSCALLS = "execve,bind,listen,connect,accept4,kill,write,sendmsg,sendto"
+TRACE_SYSCALLS = ("execve,clone,clone3,fork,vfork,bind,listen,connect,accept4,kill,write,"
+                  "sendmsg,sendto")
 _LINE = re.compile(r"^(\d+) +(\d+):(\d+):(\d+\.\d+) (.*)$")
 _EXITED = re.compile(r"si_pid=(\d+),.*si_utime=(\d+).*si_stime=(\d+)")
 
@@ -181,6 +187,14 @@ def timeline(tree: Path) -> list[tuple[float, str]]:
         elif rest.startswith("execve(") and "-m\", \"autopilot\"" in rest:
             roles[pid] = "autopilot"
             events.append((rel, "autopilot spawned"))
+        elif roles.get(pid) == "gcs" and rest.startswith(("clone(", "clone3(", "fork(",
+                                                          "vfork(")) \
+                and "CLONE_THREAD" not in rest:
+            events.append((rel, "gcs: clone of a child (forked; a spawned one then execs)"))
+        if pid not in roles and rest.startswith("write(1, \"sitl serve: listening"):
+            roles[pid] = "simulator"  # forked: known by its first line
+        elif pid not in roles and rest.startswith("write(1, \"autopilot: system"):
+            roles[pid] = "autopilot"
         exited = _EXITED.search(rest) if "SIGCHLD" in rest else None
         if exited and roles.get(exited.group(1)) in ("simulator", "autopilot"):
             ticks = int(exited.group(2)) + int(exited.group(3))  # clock ticks: 10 ms
@@ -233,6 +247,9 @@ def main() -> None:
     parser.add_argument("--fly-only", action="store_true", help="only gcs fly end to end")
     parser.add_argument("--shm", action="store_true",
                         help="also gcs fly --shm (this tree): the children over shared memory")
+    parser.add_argument("--spawn", action="store_true",
+                        help="also gcs fly with BA_FORK_START=0 (this tree): children spawned "
+                        "(exec) instead of forked")
     args = parser.parse_args()
     trees = [ROOT, *(b.resolve() for b in args.base)]
     name = {ROOT: "this tree"} | {t: f"base {t}" for t in trees[1:]}
@@ -254,12 +271,14 @@ def main() -> None:
                 print(f"{name[tree]}: python -m {prog} --help {t:.3f} s, numpy imported: "
                       f"{imports_numpy(prog, tree)}; import {module} largest (ms, "
                       f"cumulative): {top}")
-    variants: list[Variant] = [(name[t], t, ()) for t in trees]
+    variants: list[Variant] = [(name[t], t, (), {}) for t in trees]
+    if args.spawn:
+        variants.append((f"{name[ROOT]} BA_FORK_START=0", ROOT, (), {"BA_FORK_START": "0"}))
     if args.shm:
-        variants.append((f"{name[ROOT]} --shm", ROOT, ("--shm",)))
+        variants.append((f"{name[ROOT]} --shm", ROOT, ("--shm",), {}))
     runs = fly_runs(variants, args.repeat)
     first = runs[name[ROOT]][0][3]
-    for label, _, _ in variants:
+    for label, *_ in variants:
         best = min(runs[label], key=lambda r: r[0])
         same = all(r[3] == first for r in runs[label])
         print(f"{label}: gcs fly paper-stabilization end to end: best {best[0]:.3f} s (runs "

@@ -77,11 +77,31 @@ def _add_setpoint_options(p: argparse.ArgumentParser) -> None:
 
 
 def _fly_command(args: argparse.Namespace) -> Coroutine[Any, Any, int]:
-    """``gcs fly``, its children stopped on SIGTERM, SIGHUP and SIGINT."""
-    from gcs.fly_plan import run_fly
+    """``gcs fly``, its children stopped on SIGTERM, SIGHUP and SIGINT.
+
+    Called before the event loop runs.  With ``args.fork_start`` the children are forked
+    from this process now (:func:`gcs.fly_plan.prepare_fly`; without it, or with
+    ``BA_FORK_START=0``, spawned once the loop runs), the stop signals held meanwhile.
+    """
+    from gcs.fly_plan import prepare_fly, run_fly
     from sitl.processes import stop_on_signals
 
-    return stop_on_signals(run_fly(args))
+    if not args.fork_start:
+        return stop_on_signals(run_fly(args))
+    from sitl.forked import hold_stop_signals
+
+    release = hold_stop_signals()  # until the loop stops the children on them
+    try:
+        start = prepare_fly(args, fork=True)
+    except BaseException:
+        release()
+        raise
+
+    async def fly() -> int:
+        release()  # stop_on_signals handles them from here: one sent meanwhile lands now
+        return await run_fly(args, start)
+
+    return stop_on_signals(fly())
 
 
 def add_signing_key_option(p: argparse.ArgumentParser) -> None:
@@ -354,11 +374,17 @@ def _run(main: Coroutine[Any, Any, int]) -> int:
     return run(main)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit code."""
+def main(argv: Sequence[str] | None = None, *, fork_start: bool = False) -> int:
+    """Entry point; returns the exit code.
+
+    ``fork_start``: ``gcs fly`` may fork its children from this process
+    (:mod:`sitl.forked`); only ``python -m gcs`` asks for it, as a program that calls
+    ``main`` has its own streams, import hooks and threads a child must not inherit.
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(argv[0] if argv and argv[0] in COMMANDS else None)
     args = parser.parse_args(argv)
+    args.fork_start = fork_start
     from sitl.processes import Stopped
 
     try:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import secrets
+import socket
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
@@ -55,9 +56,9 @@ class GcsClient:
         self.answering_lockstep = False
         """True while the client answers the vehicle's BA_LOCKSTEP (in its lockstep gate)."""
 
-    async def open(self) -> GcsClient:
-        """Bind the local port."""
-        await self.link.open()
+    async def open(self, sock: socket.socket | None = None) -> GcsClient:
+        """Bind the local port, or take ``sock``, bound already (:meth:`UdpLink.open`)."""
+        await self.link.open(sock)
         return self
 
     def close(self) -> None:

@@ -85,6 +85,8 @@ ground station held up by a busy machine (5 s were 0.13 s of wall time, and were
 run out) does not lose OFFBOARD."""
 
 
+PROGRESS_TICK_S = 0.1
+"""The flight's loop wakes this often (s) for the progress line and the stall check."""
 LOCKSTEP_MIN_RATE = 1.5
 """A vehicle whose time ran at least this many times the wall clock is taken as lockstep
 (a real-time simulator runs at ``--speed``, 1x unless asked)."""
@@ -115,7 +117,10 @@ class FlightTelemetry:
     gate_lost: str | None = None
     """The vehicle's text when it dropped this station from its lockstep gate."""
     latest_us: int = 0
-    new_row: asyncio.Event = field(default_factory=asyncio.Event)
+    end_us: int | None = None
+    """The flight's last period: :attr:`finished` is set once a state of it arrives."""
+    finished: asyncio.Event = field(default_factory=asyncio.Event)
+    """Set at the end of the flight, or when it cannot go on (OFFBOARD or the gate lost)."""
     released: asyncio.Event = field(default_factory=asyncio.Event)
     on_release: Callable[[int], None] | None = None
     """Called with the scenario origin as the release's text arrives (in the lockstep
@@ -129,7 +134,8 @@ class FlightTelemetry:
                                   (msg.rollspeed, msg.pitchspeed, msg.yawspeed),
                                   height_above_home_m(msg.alt)))
             self.latest_us = int(msg.time_usec)
-            self.new_row.set()
+            if self.end_us is not None and self.latest_us >= self.end_us:
+                self.finished.set()
         elif not self.rows:
             return
         elif kind == "ATTITUDE_QUATERNION":
@@ -149,8 +155,10 @@ class FlightTelemetry:
         text = text_of(msg.text)
         if "offboard setpoints lost" in text and self.t0_us is not None:
             self.fell_back = text
+            self.finished.set()
         if text.startswith("lockstep gate") and "dropped" in text:
             self.gate_lost = text
+            self.finished.set()
         match = RELEASED.search(text)
         if match and self.released_us is None and self.rows:
             self.released_us = round(float(match.group(1)) * 1e6)
@@ -245,6 +253,9 @@ async def _fly(client: GcsClient, rec: FlightTelemetry, undo: list[Any], scenari
 
     # a constant setpoint: every other period is enough (the autopilot keeps the last one)
     every_other = reference.is_identity and reference.constant_thrust
+    # level at all times: one quaternion, not one from Euler angles per period
+    level = reference.quaternion(0.0)
+    attitude = (lambda _tau: level) if reference.is_identity else reference.quaternion
 
     def stream(msg: Any) -> None:
         """One setpoint per control period, reacting to the vehicle's state (OFFBOARD).
@@ -257,7 +268,7 @@ async def _fly(client: GcsClient, rec: FlightTelemetry, undo: list[Any], scenari
         tau = 0.0 if t0 is None else \
             max(round((msg.time_usec - t0) / period_us) + 1, 0) * vehicle.control_period_s
         if not every_other or len(rec.rows) % 2 == 0:
-            client.set_attitude_target(reference.quaternion(tau), thrust_at(tau))
+            client.set_attitude_target(attitude(tau), thrust_at(tau))
 
     pushed: list[int] = []
 
@@ -286,15 +297,17 @@ async def _fly(client: GcsClient, rec: FlightTelemetry, undo: list[Any], scenari
     k0 = round(t0_us / period_us)
     end_us = round((k0 + round(scenario.duration_s / vehicle.control_period_s)) * period_us)
     stall_s = 5.0 if lockstep else 2.0
+    rec.end_us = end_us
+    if rec.latest_us >= end_us:
+        rec.finished.set()
     progress = Progress()  # on a terminal: simulated time and real-time factor
-    while rec.latest_us < end_us:
-        rec.new_row.clear()
-        try:  # not wait_for: Python 3.11's loses a cancel (SIGTERM) when the row came too
-            async with asyncio.timeout(stall_s):
-                await rec.new_row.wait()
-        except TimeoutError:
-            progress.done()
-            raise FlightError(f"telemetry stopped at t={rec.latest_us * 1e-6:.3f} s") from None
+    # One wait per PROGRESS_TICK_S, not one per state (its timer and wake-up were a tenth
+    # of this station's work per step): the telemetry callbacks set ``finished``.
+    rows, moved = len(rec.rows), time.perf_counter()
+    while True:
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(PROGRESS_TICK_S):  # not wait_for: 3.11's loses a cancel
+                await rec.finished.wait()
         if rec.fell_back:
             progress.done()
             raise FlightError(f"the vehicle left OFFBOARD: {rec.fell_back}")
@@ -302,8 +315,16 @@ async def _fly(client: GcsClient, rec: FlightTelemetry, undo: list[Any], scenari
             progress.done()
             raise FlightError(f"the vehicle dropped this station from its lockstep: "
                               f"{rec.gate_lost}")
+        if rec.latest_us >= end_us:
+            break
+        now = time.perf_counter()
+        if len(rec.rows) != rows:
+            rows, moved = len(rec.rows), now
+        elif now - moved >= stall_s:
+            progress.done()
+            raise FlightError(f"telemetry stopped at t={rec.latest_us * 1e-6:.3f} s")
         flown_s = (rec.latest_us - t0_us) * 1e-6
-        elapsed = time.perf_counter() - wall0
+        elapsed = now - wall0
         progress.update(f"{scenario.name}: {flown_s:5.1f} of {scenario.duration_s:g} s "
                         f"simulated, {flown_s / elapsed if elapsed > 0 else 0.0:.1f}x real time")
     progress.done()

@@ -18,9 +18,13 @@ an option given on the command line wins, as in ``sitl simulate FILE``.  Over MA
   flight it was written for (:data:`UNJUDGED`).
 
 :func:`run_fly` runs the command.  Its start is ordered for speed (issue 15): the plan and
-the ground station's socket need no numpy; the simulator and the autopilot are spawned,
-and this process imports the flight's modules (numpy, the trajectory, the metrics) while
-they import theirs; at the end the children are stopped while the summary is worked out.
+the ground station's socket need no numpy.  ``gcs fly`` forks its children before its
+event loop runs (:func:`prepare_fly`, :meth:`sitl.stack.Stack.fork`): the autopilot once
+the bindings are imported, the simulator once numpy is, each importing the rest of its own
+modules while this process imports the flight's; spawned instead (``BA_FORK_START=0``,
+:func:`run_fly` alone), the children are started first and this process imports the
+flight's modules (numpy, the trajectory, the metrics) while they import theirs.  At the
+end the children are stopped while the summary is worked out.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ import socket
 import sys
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from airframe.vehicle import Vehicle
 from autopilot.law import Gains
@@ -50,6 +54,8 @@ UNJUDGED = (("duration", "--duration"), ("init_euler_deg", "--init-euler-deg"),
             ("init_rates_deg_s", "--init-rates-deg-s"))
 """Options that change the flight, so that a file's ``[expect]`` is not judged (as
 ``sitl simulate``)."""
+FLIGHT_MODULES = ("gcs.fly", "sitl.simulation", "sitl.metrics")
+"""What the flight and its summary import (numpy among them)."""
 SEED_LIMIT = 2**48
 """Seeds sent by MAV_CMD_BA_SIM_SETUP are below this (two 24-bit halves)."""
 
@@ -167,7 +173,7 @@ def _import_flight_modules() -> None:
 
     gc.disable()
     try:
-        for name in ("gcs.fly", "sitl.simulation", "sitl.metrics"):
+        for name in FLIGHT_MODULES:
             importlib.import_module(name)
     finally:
         gc.freeze()
@@ -195,14 +201,27 @@ async def _start_stack(stack: Stack, spawned: Callable[[], Awaitable[None]]) -> 
         raise
 
 
-async def run_fly(args: argparse.Namespace) -> int:
-    """``gcs fly``: plan, start a stack (or join one, ``--connect``), fly, judge, write."""
-    import asyncio
-    import dataclasses
-    import shutil
+@dataclass
+class FlyStart:
+    """What :func:`prepare_fly` made before the event loop: the plan, folders, stack."""
+
+    plan: FlyPlan
+    log_dir: str | None
+    vehicle_dir: str | None
+    keys: Any
+    stack: Stack | None
+    port_holder: socket.socket | None
+    gcs_port: int
+
+
+def prepare_fly(args: argparse.Namespace, *, fork: bool = False) -> FlyStart:
+    """``gcs fly`` up to its children: options checked, the plan, the stack made.
+
+    ``fork``: called before any event loop: the children are forked now from this
+    process, once it has imported what they and the flight need (:mod:`sitl.forked`;
+    where that cannot be, or with ``BA_FORK_START=0``, they are spawned by ``run_fly``).
+    """
     import tempfile
-    import time
-    from pathlib import Path
 
     if args.speed is not None and not args.realtime:
         raise UsageError("--speed needs --realtime (lockstep runs as fast as possible)")
@@ -210,18 +229,70 @@ async def run_fly(args: argparse.Namespace) -> int:
         raise UsageError("--shm is for the stack gcs fly starts: with --connect it flies a "
                          "running one")
     plan = plan_flight(args)
-    vehicle, gains, scenario = plan.vehicle, plan.gains, plan.scenario
-    lockstep = not args.realtime
-    log_dir = tempfile.mkdtemp(prefix="gcs-fly-") if args.tlog else None
-    vehicle_dir = None
-    recorder = None
-    stack: Stack | None = None
-    stopping: asyncio.Future[None] | None = None
     keys = None
     if args.signing_key:  # read (or refused) before anything is started
         from gcs.connection import signing_keys
 
         keys = signing_keys(args)
+    if args.connect:
+        return FlyStart(plan, None, None, keys, None, None, 0)
+    from sitl.stack import Stack
+
+    vehicle_file = args.vehicle
+    vehicle_dir = None
+    if plan.spec.vehicle_overrides:  # both children fly the merged airframe
+        from gcs.flight_setup import vehicle_file_for
+
+        vehicle_dir = tempfile.mkdtemp(prefix="gcs-fly-vehicle-")
+        vehicle_file = str(vehicle_file_for(plan.spec, args.vehicle, vehicle_dir))
+    sim_args, ap_args = stack_args(args, plan, vehicle_file)
+    if args.signing_key:  # the stack's autopilot signs with the same key
+        ap_args += ["--signing-key", args.signing_key]
+    log_dir = tempfile.mkdtemp(prefix="gcs-fly-") if args.tlog else None
+    # The ground station's port, held until its link binds it (after the spawn): the
+    # autopilot greets it at its first step, once the simulator listens, well after.
+    port_holder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    port_holder.bind(("127.0.0.1", 0))
+    gcs_port = port_holder.getsockname()[1]
+    stack = Stack(gcs_port=gcs_port, lockstep=not args.realtime, sim_args=sim_args,
+                  autopilot_args=ap_args, log_dir=log_dir,
+                  transport="shm" if args.shm else "tcp")
+    if fork:
+        from sitl import forked
+
+        try:
+            if stack.fork(close_in_child=(port_holder.fileno(),)):  # the station's own
+                forked.prepare(("gcs.client", *FLIGHT_MODULES))  # while the sim imports
+        except BaseException:  # nothing else would stop the children or remove the dirs
+            import shutil
+
+            stack.abandon_forked()
+            port_holder.close()
+            for folder in (log_dir, vehicle_dir):
+                if folder is not None:
+                    shutil.rmtree(folder, ignore_errors=True)
+            raise
+    return FlyStart(plan, log_dir, vehicle_dir, keys, stack, port_holder, gcs_port)
+
+
+async def run_fly(args: argparse.Namespace, start: FlyStart | None = None) -> int:
+    """``gcs fly``: plan, start a stack (or join one, ``--connect``), fly, judge, write.
+
+    ``start``: what :func:`prepare_fly` made before the loop (None: made here).
+    """
+    import asyncio
+    import dataclasses
+    import shutil
+    import time
+    from pathlib import Path
+
+    start = prepare_fly(args) if start is None else start
+    plan, keys, stack, log_dir = start.plan, start.keys, start.stack, start.log_dir
+    vehicle_dir, port_holder, gcs_port = start.vehicle_dir, start.port_holder, start.gcs_port
+    vehicle, gains, scenario = plan.vehicle, plan.gains, plan.scenario
+    lockstep = not args.realtime
+    recorder = None
+    stopping: asyncio.Future[None] | None = None
     client: GcsClient | None = None
     if args.connect:
         from gcs.connection import VehicleClient, connect_endpoint
@@ -234,40 +305,23 @@ async def run_fly(args: argparse.Namespace) -> int:
             recorder = TlogWriter(args.tlog)
             client.subscribe("*", lambda m: recorder.write(time.time_ns() // 1000,
                                                            m.get_msgbuf()))
-    else:
-        from sitl.stack import Stack
-
-        vehicle_file = args.vehicle
-        if plan.spec.vehicle_overrides:  # both children fly the merged airframe
-            from gcs.flight_setup import vehicle_file_for
-
-            vehicle_dir = tempfile.mkdtemp(prefix="gcs-fly-vehicle-")
-            vehicle_file = str(vehicle_file_for(plan.spec, args.vehicle, vehicle_dir))
-        sim_args, ap_args = stack_args(args, plan, vehicle_file)
-        if args.signing_key:  # the stack's autopilot signs with the same key
-            ap_args += ["--signing-key", args.signing_key]
-        # The ground station's port, held until its link binds it (after the spawn): the
-        # autopilot greets it at its first step, once the simulator listens, well after.
-        port_holder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        port_holder.bind(("127.0.0.1", 0))
-        gcs_port = port_holder.getsockname()[1]
-        stack = Stack(gcs_port=gcs_port, lockstep=lockstep, sim_args=sim_args,
-                      autopilot_args=ap_args, log_dir=log_dir,
-                      transport="shm" if args.shm else "tcp")
     try:
         if stack is not None:
+            assert port_holder is not None
+
             async def spawned() -> None:
                 nonlocal client
                 from gcs.client import GcsClient
 
-                port_holder.close()
-                client = await GcsClient(("127.0.0.1", gcs_port), signing=keys).open()
+                # the link takes the held socket: no window for another process to bind it
+                client = await GcsClient(("127.0.0.1", gcs_port), signing=keys).open(port_holder)
                 _import_flight_modules()
 
             try:
                 await _start_stack(stack, spawned)
             finally:
-                port_holder.close()
+                if client is None:  # not handed over
+                    port_holder.close()
         assert client is not None  # a stack's: opened once its children were spawned
         from gcs.client import LinkTimeout
         from gcs.fly import (

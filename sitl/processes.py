@@ -14,6 +14,10 @@ sends that signal when the *thread* that forked the child ends, not the process:
 a thread that lives as long as the children (the main thread's event loop, or the loop
 thread of :class:`sitl.stack.StackThread`, which stops its children before it ends).
 
+``gcs fly`` forks its children instead (:mod:`sitl.forked`, before its event loop runs):
+a :class:`~sitl.forked.ForkedProcess` stands in for the asyncio process in :class:`Child`,
+which reads and stops it the same way.
+
 :func:`stop_on_signals` runs a launcher's main coroutine so that SIGTERM, SIGHUP and SIGINT
 (:data:`STOP_SIGNALS`) cancel it: its ``finally`` blocks stop the children (SIGTERM, wait,
 SIGKILL), then :class:`Stopped` tells the command line which signal it was.

@@ -10,6 +10,12 @@ SIGKILL, they get SIGTERM.  Linux sends it when the thread that started them end
 :class:`StackThread` its loop thread, which ends only in :meth:`StackThread.close`, after
 the children are stopped, or with the whole process.
 
+:meth:`Stack.fork`, called before any event loop runs (``gcs fly``), forks both from this
+process instead of spawning them (:mod:`sitl.forked`: the same command lines, output,
+signals and exit codes, without two fresh interpreters importing numpy and the bindings);
+:meth:`Stack.start` then adopts them.  Everything else (:class:`StackThread`, the tests'
+stacks, ``BA_FORK_START=0``) spawns.
+
 ``transport="shm"``: the two talk through a shared-memory segment of a name unique to
 this process (``sitl serve --shm NAME``, ``autopilot --sim shm:NAME``) instead of TCP:
 the same frames, so the same flights, with no system call per lockstep step.
@@ -22,7 +28,7 @@ import contextlib
 import itertools
 import os
 import threading
-from collections.abc import Coroutine, Sequence
+from collections.abc import Callable, Coroutine, Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
@@ -62,6 +68,11 @@ class Stack:
     """The segment of ``transport="shm"`` (picked at start unless given)."""
     _sim_listened: bool = field(default=False, init=False, repr=False)
     """Our simulator said it listens: a segment of ``shm_name`` is then its own."""
+    _forked: tuple[Any, Any, str, list[str]] | None = field(default=None, init=False,
+                                                            repr=False)
+    """Children forked by :meth:`fork`, adopted by :meth:`start`: the simulator's and the
+    autopilot's :class:`sitl.forked.ForkedProcess` (the simulator's None: to be spawned),
+    the simulator's listening line and arguments."""
 
     def __post_init__(self) -> None:
         """Reject an unknown transport."""
@@ -85,35 +96,98 @@ class Stack:
                     raise
         raise AssertionError("unreachable")
 
+    def _children_args(self) -> tuple[list[str], list[str], str]:
+        """The simulator's and the autopilot's ``python`` arguments, and the listening line.
+
+        Picks the simulator's port (or the segment) and the autopilot's API port.
+        """
+        lock = ["--lockstep"] if self.lockstep else []
+        port = free_tcp_port(self.host) if self.transport == "tcp" else 0
+        self.api_port = free_udp_port(self.host)
+        if self.transport == "shm":
+            self.shm_name = self.shm_name or unique_shm_name()
+            sim_link = ["--shm", self.shm_name]
+            ap_sim, listening = f"shm:{self.shm_name}", r"listening on (shm):(\S+)"
+        else:
+            sim_link = ["--host", self.host, "--port", str(port)]
+            ap_sim, listening = f"tcp:{self.host}:{port}", r"listening on tcp:([\d.]+):(\d+)"
+        if self.log_dir is not None:
+            logging = ["--log-dir", self.log_dir]
+        else:
+            logging = [] if "--log-dir" in self.autopilot_args else ["--no-log"]
+        sim = ["-m", "sitl", "serve", *sim_link, "--system-id", str(self.system_id), *lock,
+               *self.sim_args]
+        autopilot = ["-m", "autopilot", "--sim", ap_sim, "--host", self.host, "--gcs-port",
+                     str(self.gcs_port), "--gcs-local-port", "0", "--api-port",
+                     str(self.api_port), "--api-local-port", "0", "--system-id",
+                     str(self.system_id), *lock, *logging, *self.autopilot_args]
+        return sim, autopilot, listening
+
+    def fork(self, close_in_child: Sequence[int] = (),
+             before_simulator: Callable[[], None] | None = None) -> bool:
+        """Fork both children now (:mod:`sitl.forked`), before any event loop runs.
+
+        :meth:`start` then adopts them.  The autopilot is forked once the modules all
+        share are imported (:data:`sitl.forked.COMMON_MODULES`) and imports its own while
+        this process imports numpy and runs ``before_simulator``; then the simulator is
+        forked (it imports its models while this process goes on).  False (nothing
+        forked) where fork start is off or cannot be used here
+        (:func:`sitl.forked.can_fork`): :meth:`start` spawns them.  ``close_in_child``:
+        descriptors of this process the children must not keep.
+        """
+        from sitl import forked
+
+        if not forked.can_fork():
+            return False
+        sim, autopilot, listening = self._children_args()
+        if not (forked.cmdline_fits(sim) and forked.cmdline_fits(autopilot)):
+            return False  # spawned, so that ps and pgrep -f read their whole lines
+        self._sim_listened = False
+        forked.prepare((*forked.COMMON_MODULES, *forked.OPTIONAL_MODULES))
+        first = forked.fork_child(autopilot, close_in_child=close_in_child)
+        try:
+            forked.prepare(forked.SIMULATOR_SHARED)
+            if before_simulator is not None:
+                before_simulator()
+            second = forked.fork_child(sim, close_in_child=(
+                *close_in_child, *first.own_fds)) if forked.single_threaded() else None
+        except BaseException:
+            first.abandon()
+            raise
+        self._forked = (second, first, listening, sim)  # a thread appeared: sim spawned
+        return True
+
+    def abandon_forked(self) -> None:
+        """Give up children :meth:`fork` made that :meth:`start` never adopted (no loop)."""
+        forked, self._forked = self._forked, None
+        if forked is not None:
+            for process in (forked[1], forked[0]):
+                if process is not None:
+                    process.abandon()
+
     async def _start(self) -> Stack:
         self._sim_listened = False
         try:
-            lock = ["--lockstep"] if self.lockstep else []
-            # Both children start at once (each process takes ~0.2-0.3 s to import): the
-            # simulator's port is picked here, and the autopilot retries its connection
-            # until the simulator listens.
-            port = free_tcp_port(self.host) if self.transport == "tcp" else 0
-            self.api_port = free_udp_port(self.host)
-            if self.transport == "shm":
-                self.shm_name = self.shm_name or unique_shm_name()
-                sim_link = ["--shm", self.shm_name]
-                ap_sim, listening = f"shm:{self.shm_name}", r"listening on (shm):(\S+)"
+            forked, self._forked = self._forked, None
+            if forked is not None:  # forked before the loop ran: its pipes read here
+                sim_process, ap_process, listening, sim_args = forked
+                try:
+                    self.autopilot = await _adopt("autopilot", ap_process)
+                    self.sim = await (spawn("simulator", sim_args, die_with_parent=True)
+                                      if sim_process is None
+                                      else _adopt("simulator", sim_process))
+                except BaseException:  # a cancel: neither may be lost unstopped
+                    for name, process in (("autopilot", ap_process), ("sim", sim_process)):
+                        if process is not None and getattr(self, name) is None:
+                            process.abandon()
+                    raise
             else:
-                sim_link = ["--host", self.host, "--port", str(port)]
-                ap_sim, listening = f"tcp:{self.host}:{port}", r"listening on tcp:([\d.]+):(\d+)"
-            if self.log_dir is not None:
-                logging = ["--log-dir", self.log_dir]
-            else:
-                logging = [] if "--log-dir" in self.autopilot_args else ["--no-log"]
-            self.sim = await spawn("simulator", [
-                "-m", "sitl", "serve", *sim_link,
-                "--system-id", str(self.system_id), *lock, *self.sim_args], die_with_parent=True)
-            self.autopilot = await spawn("autopilot", [
-                "-m", "autopilot", "--sim", ap_sim, "--host",
-                self.host, "--gcs-port", str(self.gcs_port), "--gcs-local-port", "0",
-                "--api-port", str(self.api_port), "--api-local-port", "0",
-                "--system-id", str(self.system_id), *lock, *logging, *self.autopilot_args],
-                die_with_parent=True)
+                # Both children start at once (each process takes ~0.2-0.3 s to import):
+                # the simulator's port is picked here, and the autopilot retries its
+                # connection until the simulator listens.
+                sim_args, ap_args, listening = self._children_args()
+                self.sim = await spawn("simulator", sim_args, die_with_parent=True)
+                self.autopilot = await spawn("autopilot", ap_args, die_with_parent=True)
             match, _ = await asyncio.gather(
                 self.sim.first_line(listening),
                 self.autopilot.first_line(r"^autopilot: system"))
@@ -128,6 +202,10 @@ class Stack:
 
     async def stop(self) -> None:
         """Stop the autopilot, then the simulator (and remove a segment it left: killed)."""
+        forked, self._forked = self._forked, None
+        if forked is not None:  # forked, never started: SIGTERM, as a started child gets
+            self.autopilot = await _adopt("autopilot", forked[1])
+            self.sim = None if forked[0] is None else await _adopt("simulator", forked[0])
         for child in (self.autopilot, self.sim):
             if child is not None:
                 await child.stop()
@@ -142,6 +220,14 @@ class Stack:
 
     async def __aexit__(self, *exc: object) -> None:
         await self.stop()
+
+
+async def _adopt(name: str, process: Any) -> Child:
+    """A :class:`~sitl.forked.ForkedProcess` as a :class:`Child`, its pipes read from now."""
+    await process.attach()
+    child = Child(name, process)
+    child.drain(process.stderr)
+    return child
 
 
 class StackThread:

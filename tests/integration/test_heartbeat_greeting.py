@@ -58,3 +58,28 @@ async def test_a_new_peer_is_greeted_once(monkeypatch: pytest.MonkeyPatch) -> No
         client.close()
         second.close()
         await ap.stop()
+
+
+async def test_a_held_socket_keeps_its_port_and_what_arrived_before_the_link() -> None:
+    """``UdpLink.open(sock)`` (``gcs fly``): the port is never free, an early frame kept."""
+    import socket
+
+    holder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    holder.bind(("127.0.0.1", 0))
+    port = holder.getsockname()[1]
+    sender = UdpLink("ap", 1, 1, lambda m, link, addr: None, local=("127.0.0.1", 0),
+                     remote=("127.0.0.1", port))
+    await sender.open()
+    got: list[Any] = []
+    link = UdpLink("gcs", 255, 190, lambda m, link_, addr: got.append(m),
+                   local=("127.0.0.1", port))
+    try:
+        sender.send(GCS_HEARTBEAT)  # before the link exists: queued in the held socket
+        await asyncio.sleep(0.05)
+        await link.open(holder)
+        assert link.local == ("127.0.0.1", port)
+        assert len(await _heartbeats(got, 1)) == 1
+    finally:
+        link.close()
+        sender.close()
+        holder.close()

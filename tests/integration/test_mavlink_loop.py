@@ -114,7 +114,10 @@ def proc_cmdline(pid: int) -> list[str]:
         raw = Path(f"/proc/{pid}/cmdline").read_bytes()
     except OSError:
         return []
-    return [a.decode(errors="replace") for a in raw.split(b"\0") if a]
+    args = [a.decode(errors="replace") for a in raw.split(b"\0") if a]
+    if len(args) == 1 and " " in args[0]:  # a forked child's line, set as setproctitle does
+        args = args[0].split(" ")
+    return args
 
 
 def all_pids() -> list[int]:

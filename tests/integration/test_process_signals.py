@@ -14,7 +14,6 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -81,20 +80,6 @@ def wait_children(proc: subprocess.Popen[bytes], needles: list[str]) -> dict[int
         time.sleep(0.1)
 
 
-@pytest.fixture
-def launched() -> Iterator[list[tuple[subprocess.Popen[bytes], dict[int, str]]]]:
-    """Whatever the test launched, and the children it saw; all killed at the end."""
-    started: list[tuple[subprocess.Popen[bytes], dict[int, str]]] = []
-    yield started
-    for proc, kids in started:
-        if proc.poll() is None:
-            proc.kill()
-        proc.wait()
-        for pid in alive(kids):
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGKILL)
-
-
 def launch(args: list[str], tmp_path: Path) -> subprocess.Popen[bytes]:
     return subprocess.Popen([sys.executable, *args], cwd=tmp_path, start_new_session=True,
                             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
@@ -123,7 +108,10 @@ def test_gcs_fly_stops_its_children_on_a_signal(sig: int, tmp_path: Path, launch
 
 
 @pytest.mark.timeout(180)
-def test_gcs_fly_killed_leaves_no_orphan(tmp_path: Path, launched: list) -> None:
+@pytest.mark.parametrize("fork", ["1", "0"])  # forked children (sitl/forked.py) or spawned
+def test_gcs_fly_killed_leaves_no_orphan(fork: str, tmp_path: Path, launched: list,
+                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("BA_FORK_START", fork)
     proc = launch(FLY, tmp_path)
     kids = wait_children(proc, ["sitl serve", "-m autopilot"])
     launched.append((proc, kids))
