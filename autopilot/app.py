@@ -62,6 +62,21 @@ log = logging.getLogger("autopilot")
 WATCHDOG_PERIODS = 3
 WATCHDOG_SLACK_S = 0.001
 """The watchdog looks this long after the last sample's timeout could have run out."""
+
+
+def watchdog_wait_s(last_us: int | None, now_us: int, timeout_us: int, period_s: float,
+                    tripped: bool) -> float:
+    """How long the watchdog sleeps before it looks again (s).
+
+    Until the last sample's timeout could have run out (plus :data:`WATCHDOG_SLACK_S`),
+    not every period (a fleet's CPU: one wake-up less per period); one period with no
+    sample yet or once tripped (zeros every period).  Never longer than the timeout itself:
+    a clock reset to a new simulation's time leaves ``last_us`` far ahead of ``now_us``.
+    """
+    if last_us is None or tripped:
+        return period_s
+    until_s = (last_us + timeout_us - now_us) * 1e-6 + WATCHDOG_SLACK_S
+    return min(max(period_s, until_s), timeout_us * 1e-6 + WATCHDOG_SLACK_S)
 IDLE_HEARTBEAT_S = 1.0
 _M = mavlink
 _TARGET = _M.MAVLINK_MSG_ID_ATTITUDE_TARGET
@@ -168,13 +183,9 @@ class Autopilot:
         timeout_us = int(WATCHDOG_PERIODS * self.period_s * 1e6)
         st = self.core.state
         while not self._stopping.is_set():
-            last = st.sample.received_us
-            if last is None or st.fault_watchdog:  # no sample yet, or zeros every period
-                wait_s = self.period_s
-            else:  # wake once the timeout could have run out, not every period (a fleet's CPU)
-                wait_s = max(self.period_s,
-                             (last + timeout_us - self.core.now_us) * 1e-6 + WATCHDOG_SLACK_S)
-            await asyncio.sleep(wait_s)
+            await asyncio.sleep(watchdog_wait_s(st.sample.received_us, self.core.now_us,
+                                                timeout_us, self.period_s,
+                                                st.fault_watchdog))
             now = self.core.now_us
             last = st.sample.received_us
             if last is not None and now - last > timeout_us and not st.fault_watchdog:

@@ -385,7 +385,11 @@ def main(argv: Sequence[str] | None = None, *, fork_start: bool = False) -> int:
     parser = build_parser(argv[0] if argv and argv[0] in COMMANDS else None)
     args = parser.parse_args(argv)
     args.fork_start = fork_start
-    from sitl.processes import Stopped
+    try:
+        from sitl.processes import Stopped
+    except KeyboardInterrupt:  # a Ctrl-C at the very start
+        print(f"gcs {args.command}: interrupted", file=sys.stderr)
+        return 130
 
     try:
         return _run(args.func(args))

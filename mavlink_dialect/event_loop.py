@@ -3,37 +3,16 @@
 Light on purpose: ``gcs fly`` starts its children before it loads the bindings and the
 codecs, and it runs its event loop from the start.  :data:`QUIET_GC`: the real-time loops'
 garbage collection between two periods' work (:class:`QuietCollector`).
-:func:`loop_key`: when a kept event loop is still the caller's.
 """
 
 from __future__ import annotations
 
 import asyncio
 import gc
-import os
-import threading
 from collections.abc import Coroutine
 from typing import Any, TypeVar
 
 T = TypeVar("T")
-_forks = 0  # forks this process is the child of, counted (os.register_at_fork)
-
-
-def _forked() -> None:
-    global _forks
-    _forks += 1
-
-
-os.register_at_fork(after_in_child=_forked)
-
-
-def loop_key() -> tuple[int, int]:
-    """The calling thread and fork: a running loop kept under another key is not the caller's.
-
-    ``asyncio.get_running_loop()`` costs a ``getpid()`` per call (its fork check); a hot
-    path may keep the loop it got and ask again only when this key changes.
-    """
-    return threading.get_ident(), _forks
 
 #: While a :class:`QuietCollector` is on, the automatic collector waits this many times
 #: longer (a backstop only: the quiet collections come first).

@@ -29,7 +29,6 @@ from typing import Any
 
 from mavlink_dialect import fastcodec, mavlink
 from mavlink_dialect.endpoints import parse_endpoint as parse_endpoint  # re-exported
-from mavlink_dialect.event_loop import loop_key
 from mavlink_dialect.reply_spin import SPIN_S, ReplySpin
 from mavlink_dialect.signing import DROP, LIVENESS, LinkSigning
 
@@ -125,8 +124,6 @@ class BatchedLink(Link):
         self._pending: list[bytes] = []
         self._pending_bytes = 0
         self._flush_handle: asyncio.Handle | None = None
-        self._batch_loop: Any = None  # the running loop, kept: get_running_loop() is a getpid()
-        self._batch_key: tuple[int, int] | None = None  # its thread and fork (loop_key)
 
     def send_bytes(self, frame: bytes) -> None:
         """Queue one or several frames; they leave with the others of this callback."""
@@ -135,11 +132,7 @@ class BatchedLink(Link):
         self._pending.append(frame)
         self._pending_bytes += len(frame)
         if self._flush_handle is None:
-            loop, key = self._batch_loop, loop_key()
-            if loop is None or key != self._batch_key or not loop.is_running():
-                loop, self._batch_key = asyncio.get_running_loop(), key
-                self._batch_loop = loop
-            self._flush_handle = loop.call_soon(self.flush)
+            self._flush_handle = asyncio.get_running_loop().call_soon(self.flush)
 
     def flush(self) -> None:
         """Send the queued frames now."""

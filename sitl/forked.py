@@ -257,7 +257,7 @@ def _child(args: Sequence[str], out_w: int, err_w: int, close: Sequence[int],
             signal.signal(sig, signal.SIG_DFL)
         signal.signal(signal.SIGINT, signal.default_int_handler)
         signal.set_wakeup_fd(-1)
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # as a spawned child's
+        _spawned_signals()
         atexit._clear()  # the launcher's exit handlers are not the child's
         _fresh_std_streams()
         argv = [sys.executable, *args]
@@ -280,6 +280,20 @@ def _child(args: Sequence[str], out_w: int, err_w: int, close: Sequence[int],
         os._exit(code)
 
 
+def _spawned_signals() -> None:
+    """Signal dispositions and mask as a spawned child starts with them.
+
+    The event loop's spawn resets them: nothing blocked, nothing ignored but what Python
+    ignores itself.
+    """
+    own = {signal.SIGPIPE, signal.SIGXFSZ}  # a fresh interpreter's SIG_IGN
+    for sig in signal.valid_signals():
+        if sig not in own and signal.getsignal(sig) is signal.SIG_IGN:
+            with contextlib.suppress(OSError, ValueError):
+                signal.signal(sig, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_SETMASK, set())
+
+
 def _fresh_std_streams() -> None:
     """``sys.stdout``/``stderr`` on the child's own fds 1 and 2, whatever the launcher's were.
 
@@ -288,7 +302,8 @@ def _fresh_std_streams() -> None:
 
     def stream(fd: int, like: object, line_buffering: bool) -> io.TextIOWrapper:
         encoding = getattr(like, "encoding", None) or "utf-8"
-        return io.TextIOWrapper(io.FileIO(fd, "w", closefd=False), encoding=encoding,
+        raw = io.BufferedWriter(io.FileIO(fd, "w", closefd=False))  # whole writes
+        return io.TextIOWrapper(raw, encoding=encoding,
                                 errors="backslashreplace" if fd == 2 else "strict",
                                 line_buffering=line_buffering)
     sys.stdout = sys.__stdout__ = stream(1, sys.__stdout__, False)

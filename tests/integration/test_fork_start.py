@@ -213,19 +213,27 @@ def test_a_forked_child_that_fails_says_what_the_spawned_one_says() -> None:
     assert forked["error"].startswith("simulator exited with code 2: "), forked
 
 
-def test_the_loop_key_is_the_thread_and_the_fork() -> None:
-    """A loop kept before a fork is not the child's (``mavlink_dialect.event_loop``)."""
-    from mavlink_dialect.event_loop import loop_key
+def _masks(pid: int) -> tuple[str, str]:
+    status = Path(f"/proc/{pid}/status").read_text()
+    fields = dict(line.split(":\t", 1) for line in status.splitlines() if ":\t" in line)
+    return fields["SigIgn"].strip(), fields["SigBlk"].strip()
 
-    key = loop_key()
-    assert key == loop_key() and key[0] != 0
-    r, w = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: its key differs from the parent's in the fork count
-        os.write(w, b"1" if loop_key()[1] == key[1] + 1 else b"0")
-        os._exit(0)
-    os.close(w)
-    got = os.read(r, 1)
-    os.close(r)
-    os.waitpid(pid, 0)
-    assert got == b"1"
+
+@pytest.mark.timeout(180)
+def test_forked_children_start_with_the_signals_of_spawned_ones(tmp_path: Path,
+                                                                launched: list) -> None:
+    """A launcher that ignores SIGQUIT (a background job of a shell): neither child does."""
+    seen = {}
+    for fork in ("1", "0"):
+        proc = subprocess.Popen([sys.executable, *FLY], cwd=tmp_path, start_new_session=True,
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, env=dict(os.environ, BA_FORK_START=fork),
+                                preexec_fn=lambda: signal.signal(signal.SIGQUIT, signal.SIG_IGN))
+        kids = wait_children(proc, ["sitl serve", "-m autopilot"])
+        launched.append((proc, kids))
+        seen[fork] = sorted((("sitl serve" in cmd), _masks(pid)) for pid, cmd in kids.items())
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=60.0)
+    assert seen["1"] == seen["0"], seen
+    quit_bit = 1 << (signal.SIGQUIT - 1)
+    assert all(not int(ign, 16) & quit_bit for _, (ign, _blk) in seen["1"]), seen

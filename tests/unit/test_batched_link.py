@@ -1,8 +1,8 @@
-"""A batched link's kept event loop (``BatchedLink``): it is asked again in another thread.
+"""A batched link's frames leave on the running loop of the caller (``BatchedLink``).
 
-``asyncio.get_running_loop()`` is a ``getpid()`` per call, so the link keeps the loop it
-got; a frame sent from another thread's running loop must still leave on that loop (at its
-next turn), not be queued on the first loop, which would not wake for it.
+A frame sent from another thread's running loop must leave on that loop at its next turn,
+not be queued on the loop the link first sent on, which would not wake for it (a loop
+kept between calls, once tried to save ``get_running_loop()``'s ``getpid()``, did that).
 """
 
 from __future__ import annotations
