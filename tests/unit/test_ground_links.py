@@ -125,3 +125,24 @@ async def test_a_reply_on_a_failing_link_is_dropped_and_said_once() -> None:
     texts = texts_of(good.messages())
     assert [t for t in texts if "link zenoh" in t] == [
         "link zenoh: send failed (RuntimeError: session closed); the other links go on"]
+
+
+async def _sent_at_the_next_turn(link: KeptLink, frame: bytes) -> bool:
+    link.send_bytes(frame)
+    for _ in range(3):
+        await asyncio.sleep(0)
+    return [frame] in link.batches
+
+
+def test_a_frame_sent_from_a_second_thread_leaves_on_that_threads_loop() -> None:
+    """A batch leaves on the caller's running loop, not the one the link first sent on
+    (a loop kept between calls, once tried to save ``get_running_loop()``, did that)."""
+    link = KeptLink("gcs")
+
+    async def main() -> tuple[bool, bool]:
+        first = await _sent_at_the_next_turn(link, b"main")
+        # the main loop runs on (awaiting the thread) while the thread runs its own loop
+        second = await asyncio.to_thread(asyncio.run, _sent_at_the_next_turn(link, b"thread"))
+        return first, second
+
+    assert asyncio.run(main()) == (True, True)
