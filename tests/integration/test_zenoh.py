@@ -521,6 +521,11 @@ def test_fleet_of_5_behind_the_bridge(fleet5: tuple[str, Proc], tmp_path: Path) 
     try:
         bridge.wait_line(r"^bridge: zenoh fleet/\*")
         record.wait_line(r"^record: zenoh")
+        # The line comes after at most 1 s of waiting for the session, which may open later
+        # (a loaded machine): commands are sent once the recorder hears every vehicle.
+        deadline = time.monotonic() + 30
+        while len(list((tmp_path / "rec").glob("*.tlog"))) < 5 and time.monotonic() < deadline:
+            time.sleep(0.05)
         conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255,
                                           source_component=190)
         armed: dict[int, bool] = {}
