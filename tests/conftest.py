@@ -24,6 +24,8 @@ import support
 if TYPE_CHECKING:
     from live_stack import LiveStack
 
+pytest_plugins = ["own_process"]  # @pytest.mark.own_process: a test alone in a child pytest
+
 TESTS = Path(__file__).resolve().parent
 KINDS = ("unit", "integration", "interop")
 

@@ -38,7 +38,10 @@ from mavlink_dialect import mavlink as _M
 from mavlink_dialect.constants import SIM_COMPONENT_ID
 from mavlink_dialect.fields import text_of
 
-pytestmark = pytest.mark.timeout(90)
+# MAVSDK's C++ library in a child pytest (tests/own_process.py): a crash in it (one SIGABRT
+# in mavsdk_destroy killed a whole CI run) fails this test with its output, not the suite.
+# Each test is its own session there: the module-scoped stack starts once per test.
+pytestmark = [pytest.mark.timeout(90), pytest.mark.own_process]
 
 
 @pytest.fixture(scope="module")

@@ -35,7 +35,10 @@ from autopilot.params import ParamStore
 from sitl.processes import free_udp_port
 from sitl.stack import StackThread
 
-pytestmark = pytest.mark.timeout(60)
+# MAVSDK's C++ library in a child pytest (tests/own_process.py): a crash in it (one SIGABRT
+# in mavsdk_destroy killed a whole CI run) fails this test with its output, not the suite.
+# Each test is its own session there: the module-scoped stack starts once per test.
+pytestmark = [pytest.mark.timeout(60), pytest.mark.own_process]
 
 ROLL_DEG = 20.0
 TOLERANCE_DEG = 2.0

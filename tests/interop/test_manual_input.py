@@ -359,7 +359,10 @@ def height_m(truth: Any) -> float:
     return (truth.alt - HOME_ALT_MM) / 1000.0
 
 
+# MAVSDK's C++ library in a child pytest (tests/own_process.py): a crash in it (one SIGABRT
+# in mavsdk_destroy killed a whole CI run) fails this test with its output, not the suite.
 @pytest.mark.timeout(120)
+@pytest.mark.own_process
 async def test_mavsdk_manual_control_altitude_hold_with_forward_tilt(
         free_flight: LiveStack) -> None:
     gcs = Gcs(f"udpin:127.0.0.1:{free_flight.gcs_port}")
