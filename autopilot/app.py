@@ -54,8 +54,9 @@ from autopilot.sim_session import SimSession
 from autopilot.state import ZERO4
 from autopilot.streams import LinkKind, StreamTable
 from mavlink_dialect import mavlink
-from mavlink_dialect.links import Address, Link, UdpLink
+from mavlink_dialect.links import Address, Link
 from mavlink_dialect.signing import KeyFile, link_signing
+from mavlink_dialect.udp_link import UdpLink
 
 log = logging.getLogger("autopilot")
 

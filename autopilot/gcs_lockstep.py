@@ -16,7 +16,7 @@ shell, owned by :class:`autopilot.sim_session.SimSession`:
   message before its service) is written to the flight log and, once it covers the last
   step, the queue is handled in order, up to the next period that must wait.
 - The timer running out drops the holder with one STATUSTEXT warning; a holder whose UDP
-  address stopped being a peer of its link (:data:`mavlink_dialect.links.PEER_TIMEOUT_S`)
+  address stopped being a peer of its link (:data:`mavlink_dialect.udp_link.PEER_TIMEOUT_S`)
   is dropped at its next turn, also with a warning; a leave (param1 0) ends the hold at
   once.  The vehicle goes on alone.
 
@@ -40,7 +40,7 @@ from autopilot.flight_log import FlightLog
 from autopilot.ground_stations import GroundStations
 from autopilot.services.lockstep_gate import TEXT, TIMEOUT_PARAM, Holder, gate_of
 from mavlink_dialect import mavlink
-from mavlink_dialect.links import UdpLink
+from mavlink_dialect.udp_link import UdpLink
 
 _M = mavlink
 _LOCKSTEP = _M.MAVLINK_MSG_ID_BA_LOCKSTEP

@@ -24,8 +24,9 @@ from autopilot.flight_log import FlightLog
 from autopilot.streams import DISABLED, StreamTable
 from mavlink_dialect import fastcodec, mavlink
 from mavlink_dialect.fastcodec import Payload
-from mavlink_dialect.links import Address, BatchedLink, Link, UdpLink
+from mavlink_dialect.links import Address, BatchedLink, Link
 from mavlink_dialect.statustext import statustext_messages
+from mavlink_dialect.udp_link import UdpLink
 
 log = logging.getLogger("autopilot")
 _M = mavlink

@@ -3,8 +3,9 @@
 What ``sitl serve --lockstep`` does per period without the socket: parse the autopilot's
 ``HIL_ACTUATOR_CONTROLS`` frame (``fastcodec.StreamParser``, as ``TcpLink``), take it
 (``SimCore.actuator``), advance the period (``SimCore.step``: plant, AHRS, barometer, the
-next sample's messages) and frame the write (events, rotor report, sample) with the link's
-codec.  The vehicle flies armed at a hover-ish command with noise on, as the paper's runs.
+next sample's messages) and frame the write (events, rotor report, sample) as the server
+does (``Link.encode_all``).  The vehicle flies armed at a hover-ish command with noise on,
+as the paper's runs.
 
     .venv/bin/python bench/bench_sim_step.py [--steps N] [--repeats R] [--profile]
 
@@ -20,6 +21,7 @@ import math
 import pstats
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
@@ -28,7 +30,7 @@ from airframe.vehicle import load_vehicle  # noqa: E402
 from mavlink_dialect import fastcodec  # noqa: E402
 from mavlink_dialect import mavlink as M  # noqa: E402
 from mavlink_dialect.constants import SIM_COMPONENT_ID  # noqa: E402
-from mavlink_dialect.links import encode_frame, make_codec  # noqa: E402
+from mavlink_dialect.links import Link, encode_frame, make_codec  # noqa: E402
 from sitl.sim_core import ServeConfig, SimCore  # noqa: E402
 
 VEHICLE = load_vehicle()
@@ -51,18 +53,35 @@ def _wire(core: SimCore) -> tuple[object, ...]:
 
 
 def _rotors(core: SimCore) -> tuple[object, ...]:
-    """The rotor report as the server sends it: ``SimCore.rotor_wire`` where it exists."""
+    """The rotor report as the server sends it: ``SimCore.rotor_wire``.
+
+    A tree from before it (run with this file) has ``rotor_report`` instead.
+    """
     rotor_wire = getattr(core, "rotor_wire", None)
-    return rotor_wire() if rotor_wire is not None else core.rotor_report()
+    return rotor_wire() if rotor_wire is not None else core.rotor_report()  # type: ignore[attr-defined]
+
+
+def _framer() -> Callable[[tuple[object, ...]], bytes]:
+    """The server's framing of one write: ``Link.encode_all`` of its link.
+
+    On older trees ``fastcodec.frame_all`` of the link's codec, or its ``encode`` of each.
+    """
+    link = Link("bench", 1, SIM_COMPONENT_ID)
+    encode_all = getattr(link, "encode_all", None)
+    if encode_all is not None:
+        return encode_all
+    frame_all = getattr(fastcodec, "frame_all", None)
+    if frame_all is not None:
+        return lambda msgs: frame_all(link.codec, msgs)
+    return lambda msgs: b"".join(link.encode(m) for m in msgs)
 
 
 def chunk(core: SimCore, n: int, frames: list[bytes]) -> dict[str, float]:
     """``n`` lockstep steps of ``core``; seconds spent per phase."""
     parser = fastcodec.StreamParser(make_codec(1, SIM_COMPONENT_ID))
-    codec = make_codec(1, SIM_COMPONENT_ID)
+    frame = _framer()
     clock = time.perf_counter
     spent = dict.fromkeys(("parse", "actuator", "step", "encode"), 0.0)
-    frame_all = getattr(fastcodec, "frame_all", None)  # the server's one call, where it is
     t_total = clock()
     for i in range(n):
         t0 = clock()
@@ -73,8 +92,7 @@ def chunk(core: SimCore, n: int, frames: list[bytes]) -> dict[str, float]:
         events = core.step()
         t3 = clock()
         sent = (*events, *_rotors(core), *_wire(core))
-        out = frame_all(codec, sent) if frame_all is not None \
-            else b"".join(encode_frame(codec, m) for m in sent)
+        out = frame(sent)
         t4 = clock()
         spent["parse"] += t1 - t0
         spent["actuator"] += t2 - t1

@@ -5,7 +5,7 @@ on ``<prefix>/<sysid>/<compid>/<MESSAGE>``, are forwarded unchanged (same system
 sequence numbers) to the UDP side; every frame from the UDP side goes to
 ``<prefix>/<target_system>/in`` (the message's ``target_system``; a message without one,
 or with 0, goes to every vehicle seen so far).  The UDP side is the autopilot's own
-:class:`~mavlink_dialect.links.UdpLink`: it sends to ``--remote`` (QGroundControl's
+:class:`~mavlink_dialect.udp_link.UdpLink`: it sends to ``--remote`` (QGroundControl's
 ``udp:127.0.0.1:14550`` by default) and to whoever talked to it in the last 10 s, so a
 ground station listening elsewhere is answered where it listens; frames that arrive in one
 event-loop callback leave together in one datagram.
@@ -24,7 +24,8 @@ from typing import TYPE_CHECKING, Any
 from gcs.connection import udp_address
 from gcs.shell import ToolError, stop_signals, wait_stop
 from mavlink_dialect.cliargs import positive_float_arg
-from mavlink_dialect.links import Address, Link, UdpLink
+from mavlink_dialect.links import Address, Link
+from mavlink_dialect.udp_link import UdpLink
 from mavlink_dialect.zenoh.keys import command_key, fleet_selector
 from mavlink_dialect.zenoh.options import ZenohOptions, add_zenoh_options, options_from_args
 

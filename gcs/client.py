@@ -29,8 +29,9 @@ from mavlink_dialect.constants import (
     GCS_COMPONENT_ID,
     GCS_SYSTEM_ID,
 )
-from mavlink_dialect.links import Address, Link, UdpLink
+from mavlink_dialect.links import Address, Link
 from mavlink_dialect.signing import KeyFile, LinkSigning
+from mavlink_dialect.udp_link import UdpLink
 
 
 class LinkTimeout(TimeoutError):

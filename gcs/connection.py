@@ -9,7 +9,7 @@ on sends a ground-station HEARTBEAT every second, as QGroundControl does.
 so that several tools and QGroundControl use one vehicle at once (as QGroundControl and
 MAVProxy share a PX4 SITL): the command sends from a port of its own to the vehicle's UDP
 port (the autopilot's ``--gcs-local-port``, 18570 as PX4's), heartbeating from the start;
-the vehicle answers every ground station it hears (:class:`mavlink_dialect.links.UdpLink`).  With
+the vehicle answers every ground station it hears (:class:`mavlink_dialect.udp_link.UdpLink`).  With
 ``--signing-key FILE`` every frame it sends is signed with that key and every unsigned or
 badly signed frame it receives is dropped (:mod:`mavlink_dialect.signing`).
 """

@@ -43,9 +43,9 @@ from gcs.connection import udp_address
 from gcs.shell import ToolError, stop_signals, wait_stop
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import AUTOPILOT_COMPONENT_ID, SIM_COMPONENT_ID
-from mavlink_dialect.links import DATAGRAM_MAX_BYTES
 from mavlink_dialect.params_wire import param_name, param_value
 from mavlink_dialect.tlog import TlogRecord, read_tlog
+from mavlink_dialect.udp_link import DATAGRAM_MAX_BYTES
 
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 

@@ -84,7 +84,6 @@ class Baro:
         self._rng = rng
         self.periods = 0
         """Control periods stepped since the start of the sequence."""
-        self._last = (-1, 0)  # (j, sample_index(j)) of the last step: the next one's j - 1
         self._noise: list[float] = []  # standard normal draws, in reverse order
 
     def due(self) -> bool:
@@ -94,20 +93,14 @@ class Baro:
     def step(self, height_m: float) -> BaroSample | None:
         """The sample of true ``height_m`` (m) if one is due this period, else None."""
         j = self.periods
+        taken = self.due()
         self.periods = j + 1
-        params, control_rate_hz = self.params, self.control_rate_hz
-        # due(j), with sample_index(j - 1) kept from the previous period's step.
-        index = sample_index(j, params.rate_hz, control_rate_hz)
-        last_j, last_index = self._last
-        self._last = (j, index)
-        if j != 0:
-            if last_j != j - 1:
-                last_index = sample_index(j - 1, params.rate_hz, control_rate_hz)
-            if not index > last_index:
-                return None
+        if not taken:
+            return None
+        params = self.params
         sigma = params.noise_pa
         noise = sigma * self._draw() if sigma > 0.0 else 0.0
-        return measure(params, height_m, j / control_rate_hz, noise)
+        return measure(params, height_m, j / self.control_rate_hz, noise)
 
     def _draw(self) -> float:
         """The generator's next standard normal, drawn in blocks: the same numbers in order."""

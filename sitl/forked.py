@@ -46,6 +46,7 @@ from collections.abc import Callable, Sequence
 ENV = "BA_FORK_START"
 """``BA_FORK_START=0`` in the environment: children are always spawned (exec)."""
 COMMON_MODULES = ("asyncio", "mavlink_dialect.mavlink", "mavlink_dialect.links",
+                  "mavlink_dialect.udp_link",
                   "mavlink_dialect.fastcodec", "mavlink_dialect.event_loop",
                   "mavlink_dialect.signing", "mavlink_dialect.shm_link", "airframe.vehicle")
 """What the simulator, the autopilot and the ground station all import (the bindings, the

@@ -18,7 +18,7 @@ Pure functions: no sockets, no clock.  Each control period ``k`` (sample time
   (m AMSL, the ISA altitude of that pressure), ``temperature`` (deg C), ``diff_pressure``
   and the IMU and magnetometer fields 0, ``fields_updated`` the three pressure bits
   (:data:`BARO_FIELDS`), ``id`` 0;
-* ``NAMED_VALUE_FLOAT`` ``ROT1_RAD_S`` .. ``ROT4_RAD_S`` (:func:`rotor_speed_messages`), the
+* ``NAMED_VALUE_FLOAT`` ``ROT1_RAD_S`` .. ``ROT4_RAD_S`` (:func:`rotor_speed_payloads`), the
   rotor speeds (rad/s) at ``time_boot_ms = t_k // 1000``, every few periods: what PX4's
   simulators report as ESC_STATUS rpm (not in the bundled common.xml), so that a stopped
   rotor (failure injection) shows.
@@ -190,15 +190,14 @@ _ROTOR_NAMES_B = tuple(name.encode() for name in ROTOR_NAMES)
 _PACK_NAMED = text_payload_packer("NAMED_VALUE_FLOAT")
 
 
-def rotor_speed_messages(t_us: int, speeds_rad_s: Sequence[float]) -> tuple[Any, ...]:
-    """The four rotor speeds (rad/s) at ``t_us``, one ``NAMED_VALUE_FLOAT`` each."""
-    t_ms = (t_us // 1000) % 2**32
-    return tuple(mavlink.MAVLink_named_value_float_message(t_ms, name.encode(), float(w))
-                 for name, w in zip(ROTOR_NAMES, speeds_rad_s, strict=True))
-
-
 def rotor_speed_payloads(t_us: int, speeds_rad_s: Sequence[float]) -> tuple[Any, ...]:
-    """:func:`rotor_speed_messages` packed once (fast-codec payloads): the same frames."""
+    """The four rotor speeds (rad/s) at ``t_us``, one ``NAMED_VALUE_FLOAT`` each, packed once.
+
+    Fast-codec payloads (:func:`~mavlink_dialect.fastcodec.text_payload_packer`; the
+    message objects with ``BA_FASTCODEC=0``) whose frames are those of
+    ``MAVLink_named_value_float_message(time_boot_ms, name, speed)``, ``time_boot_ms``
+    ``t_us // 1000`` (mod 2**32), for the names of :data:`ROTOR_NAMES`.
+    """
     t_ms = (t_us // 1000) % 2**32
     n1, n2, n3, n4 = _ROTOR_NAMES_B
     w1, w2, w3, w4 = speeds_rad_s

@@ -56,7 +56,7 @@ from collections.abc import Sequence
 from typing import Any, TextIO
 
 from airframe.vehicle import Vehicle
-from mavlink_dialect import fastcodec, mavlink
+from mavlink_dialect import mavlink
 from mavlink_dialect.constants import HIL_LOCKSTEP_FLAG, SIM_COMPONENT_ID
 from mavlink_dialect.event_loop import run
 from mavlink_dialect.links import Address, TcpLink
@@ -237,7 +237,7 @@ class Server:
     def _refuse(self, link: TcpLink) -> None:
         """Tell ``link`` it is refused, close it, and say so on stderr (rate-limited)."""
         self.refused += 1
-        link.send_bytes(b"".join(link.encode(m) for m in statustext_messages(
+        link.send_bytes(link.encode_all(statustext_messages(
             mavlink.MAV_SEVERITY_ERROR, REFUSED_TEXT)))
         link.close()
         now = time.monotonic()
@@ -293,7 +293,7 @@ class Server:
             if bool(msg.flags & HIL_LOCKSTEP_FLAG) != self.config.lockstep and not self._clock_said:
                 self._clock_said = True  # once per connection: the two clocks disagree
                 text = clock_mismatch(self.config.lockstep)
-                link.send_bytes(b"".join(link.encode(m) for m in statustext_messages(
+                link.send_bytes(link.encode_all(statustext_messages(
                     mavlink.MAV_SEVERITY_WARNING, text)))
                 print(f"sitl serve: {text.removeprefix('sim: ')}", file=self.log, flush=True)
             if self.core.actuator(msg, lockstep=self.config.lockstep) and self.config.lockstep:
@@ -350,11 +350,7 @@ class Server:
         if link.write_buffer_size > WRITE_BUFFER_LIMIT_B:
             self.dropped += 1
             return
-        signing = link.signing
-        if signing is None or signing.keys.key is None:  # Link.encode of each, one call
-            link.send_bytes(fastcodec.frame_all(link.codec, (*events, *sample)))
-        else:
-            link.send_bytes(b"".join(link.encode(m) for m in (*events, *sample)))
+        link.send_bytes(link.encode_all((*events, *sample)))
 
     async def _realtime(self) -> None:
         """Absolute-deadline ticks from the first connection (see the module docstring)."""

@@ -78,7 +78,6 @@ from sitl.hil_messages import (
     hil_sensor_fields,
     hil_state_quaternion_fields,
     motor_commands,
-    rotor_speed_messages,
     rotor_speed_payloads,
     specific_force_body,
 )
@@ -230,14 +229,12 @@ class SimCore:
         """:meth:`messages` packed once (fast-codec payloads): the same frames, no objects."""
         return self._sample.wire
 
-    def rotor_report(self) -> tuple[Any, ...]:
-        """The rotor speeds (NAMED_VALUE_FLOAT) when this period reports them, else ()."""
-        p = self.plant
-        return rotor_speed_messages(p.t_us, self.rotor_speeds_rad_s) \
-            if p.k % ROTOR_REPORT_PERIODS == 0 else ()
-
     def rotor_wire(self) -> tuple[Any, ...]:
-        """:meth:`rotor_report` packed once (fast-codec payloads), what the server sends."""
+        """The rotor speeds, what the server sends: four NAMED_VALUE_FLOAT packed once.
+
+        Every :data:`ROTOR_REPORT_PERIODS` periods (:func:`sitl.hil_messages.rotor_speed_payloads`),
+        () in the others.
+        """
         p = self.plant
         return rotor_speed_payloads(p.t_us, self.rotor_speeds_rad_s) \
             if p.k % ROTOR_REPORT_PERIODS == 0 else ()

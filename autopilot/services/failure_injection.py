@@ -22,7 +22,7 @@ The autopilot's reaction to each failure (it has no second attitude or height so
 - Motor OFF, STUCK, SLOW: nothing is detected; the law goes on, its torque within its
   bounds (a commanded torque never exceeds ``ATT_GMAX_*``, Theorem 1, whatever the
   attitude does).  The simulator's rotor speeds (``NAMED_VALUE_FLOAT`` ``ROT1_RAD_S`` ..
-  ``ROT4_RAD_S``, :func:`sitl.hil_messages.rotor_speed_messages`) are forwarded to the
+  ``ROT4_RAD_S``, :func:`sitl.hil_messages.rotor_speed_payloads`) are forwarded to the
   ground stations as they arrive (PX4 shows ESC_STATUS rpm; ESC_STATUS is not in the
   bundled common.xml), next to the commands in ACTUATOR_OUTPUT_STATUS / SERVO_OUTPUT_RAW:
   a rotor at 0 rad/s under a non-zero command is the failed one.

@@ -1,7 +1,7 @@
 """A MAVLink link over Zenoh: :class:`ZenohLink`, on a session node.
 
 Publishing happens on the loop thread after the callback that queued it (a
-:class:`~mavlink_dialect.links.BatchedLink`, as :class:`~mavlink_dialect.links.UdpLink`
+:class:`~mavlink_dialect.links.BatchedLink`, as :class:`~mavlink_dialect.udp_link.UdpLink`
 gathers its datagrams), so a control step never waits for Zenoh.
 """
 

@@ -11,7 +11,8 @@ from airframe.vehicle import load_vehicle
 from autopilot.app import Autopilot, AutopilotConfig
 from autopilot.law import BoundedLaw, Gains
 from mavlink_dialect import mavlink
-from mavlink_dialect.links import UdpLink, encode_frame, make_codec
+from mavlink_dialect.links import encode_frame, make_codec
+from mavlink_dialect.udp_link import UdpLink
 
 
 def test_encode_advances_the_sequence_number() -> None:

@@ -16,7 +16,7 @@ import autopilot.app
 from airframe.vehicle import load_vehicle
 from autopilot.app import Autopilot, AutopilotConfig
 from mavlink_dialect import mavlink
-from mavlink_dialect.links import UdpLink
+from mavlink_dialect.udp_link import UdpLink
 
 GCS_HEARTBEAT = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS,
                                                   mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)

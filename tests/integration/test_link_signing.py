@@ -13,13 +13,14 @@ import pytest
 from support import read_fifo
 
 from mavlink_dialect import mavlink as M
-from mavlink_dialect.links import UdpLink, encode_frame, make_codec
+from mavlink_dialect.links import encode_frame, make_codec
 from mavlink_dialect.signing import (
     KeyFile,
     LinkSigning,
     SigningError,
     now_timestamp,
 )
+from mavlink_dialect.udp_link import UdpLink
 
 KEY = bytes(range(32))
 OTHER = bytes(range(1, 33))

@@ -13,6 +13,7 @@ from autopilot import quaternion as quat
 from mavlink_dialect import mavlink as M
 from mavlink_dialect.constants import SIM_COMPONENT_ID
 from mavlink_dialect.fields import text_of
+from mavlink_dialect.links import encode_frame, make_codec
 from sitl.ahrs import AhrsSample
 from sitl.baro import BaroSample
 from sitl.failures import (
@@ -167,12 +168,14 @@ def inject_msg(unit: int, kind: int, instance: int) -> Any:
 
 
 def hover(core: SimCore, n: int) -> list[tuple[Any, ...]]:
-    """``n`` periods at the hover command, armed; the wire of each period."""
+    """``n`` periods at the hover command, armed; the wire of each period, as received."""
     u = VEHICLE.geometry.hover_speed_rad_s(VEHICLE.hover_thrust_n) \
         / VEHICLE.geometry.max_speed_rad_s
+    codec, receiver = make_codec(1, SIM_COMPONENT_ID), make_codec(255, 0)
     sent = []
     for _ in range(n):
-        sent.append((*core.rotor_report(), *core.messages()))
+        data = b"".join(encode_frame(codec, m) for m in (*core.rotor_wire(), *core.wire()))
+        sent.append(tuple(receiver.parse_buffer(data) or ()))
         core.actuator(M.MAVLink_hil_actuator_controls_message(
             core.plant.t_us, [u] * 4 + [0.0] * 12, ARMED, 1), lockstep=True)
         core.step()

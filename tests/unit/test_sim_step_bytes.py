@@ -7,7 +7,8 @@ failures (the AHRS and the barometer off, then back), a reset and a motor failur
 returns every write.  The SHA-256 of those writes was recorded with the simulator as it was
 before the per-step work of issue 15 (pymavlink messages framed one by one); the wire of
 today must give the same digest, and the same frames as pymavlink's ``msg.pack`` of the
-messages :meth:`SimCore.messages` still builds for readers.
+messages :meth:`SimCore.messages` still builds for readers and of the rotor report's
+NAMED_VALUE_FLOAT built in this file.
 """
 
 from __future__ import annotations
@@ -23,8 +24,9 @@ from airframe.vehicle import load_vehicle
 from mavlink_dialect import mavlink as M
 from mavlink_dialect.constants import SIM_COMPONENT_ID
 from mavlink_dialect.links import encode_frame, make_codec
+from sitl.hil_messages import ROTOR_NAMES
 from sitl.plant import Model
-from sitl.sim_core import ServeConfig, SimCore
+from sitl.sim_core import ROTOR_REPORT_PERIODS, ServeConfig, SimCore
 
 VEHICLE = load_vehicle()
 ARMED = M.MAV_MODE_FLAG_SAFETY_ARMED
@@ -85,8 +87,18 @@ def pymavlink_frame(codec: Any, msg: Any) -> bytes:
     return frame
 
 
+def rotor_messages(core: SimCore) -> tuple[Any, ...]:
+    """The rotor report as pymavlink messages, built here: four NAMED_VALUE_FLOAT, or ()."""
+    p = core.plant
+    if p.k % ROTOR_REPORT_PERIODS:
+        return ()
+    return tuple(M.MAVLink_named_value_float_message((p.t_us // 1000) % 2**32, name.encode(), w)
+                 for name, w in zip(ROTOR_NAMES, core.rotor_speeds_rad_s, strict=True))
+
+
 def stream(config: ServeConfig, wire: Callable[[SimCore], Sequence[Any]], n: int = 200,
-           encode: Callable[[Any, Any], bytes] = encode_frame) -> list[bytes]:
+           encode: Callable[[Any, Any], bytes] = encode_frame,
+           rotors: Callable[[SimCore], Sequence[Any]] = SimCore.rotor_wire) -> list[bytes]:
     """Every write of ``n`` lockstep periods (see the module docstring)."""
     core = SimCore(VEHICLE, config)
     codec = make_codec(config.system_id, SIM_COMPONENT_ID)
@@ -106,7 +118,7 @@ def stream(config: ServeConfig, wire: Callable[[SimCore], Sequence[Any]], n: int
             assert core.actuator(_from_autopilot(M.MAVLink_hil_actuator_controls_message(
                 core.plant.t_us, [*_motors(k)] + [0.0] * 12, armed, 1)), lockstep=True)
         events = core.step()
-        writes.append(write([*events, *core.rotor_report(), *wire(core)]))
+        writes.append(write([*events, *rotors(core), *wire(core)]))
     return writes
 
 
@@ -127,9 +139,13 @@ def test_wire_is_the_recorded_one(name: str) -> None:
 
 @pytest.mark.parametrize("name", sorted(CONFIGS))
 def test_wire_is_pymavlink_packing_the_messages(name: str) -> None:
-    """Frame by frame: the wire's bytes are pymavlink's ``msg.pack`` of :meth:`SimCore.messages`."""
+    """Frame by frame: the wire's bytes are pymavlink's ``msg.pack`` of the messages.
+
+    Those of :meth:`SimCore.messages`, and the rotor report's built here (:func:`rotor_messages`).
+    """
     fast = stream(CONFIGS[name], SimCore.wire)
-    reference = stream(CONFIGS[name], SimCore.messages, encode=pymavlink_frame)
+    reference = stream(CONFIGS[name], SimCore.messages, encode=pymavlink_frame,
+                       rotors=rotor_messages)
     assert fast == reference
 
 

@@ -20,6 +20,7 @@ import pytest
 
 from airframe.vehicle import BaroParams, load_vehicle
 from mavlink_dialect import fastcodec, mavlink
+from mavlink_dialect.constants import SIM_COMPONENT_ID
 from mavlink_dialect.fastcodec_parse import decode
 from mavlink_dialect.links import BatchedLink, encode_frame, make_codec
 from sitl import hil_messages
@@ -32,7 +33,6 @@ from sitl.hil_messages import (
     _int,
     hil_state_quaternion_fields,
     ned_to_geodetic,
-    rotor_speed_messages,
     rotor_speed_payloads,
 )
 from sitl.integrator import rk4_step, unrolled_rk4
@@ -53,24 +53,35 @@ def pymavlink_frames(msgs: Any, system: int = 1, component: int = 51) -> list[by
     return out
 
 
+def rotor_frames(t_us: int, speeds: Any) -> list[bytes]:
+    """pymavlink's frames of the rotor report, built here from its definition."""
+    return pymavlink_frames([mavlink.MAVLink_named_value_float_message(
+        (t_us // 1000) % 2**32, name.encode(), float(w))
+        for name, w in zip(hil_messages.ROTOR_NAMES, speeds, strict=True)])
+
+
 def test_the_rotor_report_packed_once_is_pymavlink_packing_the_messages() -> None:
     core = SimCore(VEHICLE, ServeConfig(seed=3, hold=False))
     u = VEHICLE.geometry.hover_speed_rad_s(VEHICLE.hover_thrust_n) \
         / VEHICLE.geometry.max_speed_rad_s
     reports = 0
     for k in range(3 * ROTOR_REPORT_PERIODS):
-        objects, packed = core.rotor_report(), core.rotor_wire()
-        assert len(objects) == len(packed) == (4 if k % ROTOR_REPORT_PERIODS == 0 else 0)
+        packed = core.rotor_wire()
+        assert len(packed) == (4 if k % ROTOR_REPORT_PERIODS == 0 else 0)
         codec = make_codec(1, 51)
-        assert [encode_frame(codec, p) for p in packed] == pymavlink_frames(objects)
+        if packed:
+            assert [encode_frame(codec, p) for p in packed] \
+                == rotor_frames(core.plant.t_us, core.rotor_speeds_rad_s)
         reports += bool(packed)
         core.actuator(mavlink.MAVLink_hil_actuator_controls_message(
             core.plant.t_us, [u + 0.01 * k] * 4 + [0.0] * 12, ARMED, 1), lockstep=True)
         core.step()
-    assert reports == 3
+    assert reports == 3 and min(core.rotor_speeds_rad_s) > 100.0
     speeds = (812.25, -0.0, math.nan, 1e30)  # whatever the floats, the same frames
-    assert [encode_frame(make_codec(1, 51), p) for p in rotor_speed_payloads(7_000_123, speeds)] \
-        == [pymavlink_frames([m])[0] for m in rotor_speed_messages(7_000_123, speeds)]
+    for t_us in (7_000_123, 2**32 * 1000 + 5_999):  # time_boot_ms wraps at 2**32
+        codec = make_codec(1, 51)
+        assert [encode_frame(codec, p) for p in rotor_speed_payloads(t_us, speeds)] \
+            == rotor_frames(t_us, speeds)
 
 
 @pytest.mark.parametrize("n", [7, 17])
@@ -108,7 +119,7 @@ def test_the_plant_advances_as_with_rk4_step(model: Model) -> None:
         assert plant.state == y
 
 
-@pytest.mark.parametrize("rate_hz", [76.0, 50.0, 7.3])
+@pytest.mark.parametrize("rate_hz", [76.0, 50.0, 30.0, 7.3])
 def test_the_barometer_draws_its_noise_in_blocks_the_same_numbers(rate_hz: float) -> None:
     params = dataclasses.replace(BaroParams(), rate_hz=rate_hz, noise_pa=2.5)
     control_hz = VEHICLE.ahrs.rate_hz
@@ -134,6 +145,47 @@ def test_the_barometer_steps_from_any_period_count() -> None:
         b.periods = start  # set from outside: the next step still follows due()
         for j in range(start, start + 12):
             assert (b.step(1.0) is not None) == due(j, 30.0, 76.0)
+
+
+def sim_reset() -> Any:
+    msg = mavlink.MAVLink_command_long_message(1, SIM_COMPONENT_ID, mavlink.MAV_CMD_BA_SIM_RESET,
+                                               0, *([math.nan] * 7))
+    msg._header = mavlink.MAVLink_header(msg.id, srcSystem=1, srcComponent=1)  # the autopilot
+    return msg
+
+
+@pytest.mark.parametrize("rate_hz", [50.0, 30.0, 7.3])
+def test_the_core_s_barometer_is_due_and_measure_across_a_reset(rate_hz: float) -> None:
+    """Each HIL_SENSOR is ``measure`` of the height with the stream's next draw, when due."""
+    baro = dataclasses.replace(VEHICLE.baro, rate_hz=rate_hz, noise_pa=2.5)
+    core = SimCore(dataclasses.replace(VEHICLE, baro=baro), ServeConfig(seed=4, hold=False))
+    control_hz = VEHICLE.ahrs.rate_hz
+    heights = set()
+
+    def run(n: int) -> int:  # n periods from a fresh barometer: its samples checked
+        reference = np.random.default_rng([4, 1])  # the stream restarts at a reset
+        taken = 0
+        for j in range(n):
+            height = -core.plant.position_m[2]
+            heights.add(height)
+            sensor = core.sensor()
+            if due(j, rate_hz, control_hz):
+                s = measure(baro, height, j / control_hz,
+                            2.5 * float(reference.standard_normal()))
+                assert sensor is not None and (sensor.abs_pressure, sensor.pressure_alt,
+                                               sensor.temperature) \
+                    == (s.pressure_pa / 100.0, s.pressure_alt_m, s.temperature_c)
+                taken += 1
+            else:
+                assert sensor is None
+            core.step()
+        return taken
+
+    taken = run(80)
+    core.command_long(sim_reset())
+    taken_after = run(80)
+    assert taken == taken_after == sum(due(j, rate_hz, control_hz) for j in range(80))
+    assert len(heights) > 40  # the vehicle fell: the heights changed
 
 
 def test_the_state_fields_written_out_are_those_of_clamp_int() -> None:
