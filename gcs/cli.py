@@ -2,7 +2,8 @@
 
 Each command lives in its own module: ``fly`` (:mod:`gcs.fly`), ``watch``, ``attitude`` and
 ``track`` (:mod:`gcs.setpoint_tools`), ``disturb``, ``param`` (:mod:`gcs.param_tool`),
-``arm``, ``disarm`` and ``mode`` (:mod:`gcs.command_tools`), ``signing``
+``arm``, ``disarm`` and ``mode`` (:mod:`gcs.command_tools`), ``failure``
+(:mod:`gcs.failure_tool`), ``signing``
 (:mod:`gcs.signing_tool`), ``record`` (:mod:`gcs.record`,
 with ``--zenoh`` :mod:`gcs.fleet_record`), ``bridge``, ``router``, ``replay`` and
 ``check-replay`` (:mod:`gcs.replay`), ``plot``, ``export`` (:mod:`gcs.export`).  Exit codes:
@@ -163,6 +164,7 @@ EXAMPLES = {
     "arm": "python -m gcs arm",
     "disarm": "python -m gcs disarm --force",
     "mode": "python -m gcs mode offboard",
+    "failure": "python -m gcs failure motor off -i 1",
     "record": "python -m gcs record flight.tlog --duration 60",
     "signing": "python -m gcs signing setup --key-file vehicle.key",
     "signing setup": "python -m gcs signing setup --key-file vehicle.key",
@@ -186,7 +188,7 @@ def _add_regress(sub: Any) -> None:
 
 
 COMMANDS = ("fly", "regress", "watch", "attitude", "track", "disturb", "param", "arm",
-            "disarm", "mode", "record", "signing", "bridge", "router", "replay",
+            "disarm", "mode", "failure", "record", "signing", "bridge", "router", "replay",
             "check-replay", "plot", "export")
 """The subcommands, in the order ``gcs --help`` lists them."""
 
@@ -292,6 +294,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
                        help="stabilized, offboard or hold")
         add_link_options(p)
         p.set_defaults(func=_lazy("gcs.command_tools:cmd_mode"))
+    if want("failure"):
+        from gcs import failure_tool
+
+        failure_tool.add_parser(sub, add_link_options)  # PX4's failure COMPONENT TYPE -i N
     if want("record"):
         from gcs import fleet_record
 

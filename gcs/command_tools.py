@@ -46,9 +46,9 @@ class TextLog:
         return [t for t in self.texts if needle in t]
 
 
-async def run_command(client: GcsClient, what: str, command: int,
-                      params: Sequence[float]) -> int:
-    """COMMAND_LONG with ACK; prints the result and any STATUSTEXT; returns the exit code."""
+async def send_command(client: GcsClient, what: str, command: int,
+                       params: Sequence[float]) -> tuple[int, list[str]]:
+    """COMMAND_LONG with ACK; prints the result; returns it and the STATUSTEXTs meanwhile."""
     texts = TextLog(client)
     try:
         try:
@@ -59,8 +59,15 @@ async def run_command(client: GcsClient, what: str, command: int,
     finally:
         texts.close()
     print(f"{what}: {result_name(result)}")
+    return result, texts.texts
+
+
+async def run_command(client: GcsClient, what: str, command: int,
+                      params: Sequence[float]) -> int:
+    """COMMAND_LONG with ACK, printed, with the vehicle's STATUSTEXTs on a refusal: exit code."""
+    result, texts = await send_command(client, what, command, params)
     if result != _M.MAV_RESULT_ACCEPTED:
-        for text in texts.texts:
+        for text in texts:
             print(f"vehicle: {text}")
         return 1
     return 0

@@ -19,10 +19,12 @@ The ``record`` command itself (which of the two, and the options that go togethe
 from __future__ import annotations
 
 import argparse
+import asyncio
+import contextlib
 import logging
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gcs.shell import ToolError, stop_signals, wait_stop
 from mavlink_dialect import mavlink
@@ -31,6 +33,9 @@ from mavlink_dialect.links import encode_frame, make_codec
 from mavlink_dialect.tlog import TlogWriter
 from mavlink_dialect.zenoh.keys import COMMAND_CHUNK, command_key, fleet_selector
 from mavlink_dialect.zenoh.options import add_zenoh_options, options_from_args
+
+if TYPE_CHECKING:
+    from mavlink_dialect.zenoh.node import ZenohNode
 
 log = logging.getLogger("gcs.record")
 PARAM_RETRY_S = 0.5
@@ -123,6 +128,12 @@ def add_options(p: argparse.ArgumentParser) -> None:
     add_zenoh_options(g)
 
 
+async def _say_open(node: ZenohNode) -> None:
+    """The second line of a recorder whose session opened after its first line."""
+    await node.opened.wait()
+    print(f"record: zenoh session open, recording ({node.describe()})", flush=True)
+
+
 async def record_fleet(args: argparse.Namespace) -> int:
     """Record the fleet until SIGINT, SIGTERM or ``--duration``."""
     out_dir = Path(args.out_dir)
@@ -146,13 +157,21 @@ async def record_fleet(args: argparse.Namespace) -> int:
     node.subscribe(fleet_selector(prefix, system_id=vehicles), recorder.on_sample)
     node.subscribe(f"{prefix}/{vehicles}/{COMMAND_CHUNK}", recorder.on_sample)
     t0 = time.monotonic()
+    announce: asyncio.Task[None] | None = None
     try:
         await node.start(wait_s=1.0)
-        print(f"record: zenoh {prefix}/{vehicles} ({node.describe()}) -> {out_dir}/",
+        waiting = "" if node.opened.is_set() else " (session not open yet: recording once it is)"
+        print(f"record: zenoh {prefix}/{vehicles} ({node.describe()}) -> {out_dir}/{waiting}",
               flush=True)
+        if waiting:
+            announce = asyncio.create_task(_say_open(node))
         with stop_signals() as stop:
             await wait_stop(stop, args.duration)
     finally:
+        if announce is not None:
+            announce.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await announce
         await node.close()
         recorder.close()
     files = ", ".join(f"{w.path.name} ({w.records})" for _, w in sorted(recorder.writers.items()))

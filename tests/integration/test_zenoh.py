@@ -576,6 +576,28 @@ def test_fleet_of_5_behind_the_bridge(fleet5: tuple[str, Proc], tmp_path: Path) 
         assert all(c.target_system == 3 for c in commands)
 
 
+def test_record_started_before_its_router_says_when_it_records(tmp_path: Path) -> None:
+    """``gcs record --zenoh`` with no router yet: its first line says it is not recording
+    yet, and a second line says so once the session opens."""
+    port = free_tcp_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    record = Proc("-m", "gcs", "record", "--zenoh", "--zenoh-connect", ep, "--out-dir",
+                  str(tmp_path / "rec"))
+    router = None
+    try:
+        line = record.wait_line(r"^record: zenoh fleet/\*.*$").group(0)
+        assert "session not open yet" in line, line
+        assert "session open, recording" not in record.text()
+        router = start_router(port)
+        record.wait_line(r"^record: zenoh session open, recording", 30)
+    finally:
+        code = record.stop()
+        if router is not None:
+            router.stop()
+    assert code == 0, record.text()
+    assert "recorded 0 frames" in record.text(), record.text()
+
+
 def test_router_lost_for_2_s(tmp_path: Path) -> None:
     """Vehicles keep flying on their last references while the router is gone; telemetry
     and commands resume when it is back, nothing restarted.  Then the fleet is killed
