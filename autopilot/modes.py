@@ -49,15 +49,20 @@ COMMAND_ACK results for a mode request (MAVLink ``MAV_RESULT`` semantics):
 
 - ``MAV_RESULT_ACCEPTED``: the vehicle is in the requested mode (also when it already was).
 - ``MAV_RESULT_DENIED``: the command is understood but its parameters name a mode this
-  vehicle will never fly (POSCTL, AUTO.MISSION...), no custom mode
-  (``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED`` clear) or unreadable numbers.  "Retrying the same
-  command and parameters will not work."  PX4 answers every refused transition with
-  TEMPORARILY_REJECTED; DENIED is the more exact answer for a mode that is never available.
+  vehicle will never fly (POSCTL, AUTO.MISSION...), no mode at all (main mode 0, or a base
+  mode naming none) or unreadable numbers.  "Retrying the same command and parameters will
+  not work."  PX4 answers every refused transition with TEMPORARILY_REJECTED, and a request
+  naming no mode with a silent ACCEPTED; DENIED is the more exact answer to both.
 - ``MAV_RESULT_TEMPORARILY_REJECTED``: OFFBOARD without a setpoint stream, ALTCTL without
   a height estimate: retrying once setpoints (baro samples) flow will work (PX4's answer
   too).
 - ``MAV_RESULT_UNSUPPORTED`` is never returned here: it means the *command* is unknown,
   and MAV_CMD_DO_SET_MODE is known.
+
+A base mode without ``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED`` is read as PX4's commander reads
+it: AUTO_ENABLED is AUTO.MISSION; MANUAL_INPUT_ENABLED with GUIDED_ENABLED is POSCTL, with
+STABILIZE_ENABLED STABILIZED, alone MANUAL (so ``MAV_MODE_STABILIZE_ARMED``, 208, is
+STABILIZED: MAVProxy's ``mode 208``, whose N lands in param1 with main mode 0).
 
 The SET_MODE message (QGroundControl's way of changing a PX4 mode) has no ACK of its own;
 PX4 answers it with a COMMAND_ACK for MAV_CMD_DO_SET_MODE, and so may the caller.
@@ -271,22 +276,45 @@ def _request(main: int, sub: int) -> ModeRequest:
     return _denied(f"{name} is not supported: {why}")
 
 
+def _from_base_mode(base: int, what: str) -> ModeRequest:
+    """A base mode without CUSTOM_MODE_ENABLED, as PX4's commander reads it (module doc)."""
+    f = mavlink
+    if base & f.MAV_MODE_FLAG_AUTO_ENABLED:
+        main, sub = MainMode.AUTO, int(AutoSubMode.MISSION)
+    elif base & f.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED:
+        main = (MainMode.POSCTL if base & f.MAV_MODE_FLAG_GUIDED_ENABLED
+                else MainMode.STABILIZED if base & f.MAV_MODE_FLAG_STABILIZE_ENABLED
+                else MainMode.MANUAL)
+        sub = 0
+    else:
+        return _denied(f"{what}: base mode {base} names no mode: set "
+                       "MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and a PX4 main mode")
+    request = _request(main, sub)
+    if request.mode is not None:
+        return request
+    return _denied(f"{what}: base mode {base} without MAV_MODE_FLAG_CUSTOM_MODE_ENABLED is "
+                   f"{describe(main, sub)} (PX4's reading); {request.reason}")
+
+
 def from_do_set_mode(param1: float, param2: float, param3: float) -> ModeRequest:
     """Read MAV_CMD_DO_SET_MODE (176): p1 base mode flags, p2 main mode, p3 sub mode.
 
-    ``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED`` must be set in ``param1`` (other flags are
-    ignored, as arming is a separate command); NaN means unset: a NaN ``param3`` is sub
-    mode 0, a NaN ``param1`` or ``param2`` is refused.
+    With ``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED`` in ``param1`` the main and sub modes name
+    the mode (the other flags are ignored, as arming is a separate command), else the base
+    mode does, as PX4 reads it; NaN means unset: a NaN ``param3`` is sub mode 0, a NaN
+    ``param1`` or ``param2`` is refused.
     """
     base = _small_uint(param1)
     if base is None:
         return _denied(f"DO_SET_MODE: base mode {param1!r} is not a flag set")
     if not base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-        return _denied("DO_SET_MODE: only custom (PX4) modes are supported: set "
-                       "MAV_MODE_FLAG_CUSTOM_MODE_ENABLED in param1")
+        return _from_base_mode(base, "DO_SET_MODE")
     main = _small_uint(param2)
     if main is None:
         return _denied(f"DO_SET_MODE: main mode {param2!r} is not a PX4 main mode")
+    if main == 0:  # e.g. MAVProxy's "mode 7": its number lands in param1
+        return _denied(f"DO_SET_MODE: no PX4 main mode in param2 (0); param1 {base} holds "
+                       "the base mode flags: param1 1 with param2 7 is STABILIZED")
     sub = 0 if math.isnan(param3) else _small_uint(param3)
     if sub is None:
         return _denied(f"DO_SET_MODE: sub mode {param3!r} is not a PX4 sub mode")
@@ -294,10 +322,9 @@ def from_do_set_mode(param1: float, param2: float, param3: float) -> ModeRequest
 
 
 def from_set_mode(base_mode: int, custom_mode: int) -> ModeRequest:
-    """Read a SET_MODE message (what QGroundControl sends to PX4)."""
+    """Read a SET_MODE message (what QGroundControl sends to PX4), as DO_SET_MODE."""
     if not base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-        return _denied("SET_MODE: only custom (PX4) modes are supported: set "
-                       "MAV_MODE_FLAG_CUSTOM_MODE_ENABLED in base_mode")
+        return _from_base_mode(base_mode, "SET_MODE")
     return _request(*split_custom_mode(custom_mode))
 
 

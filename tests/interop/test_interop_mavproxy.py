@@ -41,6 +41,7 @@ pytestmark = pytest.mark.timeout(80)
 
 PARAM_COUNT = ParamStore.for_airframe(load_vehicle()).count
 STABILIZED = 7 << 16
+ALTCTL = 2 << 16
 OFFBOARD = 6 << 16
 HOLD = 4 << 16 | 3 << 24
 ARMED = M.MAV_MODE_FLAG_SAFETY_ARMED
@@ -81,6 +82,28 @@ class MavProxy:
         self.proc.stdin.write(text + "\n")
         self.proc.stdin.flush()
         return mark
+
+    def answer(self, text: str, *patterns: str, tries: int = 3, timeout: float = 5.0) -> int:
+        """Type ``text`` until every one of ``patterns`` has been printed since the first try.
+
+        Returns the mark of the first try.  For the answers of an idempotent command: MAVProxy
+        hears the vehicle over UDP, and a MAVProxy starved of CPU on a loaded machine can
+        have the one COMMAND_ACK or STATUSTEXT of a command dropped by its full receive
+        buffer; as a pilot would, the command is typed again (the HEARTBEAT-driven lines,
+        "Mode X" and "ARMED", recover by themselves).
+        """
+        first = self.mark()
+        for attempt in range(1, tries + 1):
+            self.cmd(text)
+            try:
+                for pattern in patterns:
+                    self.expect(pattern, timeout, first)
+                return first
+            except AssertionError:
+                if attempt == tries:
+                    raise
+                print(f"measured: MAVProxy {text!r}: no answer in {timeout} s, typed again")
+        return first
 
     def expect(self, pattern: str, timeout: float = 5.0, since: int = 0) -> re.Match[str]:
         """The first output line from ``since`` on matching ``pattern`` (regex search)."""
@@ -322,6 +345,83 @@ def test_modes_arming_and_offboard_from_mavproxy(rig: Rig) -> None:
         t = time.monotonic()
         mark = mp.cmd("disarm")
     mp.expect(r"Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", 5.0, mark)
+    side.heartbeat(STABILIZED, False, t)
+    assert "Traceback" not in mp.output()
+
+
+def mavproxy_set_modes(rig: Rig) -> int:
+    """How many DO_SET_MODE from MAVProxy (system 255) the autopilot's flight log holds."""
+    return sum(1 for rec in rig.stack.log()
+               if rec.msg.get_type() == "COMMAND_LONG" and rec.msg.get_srcSystem() == 255
+               and rec.msg.command == M.MAV_CMD_DO_SET_MODE)
+
+
+def test_mavproxy_mode_command(rig: Rig) -> None:
+    """MAVProxy's own ``mode``, as a PX4 pilot types it, and what the other GCS sees.
+
+    ``mode`` lists pymavlink's ``px4_map`` (the same for every PX4 vehicle: MAVProxy does not
+    read AVAILABLE_MODES).  MAVProxy 1.8.75's ``mode NAME`` sends nothing to a PX4 vehicle,
+    ours or PX4's: ``cmd_mode`` passes PX4's ``(base, main, sub)`` tuple to ``set_mode`` as
+    one number and packing it fails ("required argument is not a float"); a later MAVProxy
+    that sends it must get the answer of the DO_SET_MODE form.  ``mode N`` sends DO_SET_MODE
+    with N as the base mode and main mode 0: 208 (MAV_MODE_STABILIZE_ARMED) is STABILIZED,
+    92 (MAV_MODE_AUTO_DISARMED) AUTO.MISSION, as PX4's commander reads them; 7 names no mode.
+    The modes themselves by ``long DO_SET_MODE 1 MAIN SUB``; MAVProxy shows AUTO.LOITER as
+    LOITER.
+    """
+    mp, side = rig.mavproxy, rig.side
+    mp.expect(rf"Received {PARAM_COUNT} parameters", 10.0)
+    mark = mp.cmd("mode")
+    listed = mp.expect(r"Available modes:\s+(.*)$", 5.0, mark).group(1)
+    names = {name.strip() for name in listed.split(",")}
+    assert {"STABILIZED", "ALTCTL", "OFFBOARD", "LOITER"} <= names, listed
+    t = time.monotonic()
+    try:
+        # MAVProxy 1.8.75 fails before sending anything; a MAVProxy that sends the command
+        # must get the answer of its DO_SET_MODE form (OFFBOARD: no setpoints yet)
+        answers = {"ALTCTL": "ACCEPTED", "OFFBOARD": "TEMPORARILY_REJECTED",
+                   "LOITER": "ACCEPTED", "POSCTL": "DENIED", "STABILIZED": "ACCEPTED"}
+        for name, result in answers.items():
+            sent = mavproxy_set_modes(rig)
+            mark = mp.cmd(f"mode {name}")
+            line = mp.expect(rf"ERROR in command \['{name}'\]|Got COMMAND_ACK: DO_SET_MODE: ",
+                             5.0, mark).group(0)
+            if line.startswith("ERROR"):  # nothing sent
+                assert mavproxy_set_modes(rig) == sent, name
+            else:
+                mp.expect(rf"Got COMMAND_ACK: DO_SET_MODE: {result}", 5.0, mark)
+        mp.answer("long DO_SET_MODE 1 7 0", r"Got COMMAND_ACK: DO_SET_MODE: ACCEPTED")
+        side.heartbeat(STABILIZED, False, time.monotonic())
+
+        t = time.monotonic()
+        mark = mp.answer("long DO_SET_MODE 1 2 0",  # ALTCTL, the form that reaches PX4
+                         r"Got COMMAND_ACK: DO_SET_MODE: ACCEPTED")
+        mp.expect(r"Mode ALTCTL|ALTCTL>", 5.0, mark)
+        side.heartbeat(ALTCTL, False, t)
+
+        t = time.monotonic()
+        mark = mp.answer("mode 208", r"Got COMMAND_ACK: DO_SET_MODE: ACCEPTED")
+        mp.expect(r"Mode STABILIZED|STABILIZED>", 5.0, mark)
+        side.heartbeat(STABILIZED, False, t)
+
+        for typed, why in (("mode 7", r"no PX4 main mode in param2"),
+                           ("mode 92", r"is AUTO\.MISSION .*no position control"),
+                           ("long DO_SET_MODE 1 3 0", r"POSCTL is not supported"),
+                           ("long DO_SET_MODE 1 4 4", r"AUTO\.MISSION is not supported")):
+            mp.answer(typed, rf"AP: mode change denied: .*{why}",
+                      r"Got COMMAND_ACK: DO_SET_MODE: DENIED")
+        mp.answer("long DO_SET_MODE 1 6 0",  # no setpoint stream: retry later
+                  r"AP: mode change denied: OFFBOARD needs SET_ATTITUDE_TARGET",
+                  r"Got COMMAND_ACK: DO_SET_MODE: TEMPORARILY_REJECTED")
+
+        t = time.monotonic()
+        mark = mp.answer("long DO_SET_MODE 1 4 3",  # AUTO.LOITER, PX4's Hold
+                         r"Got COMMAND_ACK: DO_SET_MODE: ACCEPTED")
+        mp.expect(r"Mode LOITER|LOITER>", 5.0, mark)
+        side.heartbeat(HOLD, False, t)
+    finally:
+        t = time.monotonic()
+        mp.cmd("long DO_SET_MODE 1 7 0")
     side.heartbeat(STABILIZED, False, t)
     assert "Traceback" not in mp.output()
 

@@ -310,17 +310,16 @@ def test_mavproxy_rc_override_rolls_the_vehicle(stand: LiveStack, tmp_path: Path
     try:
         mp.expect(r"Detected vehicle 1:1", 10.0)
         side.relax_stick_loss()
-        mark = mp.cmd("long DO_SET_MODE 1 7 0")  # STABILIZED
-        mp.expect(r"Got COMMAND_ACK: DO_SET_MODE: ACCEPTED", 5.0, mark)
+        # mp.answer types a command again if its one answer was lost: MAVProxy's UDP receive
+        # buffer (212992 bytes) fills up when a loaded machine starves it of CPU
+        mp.answer("long DO_SET_MODE 1 7 0", r"Got COMMAND_ACK: DO_SET_MODE: ACCEPTED")
         mp.cmd("rc 3 1500")
         side.sticks_in_use({3: 1500})
-        mark = mp.cmd("arm throttle")
-        mp.expect(r"Got COMMAND_ACK: COMPONENT_ARM_DISARM: TEMPORARILY_REJECTED", 5.0, mark)
-        mp.expect(r"Arming denied: high throttle", 5.0, mark)
+        mp.answer("arm throttle", r"Got COMMAND_ACK: COMPONENT_ARM_DISARM: TEMPORARILY_REJECTED",
+                  r"Arming denied: high throttle")
         mp.cmd("rc 3 1000")
         side.sticks_in_use({3: 1000})
-        mark = mp.cmd("arm throttle")
-        mp.expect(r"Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", 5.0, mark)
+        mp.answer("arm throttle", r"Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED")
         mp.cmd("rc 3 1500")
         mp.cmd("rc 1 1750")
         t_roll = side.sticks_in_use({1: 1750, 3: 1500})
@@ -338,8 +337,7 @@ def test_mavproxy_rc_override_rolls_the_vehicle(stand: LiveStack, tmp_path: Path
               f"(want {-roll_want}), max error {err.max():.2f} deg")
         assert err.max() <= 2.0, att[:, 0]
         mp.cmd("rc 3 1000")
-        mark = mp.cmd("disarm")
-        mp.expect(r"Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", 5.0, mark)
+        mp.answer("disarm", r"Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED")
         assert "Traceback" not in mp.output()
     finally:
         side.close()

@@ -137,6 +137,9 @@ def test_parse_mode_name_lists_ours(text: str) -> None:
     # MAVSDK may add SAFETY_ARMED to param1; other flags are ignored
     (CUSTOM | mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 4, 3, FlightMode.HOLD),
     (CUSTOM | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED, 7.0, 0.0, FlightMode.STABILIZED),
+    # no custom mode flag: the base mode names the mode, as PX4's commander reads it
+    (mavlink.MAV_MODE_STABILIZE_ARMED, 0, 0, FlightMode.STABILIZED),  # MAVProxy "mode 208"
+    (mavlink.MAV_MODE_STABILIZE_DISARMED, NAN, NAN, FlightMode.STABILIZED),
 ])
 def test_do_set_mode_accepted(p1: float, p2: float, p3: float, mode: FlightMode) -> None:
     req = from_do_set_mode(float(p1), float(p2), p3)
@@ -162,6 +165,12 @@ def test_do_set_mode_accepted(p1: float, p2: float, p3: float, mode: FlightMode)
     (CUSTOM, 7, 0.5, "sub mode"),
     (0, 7, 0, "MAV_MODE_FLAG_CUSTOM_MODE_ENABLED"),
     (mavlink.MAV_MODE_FLAG_AUTO_ENABLED, 4, 3, "MAV_MODE_FLAG_CUSTOM_MODE_ENABLED"),
+    (CUSTOM, 0, 0, "no PX4 main mode in param2"),
+    (7, 0, 0, "param1 7 holds the base mode flags"),  # MAVProxy "mode 7"
+    (mavlink.MAV_MODE_MANUAL_ARMED, 0, 0, "is MANUAL"),
+    (mavlink.MAV_MODE_GUIDED_DISARMED, 0, 0, "is POSCTL"),
+    (mavlink.MAV_MODE_AUTO_ARMED, 0, 0, "is AUTO.MISSION"),
+    (mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 0, 0, "names no mode"),
     (NAN, 7, 0, "base mode"),
     (1.5, 7, 0, "base mode"),
 ])
@@ -193,6 +202,8 @@ def test_set_mode_denied() -> None:
     assert "POSCTL is not supported: no position control" in (req.reason or "")
     req = from_set_mode(0, encode(FlightMode.STABILIZED))
     assert req.mode is None and req.result == DENIED
+    req = from_set_mode(mavlink.MAV_MODE_STABILIZE_ARMED, encode(FlightMode.OFFBOARD))
+    assert req.mode is FlightMode.STABILIZED, "the base mode, not custom_mode, names it"
     req = from_set_mode(CUSTOM, MainMode.AUTO << 16 | AutoSubMode.MISSION << 24)
     assert req.mode is None and "AUTO.MISSION" in (req.reason or "")
 
