@@ -193,9 +193,12 @@ async def fleet_run(count: int, seconds: float, mode: str, sim_spin_ms: float | 
         wall = time.monotonic() - w0
         probe.stop.set()
         cpu = {p: (cpu_seconds(p) - cpu0[p]) / wall for p in everyone}
-        split = {p: [(b - a) / (wall / NOMINAL_S) for a, b in zip(split0[p], cpu_split(p),
-                                                                  strict=True)]
-                 for p in sims + autopilots}  # per control period
+        split1 = {p: cpu_split(p) for p in sims + autopilots}
+        split = {p: [(b - a) / (wall / NOMINAL_S) for a, b in zip(before, after, strict=True)]
+                 for p in sims + autopilots  # per control period, of those alive throughout
+                 if (before := split0[p]) is not None and (after := split1[p]) is not None}
+        for p in sorted(set(sims + autopilots) - set(split)):
+            print(f"  process {p} ended during the window: its CPU is left out")
         ctx = (sum(ctx_switches(p) for p in sims) - ctx0) / wall
         load1 = os.getloadavg()[0]
     finally:
@@ -214,8 +217,8 @@ async def fleet_run(count: int, seconds: float, mode: str, sim_spin_ms: float | 
                          "periods": len(err), "p99_ms": float(np.percentile(err, 99)),
                          "max_ms": float(err.max())})
     ap = [cpu[p] for p in autopilots]
-    per_ap = np.mean([split[p] for p in autopilots], axis=0)
-    per_sim = np.sum([split[p] for p in sims], axis=0) / count
+    per_ap = np.mean([split[p] for p in autopilots if p in split], axis=0)
+    per_sim = np.sum([split[p] for p in sims if p in split], axis=0) / count
     return {"count": count, "mode": mode, "tree": tree or "this",
             "autopilot_period": {"user_us": per_ap[0] * 1e6, "sys_us": per_ap[1] * 1e6,
                                  "voluntary": per_ap[2], "involuntary": per_ap[3]},

@@ -38,11 +38,12 @@ def fleet_pids(lines: Iterable[str]) -> dict[str, list[int]]:
     return pids
 
 
-def cpu_split(pid: int) -> tuple[float, float, int, int]:
+def cpu_split(pid: int) -> tuple[float, float, int, int] | None:
     """User and system CPU seconds of a process so far, and its context switches.
 
     Voluntary (its wake-ups) and involuntary (preempted), summed over its threads (Linux
-    ``/proc``); zeros when it is gone.
+    ``/proc``); None when it is gone (no figure, rather than zeros that a difference would
+    turn negative).
     """
     tick = os.sysconf("SC_CLK_TCK")
     try:
@@ -50,7 +51,7 @@ def cpu_split(pid: int) -> tuple[float, float, int, int]:
             fields = fh.read().rsplit(")", 1)[1].split()
         tids = os.listdir(f"/proc/{pid}/task")
     except OSError:
-        return 0.0, 0.0, 0, 0
+        return None
     vol = invol = 0
     for tid in tids:
         try:
