@@ -292,16 +292,16 @@ def _from_base_mode(base: int, what: str) -> ModeRequest:
     request = _request(main, sub)
     if request.mode is not None:
         return request
-    return _denied(f"{what}: base mode {base} without MAV_MODE_FLAG_CUSTOM_MODE_ENABLED is "
-                   f"{describe(main, sub)} (PX4's reading); {request.reason}")
+    return _denied(f"{what}: base mode {base} without MAV_MODE_FLAG_CUSTOM_MODE_ENABLED: "
+                   f"{request.reason}")
 
 
 def from_do_set_mode(param1: float, param2: float, param3: float) -> ModeRequest:
     """Read MAV_CMD_DO_SET_MODE (176): p1 base mode flags, p2 main mode, p3 sub mode.
 
     With ``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED`` in ``param1`` the main and sub modes name
-    the mode (the other flags are ignored, as arming is a separate command), else the base
-    mode does, as PX4 reads it; NaN means unset: a NaN ``param3`` is sub mode 0, a NaN
+    the mode, else the base mode does, as PX4 reads it; either way the other flags are
+    ignored, as arming is a separate command (208, STABILIZE_ARMED, does not arm); NaN means unset: a NaN ``param3`` is sub mode 0, a NaN
     ``param1`` or ``param2`` is refused.
     """
     base = _small_uint(param1)

@@ -23,6 +23,7 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,6 +46,14 @@ ALTCTL = 2 << 16
 OFFBOARD = 6 << 16
 HOLD = 4 << 16 | 3 << 24
 ARMED = M.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+ACK_PATTERN = re.compile(r"Got COMMAND_ACK: (\w+): (\w+)")
+"""An ``answer`` pattern that names a command's ACK and its result."""
+
+
+class WrongAnswer(AssertionError):
+    """MAVProxy printed the command's answer, and it is not the one expected."""
 
 
 class MavProxy:
@@ -90,19 +99,36 @@ class MavProxy:
         hears the vehicle over UDP, and a MAVProxy starved of CPU on a loaded machine can
         have the one COMMAND_ACK or STATUSTEXT of a command dropped by its full receive
         buffer; as a pilot would, the command is typed again (the HEARTBEAT-driven lines,
-        "Mode X" and "ARMED", recover by themselves).
+        "Mode X" and "ARMED", recover by themselves).  Only a *lost* answer is typed again:
+        a pattern ``Got COMMAND_ACK: CMD: RESULT`` fails at once when CMD's ACK came with
+        another result, and after a retyped success the extra ACKs are awaited, so that a
+        late one cannot pass for the next command's.
         """
+        acks = [(m.group(1), m.group(2)) for m in map(ACK_PATTERN.fullmatch, patterns) if m]
         first = self.mark()
         for attempt in range(1, tries + 1):
             self.cmd(text)
             try:
+                for cmd, want in acks:
+                    got = self.expect(rf"Got COMMAND_ACK: {cmd}: (\w+)", timeout, first)
+                    if got.group(1) != want:  # an answer, the wrong one: no second try
+                        raise WrongAnswer(f"{text!r}: {cmd} {got.group(1)}, not {want}")
                 for pattern in patterns:
                     self.expect(pattern, timeout, first)
-                return first
-            except AssertionError:
-                if attempt == tries:
+            except WrongAnswer:
+                raise
+            except AssertionError:  # not printed in time
+                if attempt == tries or self.proc.poll() is not None:
                     raise
-                print(f"measured: MAVProxy {text!r}: no answer in {timeout} s, typed again")
+                warnings.warn(f"MAVProxy {text!r}: no answer in {timeout} s, typed again "
+                              "(a datagram lost by a starved MAVProxy)", stacklevel=2)
+                continue
+            for cmd, _ in acks:  # one ACK per try: the retried ones come before returning
+                deadline = time.monotonic() + timeout
+                while (len(re.findall(rf"Got COMMAND_ACK: {cmd}: ", self.output(first)))
+                       < attempt and time.monotonic() < deadline):
+                    time.sleep(0.05)
+            return first
         return first
 
     def expect(self, pattern: str, timeout: float = 5.0, since: int = 0) -> re.Match[str]:
@@ -405,7 +431,7 @@ def test_mavproxy_mode_command(rig: Rig) -> None:
         side.heartbeat(STABILIZED, False, t)
 
         for typed, why in (("mode 7", r"no PX4 main mode in param2"),
-                           ("mode 92", r"is AUTO\.MISSION .*no position control"),
+                           ("mode 92", r"ENABLED: AUTO\.MISSION is not supported"),
                            ("long DO_SET_MODE 1 3 0", r"POSCTL is not supported"),
                            ("long DO_SET_MODE 1 4 4", r"AUTO\.MISSION is not supported")):
             mp.answer(typed, rf"AP: mode change denied: .*{why}",
@@ -446,3 +472,46 @@ def test_mavproxy_ftp_lists_and_fetches_the_component_metadata(rig: Rig,
     assert {"shortDesc", "units", "min", "max"} <= set(entries["ATT_KAPPA"])
     assert int(general.group(1)) > 0
     assert "Traceback" not in mp.output()
+
+
+class _FakeMavProxy:
+    """A MAVProxy stand-in for :meth:`MavProxy.answer`: each typed line gets the next reply
+    (None: a lost one) printed 50 ms later."""
+
+    def __init__(self, replies: list[str | None]) -> None:
+        self.replies, self.typed = replies, 0
+        self.stdin = self
+
+    def write(self, text: str) -> None:
+        reply = self.replies[self.typed]
+        self.typed += 1
+        if reply is not None:
+            threading.Timer(0.05, self.print_line, (reply,)).start()
+
+    def print_line(self, line: str) -> None:
+        with self.mp._cond:
+            self.mp.lines.append((time.monotonic(), line))
+            self.mp._cond.notify_all()
+
+    def flush(self) -> None:
+        pass
+
+    def poll(self) -> None:
+        return None
+
+    def attach(self) -> MavProxy:
+        self.mp = MavProxy.__new__(MavProxy)
+        self.mp.lines, self.mp._cond, self.mp.proc = [], threading.Condition(), self
+        return self.mp
+
+
+def test_answer_types_again_only_an_answer_that_was_lost() -> None:
+    ack = "Got COMMAND_ACK: COMPONENT_ARM_DISARM: {}"
+    lost = _FakeMavProxy([None, ack.format("ACCEPTED")])
+    with pytest.warns(UserWarning, match="typed again"):
+        lost.attach().answer("arm throttle", ack.format("ACCEPTED"), timeout=0.5)
+    assert lost.typed == 2
+    wrong = _FakeMavProxy([ack.format("TEMPORARILY_REJECTED"), ack.format("ACCEPTED")])
+    with pytest.raises(WrongAnswer, match="TEMPORARILY_REJECTED, not ACCEPTED"):
+        wrong.attach().answer("arm throttle", ack.format("ACCEPTED"), timeout=0.5)
+    assert wrong.typed == 1

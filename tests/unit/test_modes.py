@@ -167,9 +167,9 @@ def test_do_set_mode_accepted(p1: float, p2: float, p3: float, mode: FlightMode)
     (mavlink.MAV_MODE_FLAG_AUTO_ENABLED, 4, 3, "MAV_MODE_FLAG_CUSTOM_MODE_ENABLED"),
     (CUSTOM, 0, 0, "no PX4 main mode in param2"),
     (7, 0, 0, "param1 7 holds the base mode flags"),  # MAVProxy "mode 7"
-    (mavlink.MAV_MODE_MANUAL_ARMED, 0, 0, "is MANUAL"),
-    (mavlink.MAV_MODE_GUIDED_DISARMED, 0, 0, "is POSCTL"),
-    (mavlink.MAV_MODE_AUTO_ARMED, 0, 0, "is AUTO.MISSION"),
+    (mavlink.MAV_MODE_MANUAL_ARMED, 0, 0, "CUSTOM_MODE_ENABLED: MANUAL is not"),
+    (mavlink.MAV_MODE_GUIDED_DISARMED, 0, 0, "CUSTOM_MODE_ENABLED: POSCTL is not"),
+    (mavlink.MAV_MODE_AUTO_ARMED, 0, 0, "CUSTOM_MODE_ENABLED: AUTO.MISSION is not"),
     (mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 0, 0, "names no mode"),
     (NAN, 7, 0, "base mode"),
     (1.5, 7, 0, "base mode"),
