@@ -301,8 +301,8 @@ def from_do_set_mode(param1: float, param2: float, param3: float) -> ModeRequest
 
     With ``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED`` in ``param1`` the main and sub modes name
     the mode, else the base mode does, as PX4 reads it; either way the other flags are
-    ignored, as arming is a separate command (208, STABILIZE_ARMED, does not arm); NaN means unset: a NaN ``param3`` is sub mode 0, a NaN
-    ``param1`` or ``param2`` is refused.
+    ignored, as arming is a separate command (208, STABILIZE_ARMED, does not arm).  NaN
+    means unset: a NaN ``param3`` is sub mode 0, a NaN ``param1`` or ``param2`` is refused.
     """
     base = _small_uint(param1)
     if base is None:
