@@ -55,7 +55,7 @@ from autopilot.state import ZERO4
 from autopilot.streams import LinkKind, StreamTable
 from mavlink_dialect import mavlink
 from mavlink_dialect.links import Address, Link
-from mavlink_dialect.signing import KeyFile, link_signing
+from mavlink_dialect.signing import KeyFile, LinkSigning, link_signing
 from mavlink_dialect.udp_link import UdpLink
 
 log = logging.getLogger("autopilot")
@@ -107,7 +107,7 @@ class AutopilotConfig:
     extra_links: list[Callable[[Autopilot], Any]] = field(default_factory=list)
     """Factories of more ground-station links (e.g. Zenoh): called at start with the
     autopilot, each returns an awaitable giving ``(link, stream_table)``."""
-    signing: KeyFile | None = None  # MAVLink 2 signing key file of the UDP links; None: off
+    signing: KeyFile | None = None  # MAVLink 2 signing key file of every GCS link; None: off
 
 
 class Autopilot:
@@ -239,16 +239,24 @@ class Autopilot:
             elif isinstance(e, SaveParams):
                 self.params_saver.save()
 
+    def next_link_signing(self) -> LinkSigning | None:
+        """The signing of the next ground-station link (None without ``--signing-key``).
+
+        Its link id is its place among the links: 0 the GCS UDP link, 1 the API one, then
+        the extra links (Zenoh: 2), so that no two links share a signing stream.
+        """
+        return link_signing(self.config.signing, len(self.ground.links))
+
     # ----------------------------------------------------------------- lifecycle
     async def start(self) -> None:
         """Open the links and the log, and start the tasks."""
         cfg = self.config
         loop_us = round(self.period_s * 1e6)
-        for link_id, (name, kind, local, remote) in enumerate((
+        for name, kind, local, remote in (
                 ("gcs", LinkKind.NORMAL, cfg.gcs_local, cfg.gcs_remote),
-                ("api", LinkKind.ONBOARD, cfg.api_local, cfg.api_remote))):
+                ("api", LinkKind.ONBOARD, cfg.api_local, cfg.api_remote)):
             link = UdpLink(name, cfg.system_id, cfg.component_id, self.on_gcs_message,
-                           local=local, remote=remote, signing=link_signing(cfg.signing, link_id))
+                           local=local, remote=remote, signing=self.next_link_signing())
             link.on_new_peer = self.greet
             await link.open()
             self.ground.add(link, StreamTable(kind, loop_period_us=loop_us))

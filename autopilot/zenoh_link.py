@@ -3,7 +3,8 @@
 The link itself is :class:`~mavlink_dialect.zenoh.link.ZenohLink` (key scheme, options and
 session node: :mod:`mavlink_dialect.zenoh`).  It streams at PX4's "normal" rates (as the
 UDP GCS link: ``autopilot/streams.py``), changed per link by SET_MESSAGE_INTERVAL arriving
-over Zenoh; ``--zenoh-streams onboard`` for the "onboard" ones.
+over Zenoh; ``--zenoh-streams onboard`` for the "onboard" ones.  With ``--signing-key`` it
+signs and checks as the UDP links do, on a link id of its own (2).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ def link_factory(options: ZenohOptions, *, prefix: str = DEFAULT_PREFIX,
     async def factory(autopilot: Autopilot) -> tuple[ZenohLink, StreamTable]:
         cfg = autopilot.config
         link = ZenohLink("zenoh", cfg.system_id, cfg.component_id, autopilot.on_gcs_message,
-                         node=node, prefix=prefix)
+                         node=node, prefix=prefix, signing=autopilot.next_link_signing())
         try:
             await link.open(wait_s=0.5)
         except BaseException:  # the caller never gets the link to close it

@@ -22,14 +22,17 @@ import argparse
 import asyncio
 import contextlib
 import logging
+import secrets
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from gcs.connection import signing_keys
 from gcs.shell import ToolError, stop_signals, wait_stop
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import GCS_COMPONENT_ID, GCS_SYSTEM_ID
 from mavlink_dialect.links import encode_frame, make_codec
+from mavlink_dialect.signing import LinkSigning
 from mavlink_dialect.tlog import TlogWriter
 from mavlink_dialect.zenoh.keys import COMMAND_CHUNK, command_key, fleet_selector
 from mavlink_dialect.zenoh.options import add_zenoh_options, options_from_args
@@ -144,12 +147,15 @@ async def record_fleet(args: argparse.Namespace) -> int:
     from mavlink_dialect.zenoh.node import ZenohNode  # zenoh: not for the parser
 
     prefix = args.zenoh_prefix
+    keys = signing_keys(args)  # a signing fleet drops an unsigned request
+    signing = None if keys is None else LinkSigning(keys, 1 + secrets.randbelow(255))
     node = ZenohNode(options_from_args(args), name="record")
     codec = make_codec(GCS_SYSTEM_ID, GCS_COMPONENT_ID)
 
     def request_params(sysid: int) -> None:
         msg = mavlink.MAVLink_param_request_list_message(sysid, 0)
-        node.put(command_key(prefix, sysid), encode_frame(codec, msg))
+        frame = encode_frame(codec, msg) if signing is None else signing.encode(codec, msg)
+        node.put(command_key(prefix, sysid), frame)
 
     recorder = FleetRecorder(out_dir, prefix, system_id=args.system_id,
                              request_params=request_params)
@@ -168,6 +174,8 @@ async def record_fleet(args: argparse.Namespace) -> int:
         with stop_signals() as stop:
             await wait_stop(stop, args.duration)
     finally:
+        if keys is not None:
+            keys.close()
         if announce is not None:
             announce.cancel()
             with contextlib.suppress(asyncio.CancelledError):

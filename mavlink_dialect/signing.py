@@ -102,6 +102,10 @@ class KeyFile:
         self.key = key
         self.timestamp = timestamp
         """The last timestamp used or accepted (ticks)."""
+        self.streams: dict[tuple[int, int, int], int] = {}
+        """The last timestamp accepted per incoming stream (link id, system, component), for
+        every link signing with this key: a frame accepted on one link is a replay on the
+        others (the spec's streams are the sender's, whatever link brought them)."""
         self._saved_at = time.monotonic()
         self._saving = False
         self._lock = threading.Lock()
@@ -235,17 +239,23 @@ class KeyFile:
 class LinkSigning:
     """Signing on one link: the key file, our link id, the incoming streams' timestamps.
 
-    ``dropped`` counts the frames refused by reason: ``unsigned``, ``bad_signature``,
-    ``replay`` (an old or repeated timestamp), ``streams`` (too many streams).
+    The streams' timestamps are the key file's (:attr:`KeyFile.streams`), shared by every
+    link of a process that signs with it.  ``dropped`` counts this link's refused frames by
+    reason: ``unsigned``, ``bad_signature``, ``replay`` (an old or repeated timestamp, on
+    this link or another), ``streams`` (too many streams).
     """
 
     def __init__(self, keys: KeyFile, link_id: int = 0) -> None:
         self.keys = keys
         self.link_id = link_id & 0xFF
-        self.streams: dict[tuple[int, int, int], int] = {}
         self.accepted = 0
         self.liveness = 0
         self.dropped = {"unsigned": 0, "bad_signature": 0, "replay": 0, "streams": 0}
+
+    @property
+    def streams(self) -> dict[tuple[int, int, int], int]:
+        """The incoming streams' last timestamps (the key file's, shared by its links)."""
+        return self.keys.streams
 
     @property
     def active(self) -> bool:

@@ -10,7 +10,12 @@ prefix (``--prefix``, default ``fleet``).  UDP: each autopilot binds free local 
 sends to no UDP ground station unless ``--gcs-base-port B`` (vehicle ``i`` to ``B + i``, as
 PX4's multi-vehicle SITL does for its API ports) or ``--api-base-port A``; its UDP links
 still answer whoever talks to them.  ``--router`` also starts ``gcs router`` listening on
-the connect endpoints (or the default one), first.
+the connect endpoints (or the default one), first.  ``--signing-key FILE``: every vehicle
+signs and checks with the fleet's key (MAVLink 2 signing on all its links, Zenoh too), from
+a key file of its own beside FILE (``fleet.key``: ``fleet-sys3.key``), made with FILE's key
+the first time and kept after, as each PX4 vehicle keeps the key it was given in its own
+storage (a SETUP_SIGNING to one vehicle lasts; a start says which keys differ from FILE's):
+its own timestamp, never reused.
 
 Processes (:mod:`sitl.processes`): every child is started with ``PR_SET_PDEATHSIG`` =
 SIGTERM (Linux), so that it is stopped even if this process is killed with SIGKILL:
@@ -30,9 +35,11 @@ import contextlib
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from mavlink_dialect.cliargs import int_arg, port_arg, seed_arg
+from mavlink_dialect.signing import KeyFile, SigningError
 from mavlink_dialect.zenoh.options import (
     DEFAULT_ROUTER_ENDPOINT,
     ZenohOptions,
@@ -71,6 +78,8 @@ class FleetConfig:
     autopilot_args: Sequence[str] = ()
     sim_per_vehicle: bool = False
     """One ``sitl serve`` per vehicle instead of one ``sitl serve --vehicles N``."""
+    signing_key: Path | None = None
+    """The fleet's signing key file (``--signing-key``); None: no signing."""
 
     def system_ids(self) -> range:
         """The vehicles' system ids."""
@@ -113,6 +122,11 @@ class Fleet:
     async def start(self) -> None:
         """Router, then every simulator, then every autopilot; raises :class:`FleetError`."""
         cfg = self.config
+        keys: dict[int, Path] = {}
+        if cfg.signing_key is not None:  # before any child: a bad file stops nothing
+            keys, differ = vehicle_key_files(cfg.signing_key, cfg.system_ids())
+            for line in differ:
+                self.say(line)
         if cfg.router:
             listen = [a for ep in self.router_endpoints() for a in ("--listen", ep)]
             self.router = await spawn("router", ["-m", "gcs", "router", *listen],
@@ -145,9 +159,10 @@ class Fleet:
                 else ["--gcs-port", str(cfg.gcs_base_port + k)]
             udp += ["--no-api-remote"] if cfg.api_base_port is None \
                 else ["--api-port", str(cfg.api_base_port + k)]
+            signing = ["--signing-key", str(keys[v.system_id])] if keys else []
             v.autopilot = await spawn(f"autopilot {v.system_id}", [
                 "-m", "autopilot", "--sim", f"tcp:{cfg.host}:{v.sim_port}", "--host", cfg.host,
-                "--system-id", str(v.system_id), *udp, *zenoh, *lock, *logging,
+                "--system-id", str(v.system_id), *udp, *zenoh, *lock, *logging, *signing,
                 *cfg.autopilot_args], die_with_parent=True)
             line = await self._started(v.autopilot, r"^autopilot: system.*")
             self.say(f"vehicle {v.system_id}: sim tcp:{cfg.host}:{v.sim_port} (pid "
@@ -204,6 +219,39 @@ class Fleet:
         sims = list({id(v.sim): v.sim for v in self.vehicles if v.sim is not None}.values())
         for group in ([v.autopilot for v in self.vehicles], sims, [self.router]):
             await asyncio.gather(*(c.stop() for c in group if c is not None))
+
+
+def vehicle_key_file(path: Path, system_id: int) -> Path:
+    """Vehicle ``system_id``'s key file beside the fleet's (``fleet.key``: ``fleet-sys3.key``)."""
+    return path.with_name(f"{path.stem}-sys{system_id}{path.suffix}")
+
+
+def vehicle_key_files(path: Path, system_ids: Sequence[int]) -> tuple[dict[int, Path], list[str]]:
+    """Each vehicle's own key file, given the key of ``path`` when it has none yet.
+
+    A vehicle keeps the key file it has, as a PX4 vehicle keeps the key it was given: a key
+    set or removed by SETUP_SIGNING stays (the lines returned say which vehicles' keys
+    differ from the fleet's); a new file gets the fleet's key and timestamp.  Returns the
+    files by system id and those lines; FleetError for a file that cannot be read or written.
+    """
+    try:
+        fleet = KeyFile.load(path, must_exist=True)
+        files, differ = {}, []
+        for sysid in system_ids:
+            file = files[sysid] = vehicle_key_file(path, sysid)
+            fresh = not file.exists()
+            own = KeyFile.load(file)
+            if fresh:
+                own.set_key(fleet.key, fleet.timestamp)
+            elif own.key != fleet.key:
+                what = "no key (signing off)" if own.key is None else "a key of its own"
+                differ.append(f"vehicle {sysid} keeps {what} in {file}, not {path}'s "
+                              f"(delete that file to give it {path}'s)")
+    except SigningError as exc:
+        raise FleetError(str(exc)) from None
+    except OSError as exc:
+        raise FleetError(f"signing key {exc.filename}: {exc.strerror or exc}") from None
+    return files, differ
 
 
 async def _all(start: Callable[[FleetMember], Any], vehicles: Sequence[FleetMember]) -> None:
@@ -293,6 +341,10 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--autopilot-arg", action="append", default=[], metavar="ARG",
                    help="extra option for every autopilot (repeatable), e.g. "
                    "--autopilot-arg=--zenoh-streams=onboard")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing: every vehicle signs with the key in FILE, copied "
+                   "once to a file of its own beside it (fleet.key: fleet-sys3.key) and "
+                   "kept there (SETUP_SIGNING changes one vehicle's)")
     p.set_defaults(func=cmd_fleet)
     return p
 
@@ -309,13 +361,16 @@ def config_from_args(args: argparse.Namespace) -> FleetConfig:
                              f"{base + args.count - 1} are not all valid")
     options = options_from_args(args)
     options.config()  # ValueError now rather than in every child
+    key = None if args.signing_key is None else Path(args.signing_key)
+    if key is not None:
+        KeyFile.load(key, must_exist=True)  # SigningError (a ValueError): one line, exit 2
     return FleetConfig(
         count=args.count, zenoh=options, prefix=args.zenoh_prefix,
         first_system_id=args.first_system_id, lockstep=args.lockstep, router=args.router,
         gcs_base_port=args.gcs_base_port, api_base_port=args.api_base_port,
         log_dir=None if args.no_log else args.log_dir, seed=args.seed, host=args.host,
         sim_args=list(args.sim_arg), autopilot_args=list(args.autopilot_arg),
-        sim_per_vehicle=args.sim_per_vehicle)
+        sim_per_vehicle=args.sim_per_vehicle, signing_key=key)
 
 
 def cmd_fleet(args: argparse.Namespace) -> int:

@@ -2,7 +2,11 @@
 
 Publishing happens on the loop thread after the callback that queued it (a
 :class:`~mavlink_dialect.links.BatchedLink`, as :class:`~mavlink_dialect.udp_link.UdpLink`
-gathers its datagrams), so a control step never waits for Zenoh.
+gathers its datagrams), so a control step never waits for Zenoh.  Signing as on every link
+(:mod:`mavlink_dialect.links`): with a :class:`~mavlink_dialect.signing.LinkSigning`, every
+frame published is signed (13 more bytes, which :func:`frame_length` counts: still one frame
+per telemetry key) and every frame received is checked, the unsigned, badly signed and
+replayed ones dropped and counted in ``signing.dropped``.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from typing import Any
 
 from mavlink_dialect.frames import frame_header, frame_length, split_frames
 from mavlink_dialect.links import Address, BatchedLink, MessageHandler, make_codec
+from mavlink_dialect.signing import DROP, LinkSigning
 from mavlink_dialect.zenoh.keys import DEFAULT_PREFIX, command_key, message_name, telemetry_key
 from mavlink_dialect.zenoh.node import ZenohNode
 
@@ -26,13 +31,14 @@ class ZenohLink(BatchedLink):
     current event-loop callback.  Receives: the frames published on
     ``<prefix>/<system_id>/in``, decoded and handed to ``on_message(msg, link, None)`` on
     the event loop.  There is one "peer", the Zenoh network: a reply is published as
-    everything else (its key names its sender, its fields its target).
+    everything else (its key names its sender, its fields its target).  With ``signing``
+    (the vehicle's key) frames are signed and checked as on the UDP and TCP links.
     """
 
     def __init__(self, name: str, system_id: int, component_id: int,
                  on_message: MessageHandler, *, node: ZenohNode,
-                 prefix: str = DEFAULT_PREFIX) -> None:
-        super().__init__(name, system_id, component_id)
+                 prefix: str = DEFAULT_PREFIX, signing: LinkSigning | None = None) -> None:
+        super().__init__(name, system_id, component_id, signing)
         self.node = node
         self.prefix = prefix
         self.system_id = system_id
@@ -52,8 +58,12 @@ class ZenohLink(BatchedLink):
         return self
 
     def _on_sample(self, key: str, payload: bytes) -> None:
+        signing = self.signing
         for msg in self._parser.parse_buffer(payload) or ():
             if msg.get_type() == "BAD_DATA":
+                self.dropped["bad_data"] += 1
+                continue
+            if signing is not None and signing.check(msg) == DROP:
                 continue
             self.received += 1
             try:

@@ -56,3 +56,21 @@ def test_a_failed_key_write_leaves_the_key_unchanged(tmp_path: Path) -> None:
     assert LinkSigning(keys).check(setup(KEY)) == ACCEPT  # no key: everything passes
     keys.key = KEY
     assert LinkSigning(keys).check(setup(KEY)) == DROP
+
+
+def test_a_frame_accepted_on_one_link_is_a_replay_on_every_other(tmp_path: Path) -> None:
+    """The streams' timestamps are the key file's: the vehicle's UDP links and its Zenoh
+    link share them, so a signed command seen on one cannot be replayed on another."""
+    keys = KeyFile(tmp_path / "vehicle", KEY)
+    udp, zenoh = LinkSigning(keys, 0), LinkSigning(keys, 2)
+    frame = LinkSigning(KeyFile(tmp_path / "gcs", KEY), 7).encode(
+        make_codec(255, 190), M.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+
+    def parse() -> Any:
+        return make_codec(1, 1).parse_buffer(frame)[0]
+
+    assert udp.check(parse()) == ACCEPT
+    assert zenoh.check(parse()) == DROP and zenoh.dropped["replay"] == 1
+    assert udp.check(parse()) == DROP and udp.dropped["replay"] == 1
+    assert udp.streams is zenoh.streams is keys.streams and keys.streams == {
+        (7, 255, 190): int.from_bytes(frame[-12:-6], "little")}
