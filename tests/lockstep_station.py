@@ -12,8 +12,11 @@ from __future__ import annotations
 import socket
 import threading
 import time
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any, TypeVar
+
+from live_stack import LiveStack
 
 from mavlink_dialect import mavlink as _M
 from mavlink_dialect.links import make_codec
@@ -150,3 +153,21 @@ class LockstepStation:
         self.send(_M.MAVLink_param_request_read_message(1, 1, name.encode(), -1))
         return float(self.find("PARAM_VALUE", start, lambda m: m.param_id == name)[1]
                      .param_value)
+
+
+S = TypeVar("S", bound=LockstepStation)
+
+
+def lockstep_stack(log_dir: Path, station_type: type[S], **stack_args: Any
+                   ) -> Iterator[tuple[LiveStack, S]]:
+    """A lockstep :class:`LiveStack` and a ``station_type`` on its GCS port, for a fixture's
+    ``yield from``: both closed after (the station first)."""
+    live = LiveStack(log_dir, lockstep=True, **stack_args)
+    station: S | None = None
+    try:
+        station = station_type(live.gcs_port)
+        yield live, station
+    finally:
+        if station is not None:
+            station.close()
+        live.close()

@@ -18,7 +18,7 @@ from typing import Any
 
 import pytest
 from live_stack import LiveStack
-from lockstep_station import LockstepStation
+from lockstep_station import LockstepStation, lockstep_stack
 
 from mavlink_dialect import mavlink as _M
 from mavlink_dialect.constants import SIM_COMPONENT_ID
@@ -59,15 +59,7 @@ class Station(LockstepStation):
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[LiveStack, Station]]:
-    live = LiveStack(tmp_path_factory.mktemp("failure_log"), lockstep=True)
-    station: Station | None = None
-    try:
-        station = Station(live.gcs_port)
-        yield live, station
-    finally:
-        if station is not None:
-            station.close()
-        live.close()
+    yield from lockstep_stack(tmp_path_factory.mktemp("failure_log"), Station)
 
 
 @pytest.fixture

@@ -19,7 +19,7 @@ from collections.abc import Iterator
 
 import pytest
 from live_stack import LiveStack
-from lockstep_station import LockstepStation
+from lockstep_station import LockstepStation, lockstep_stack
 from support import one_line_error, run_module
 
 from autopilot.services.failure_injection import DISABLED_TEXT
@@ -84,16 +84,8 @@ class Station(LockstepStation):
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[LiveStack, Station]]:
-    live = LiveStack(tmp_path_factory.mktemp("failure_tool_log"), lockstep=True,
-                     sim_args=["--test-stand"])
-    station: Station | None = None
-    try:
-        station = Station(live.gcs_port)
-        yield live, station
-    finally:
-        if station is not None:
-            station.close()
-        live.close()
+    yield from lockstep_stack(tmp_path_factory.mktemp("failure_tool_log"), Station,
+                              sim_args=["--test-stand"])
 
 
 def gcs(live: LiveStack, *args: str) -> subprocess.CompletedProcess[str]:

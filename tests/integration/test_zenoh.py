@@ -117,6 +117,19 @@ class Proc:
         return self.proc.returncode
 
 
+def zenoh_vehicle(ep: str, procs: list[Proc], *autopilot_args: str) -> Proc:
+    """``sitl serve`` and an autopilot (system 2) on Zenoh only, no UDP remote and no log:
+    the simulator appended to ``procs``, the autopilot put first (stopped first)."""
+    sim = Proc("-m", "sitl", "serve", "--port", "0", "--system-id", "2")
+    procs.append(sim)
+    sim_port = sim.wait_line(r"listening on tcp:[\d.]+:(\d+)").group(1)
+    ap = Proc("-m", "autopilot", "--sim", f"tcp:127.0.0.1:{sim_port}", "--system-id", "2",
+              "--gcs-local-port", "0", "--api-local-port", "0", "--no-gcs-remote",
+              "--no-api-remote", "--no-log", "--zenoh", "--zenoh-connect", ep, *autopilot_args)
+    procs.insert(0, ap)
+    return ap
+
+
 def start_router(port: int) -> Proc:
     router = Proc("-m", "gcs", "router", "--listen", f"tcp/127.0.0.1:{port}")
     router.wait_line(r"^router: listening")
@@ -440,16 +453,10 @@ def test_vehicle_flown_over_zenoh_only(tmp_path: Path) -> None:
     """No MAVLink socket in common: arm, OFFBOARD, attitude reached, a parameter set."""
     port = free_tcp_port()
     ep = f"tcp/127.0.0.1:{port}"
-    router = start_router(port)
-    sim = Proc("-m", "sitl", "serve", "--port", "0", "--system-id", "2")
-    procs = [router, sim]
+    procs = [start_router(port)]
     gcs = None
     try:
-        sim_port = sim.wait_line(r"listening on tcp:[\d.]+:(\d+)").group(1)
-        ap = Proc("-m", "autopilot", "--sim", f"tcp:127.0.0.1:{sim_port}", "--system-id", "2",
-                  "--gcs-local-port", "0", "--api-local-port", "0", "--no-gcs-remote",
-                  "--no-api-remote", "--no-log", "--zenoh", "--zenoh-connect", ep)
-        procs.insert(0, ap)
+        ap = zenoh_vehicle(ep, procs)
         line = ap.wait_line(r"^autopilot: system 2.*").group(0)
         assert "-> none" in line and "zenoh fleet/2 (client, connect " + ep in line
         gcs = ZenohGcs(ep)

@@ -21,7 +21,7 @@ from typing import Any
 
 import pytest
 from support import run_module
-from test_zenoh import ARMED, Proc, ZenohGcs, free_tcp_port, start_router
+from test_zenoh import ARMED, Proc, ZenohGcs, free_tcp_port, start_router, zenoh_vehicle
 
 from mavlink_dialect import mavlink as M
 from mavlink_dialect.frames import SIGNATURE_LEN, frame_header, split_frames
@@ -214,17 +214,10 @@ def test_signing_vehicle_on_zenoh_behind_the_bridge(tmp_path: Path) -> None:
     shutil.copy(tmp_path / "vehicle.key", tmp_path / "record.key")
     port = free_tcp_port()
     ep = f"tcp/127.0.0.1:{port}"
-    router = start_router(port)
-    sim = Proc("-m", "sitl", "serve", "--port", "0", "--system-id", "2")
-    procs = [router, sim]
+    procs = [start_router(port)]
     gcs = None
     try:
-        sim_port = sim.wait_line(r"listening on tcp:[\d.]+:(\d+)").group(1)
-        ap = Proc("-m", "autopilot", "--sim", f"tcp:127.0.0.1:{sim_port}", "--system-id", "2",
-                  "--gcs-local-port", "0", "--api-local-port", "0", "--no-gcs-remote",
-                  "--no-api-remote", "--no-log", "--zenoh", "--zenoh-connect", ep,
-                  "--signing-key", str(tmp_path / "vehicle.key"))
-        procs.insert(0, ap)
+        ap = zenoh_vehicle(ep, procs, "--signing-key", str(tmp_path / "vehicle.key"))
         assert ", signing on" in ap.wait_line(r"^autopilot: system 2.*").group(0)
         gcs_port = free_udp_port()
         bridge = Proc("-m", "gcs", "bridge", "--zenoh-connect", ep, "--remote",
