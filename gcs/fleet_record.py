@@ -126,7 +126,9 @@ def add_options(p: argparse.ArgumentParser) -> None:
     """``--zenoh``, ``--out-dir`` and the Zenoh options, added to ``record``."""
     g = p.add_argument_group("Zenoh", "record a whole fleet from Zenoh instead of one UDP link")
     g.add_argument("--zenoh", action="store_true",
-                   help="record every vehicle on Zenoh, one tlog per vehicle (with --out-dir)")
+                   help="record every vehicle on Zenoh, one tlog per vehicle (with --out-dir); "
+                   "every frame is recorded as it came, signed or not, and --signing-key "
+                   "only signs the recorder's parameter requests")
     g.add_argument("--out-dir", metavar="DIR", help="where the per-vehicle tlogs go (--zenoh)")
     add_zenoh_options(g)
 
