@@ -364,6 +364,9 @@ def config_from_args(args: argparse.Namespace) -> FleetConfig:
     key = None if args.signing_key is None else Path(args.signing_key)
     if key is not None:
         KeyFile.load(key, must_exist=True)  # SigningError (a ValueError): one line, exit 2
+    if any(a.split("=", 1)[0] == "--signing-key" for a in args.autopilot_arg):
+        raise ValueError("give the fleet's key with --signing-key FILE (each vehicle then has "
+                         "its own key file), not as --autopilot-arg")
     return FleetConfig(
         count=args.count, zenoh=options, prefix=args.zenoh_prefix,
         first_system_id=args.first_system_id, lockstep=args.lockstep, router=args.router,

@@ -46,3 +46,19 @@ def test_a_vehicle_file_that_cannot_be_written_is_one_error(tmp_path: Path) -> N
     vehicle_key_file(path, 1).mkdir()
     with pytest.raises(FleetError, match="fleet-sys1.key"):
         vehicle_key_files(path, [1])
+
+
+def test_the_fleet_key_is_not_given_to_the_autopilots_by_hand(tmp_path: Path) -> None:
+    import argparse
+
+    from sitl.fleet import add_parser, config_from_args
+
+    parser = argparse.ArgumentParser()
+    add_parser(parser.add_subparsers())
+    path = fleet_file(tmp_path)
+    args = parser.parse_args(["fleet", "--count", "2", "--signing-key", str(path),
+                              f"--autopilot-arg=--signing-key={path}"])
+    with pytest.raises(ValueError, match="not as --autopilot-arg"):
+        config_from_args(args)
+    ok = parser.parse_args(["fleet", "--count", "2", "--signing-key", str(path)])
+    assert config_from_args(ok).signing_key == path
