@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import secrets
 import socket
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Sequence
@@ -30,7 +29,7 @@ from mavlink_dialect.constants import (
     GCS_SYSTEM_ID,
 )
 from mavlink_dialect.links import Address, Link
-from mavlink_dialect.signing import KeyFile, LinkSigning
+from mavlink_dialect.signing import KeyFile, station_signing
 from mavlink_dialect.udp_link import UdpLink
 
 
@@ -46,8 +45,7 @@ class GcsClient:
                  component_id: int = GCS_COMPONENT_ID, signing: KeyFile | None = None) -> None:
         self.keys = signing
         self.link = UdpLink("gcs", system_id, component_id, self._on_message, local=local,
-                            remote=remote, signing=None if signing is None else
-                            LinkSigning(signing, 1 + secrets.randbelow(255)))
+                            remote=remote, signing=station_signing(signing))
         self.vehicle: Address | None = remote
         self.target_system = 1
         self.target_component = AUTOPILOT_COMPONENT_ID

@@ -22,7 +22,6 @@ import argparse
 import asyncio
 import contextlib
 import logging
-import secrets
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -32,7 +31,7 @@ from gcs.shell import ToolError, stop_signals, wait_stop
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import GCS_COMPONENT_ID, GCS_SYSTEM_ID
 from mavlink_dialect.links import encode_frame, make_codec
-from mavlink_dialect.signing import LinkSigning
+from mavlink_dialect.signing import station_signing
 from mavlink_dialect.tlog import TlogWriter
 from mavlink_dialect.zenoh.keys import COMMAND_CHUNK, command_key, fleet_selector
 from mavlink_dialect.zenoh.options import add_zenoh_options, options_from_args
@@ -150,7 +149,7 @@ async def record_fleet(args: argparse.Namespace) -> int:
 
     prefix = args.zenoh_prefix
     keys = signing_keys(args)  # a signing fleet drops an unsigned request
-    signing = None if keys is None else LinkSigning(keys, 1 + secrets.randbelow(255))
+    signing = station_signing(keys)
     node = ZenohNode(options_from_args(args), name="record")
     codec = make_codec(GCS_SYSTEM_ID, GCS_COMPONENT_ID)
 

@@ -37,6 +37,7 @@ import contextlib
 import hashlib
 import logging
 import os
+import secrets
 import stat
 import tempfile
 import threading
@@ -325,3 +326,12 @@ class LinkSigning:
 def link_signing(keys: KeyFile | None, link_id: int) -> LinkSigning | None:
     """The signing of one link with ``keys`` (None without a key file)."""
     return None if keys is None else LinkSigning(keys, link_id)
+
+
+def station_signing(keys: KeyFile | None) -> LinkSigning | None:
+    """A ground station's signing with ``keys`` (None without a key file).
+
+    Its link id is random (1..255): two sessions with one key are two streams, not each
+    other's replays.
+    """
+    return None if keys is None else LinkSigning(keys, 1 + secrets.randbelow(255))
