@@ -49,9 +49,10 @@ def make_codec(system_id: int, component_id: int) -> Any:
 
 
 class Link:
-    """Common part of the links: encoding with our system and component id."""
+    """Common part of the links: encoding with our system and component id, delivery."""
 
     name: str
+    _on_message: MessageHandler
 
     def __init__(self, name: str, system_id: int, component_id: int,
                  signing: LinkSigning | None = None) -> None:
@@ -94,6 +95,35 @@ class Link:
     def connected(self) -> bool:
         """True when the link has somewhere to send to."""
         raise NotImplementedError
+
+    def deliver(self, msgs: Iterable[Any], peer: Address | None) -> None:
+        """Hand each frame of ``msgs`` that parsed and passes the signing check on.
+
+        Each goes to ``_on_message`` (counted in ``received``; the others in
+        ``dropped["bad_data"]`` and ``signing.dropped``), until the link stops receiving
+        (:attr:`receiving`).  A handler's exception is logged, never raised: a bad handler
+        must not stop the link.
+        """
+        signing = self.signing
+        for msg in msgs:
+            if msg.get_type() == "BAD_DATA":
+                self.dropped["bad_data"] += 1
+                continue
+            if signing is not None and signing.check(msg) == DROP:
+                continue
+            self.received += 1
+            try:
+                self._on_message(msg, self, peer)
+            except Exception:
+                log.exception("%s: handler failed on %s from %s", self.name, msg.get_type(),
+                              peer)
+            if not self.receiving:
+                return
+
+    @property
+    def receiving(self) -> bool:
+        """False once the link has closed: the frames after it are not delivered."""
+        return True
 
 
 class BatchedLink(Link):
@@ -170,21 +200,13 @@ class StreamLink(Link):
         await asyncio.shield(self._closed)
 
     def dispatch(self, data: bytes) -> None:
-        """Parse and dispatch every complete frame of ``data`` (signing checked)."""
-        signing = self.signing
-        for msg in self._parser.parse(data):
-            if msg.get_type() == "BAD_DATA":
-                self.dropped["bad_data"] += 1
-                continue
-            if signing is not None and signing.check(msg) == DROP:
-                continue
-            self.received += 1
-            try:
-                self._on_message(msg, self, self.peer)
-            except Exception:  # a bad handler must not drop the connection
-                log.exception("handler failed on %s from %s", msg.get_type(), self.peer)
-            if self._transport is None:
-                return
+        """Parse and deliver every complete frame of ``data`` (:meth:`Link.deliver`)."""
+        self.deliver(self._parser.parse(data), self.peer)
+
+    @property
+    def receiving(self) -> bool:
+        """False once the connection is closed (a handler may close it)."""
+        return self._transport is not None
 
 
 class TcpLink(StreamLink, asyncio.Protocol):

@@ -11,16 +11,13 @@ replayed ones dropped and counted in ``signing.dropped``.
 
 from __future__ import annotations
 
-import logging
 from typing import Any
 
 from mavlink_dialect.frames import frame_header, frame_length, split_frames
 from mavlink_dialect.links import Address, BatchedLink, MessageHandler, make_codec
-from mavlink_dialect.signing import DROP, LinkSigning
+from mavlink_dialect.signing import LinkSigning
 from mavlink_dialect.zenoh.keys import DEFAULT_PREFIX, command_key, message_name, telemetry_key
 from mavlink_dialect.zenoh.node import ZenohNode
-
-log = logging.getLogger("mavlink_dialect.zenoh")
 
 
 class ZenohLink(BatchedLink):
@@ -58,18 +55,7 @@ class ZenohLink(BatchedLink):
         return self
 
     def _on_sample(self, key: str, payload: bytes) -> None:
-        signing = self.signing
-        for msg in self._parser.parse_buffer(payload) or ():
-            if msg.get_type() == "BAD_DATA":
-                self.dropped["bad_data"] += 1
-                continue
-            if signing is not None and signing.check(msg) == DROP:
-                continue
-            self.received += 1
-            try:
-                self._on_message(msg, self, None)
-            except Exception:  # a bad handler must not stop the link
-                log.exception("handler failed on %s from %s", msg.get_type(), key)
+        self.deliver(self._parser.parse_buffer(payload) or (), None)
 
     def key_of(self, frame: bytes) -> str | None:
         """The telemetry key of a frame (None if it is not one)."""
