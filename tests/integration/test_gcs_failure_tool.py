@@ -94,6 +94,18 @@ def gcs(live: LiveStack, *args: str) -> subprocess.CompletedProcess[str]:
                       "--timeout", "20", timeout_s=90)
 
 
+def accepted(live: LiveStack, station: Station, args: list[str], what: str, text: str) -> int:
+    """``gcs failure ARGS`` accepted: exit 0, ``WHAT: ACCEPTED`` first, the simulator's
+    ``text`` printed; returns the simulated time (us) the station heard ``text``."""
+    t0 = station.t_us
+    r = gcs(live, "failure", *args)
+    assert r.returncode == 0, (r.stdout, r.stderr)
+    out = r.stdout.splitlines()
+    assert out[0] == f"{what}: ACCEPTED", r.stdout
+    assert f"vehicle: {text}" in out, r.stdout
+    return station.text_after(t0, text)
+
+
 def reset(station: Station) -> None:
     """The vehicle as at its start (disarmed, STABILIZED, the simulator's failures cleared)."""
     ack = station.command(_M.MAV_CMD_BA_SIM_RESET, *[math.nan] * 7)
@@ -133,13 +145,8 @@ def test_motor_off_stops_rotor_1_and_ok_brings_it_back(
     spinning = station.rotor("ROT1_RAD_S", t_armed + MOTOR_LAG_MARGIN_US)
     assert spinning and min(spinning) > SPINNING_RAD_S, spinning[:5]
 
-    t0 = station.t_us
-    r = gcs(live, "failure", "motor", "off", "-i", "1")
-    assert r.returncode == 0, (r.stdout, r.stderr)
-    out = r.stdout.splitlines()
-    assert out[0] == "FAILURE motor off -i 1: ACCEPTED", r.stdout
-    assert "vehicle: sim: failure injected: motor 1 off" in out, r.stdout
-    t_off = station.text_after(t0, "sim: failure injected: motor 1 off")
+    t_off = accepted(live, station, ["motor", "off", "-i", "1"], "FAILURE motor off -i 1",
+                     "sim: failure injected: motor 1 off")
     station.sleep_sim(1.0)
     after = station.rotor("ROT1_RAD_S", t_off + MOTOR_LAG_MARGIN_US)
     assert after and max(after) < STOPPED_RAD_S, after[:5]
@@ -151,13 +158,8 @@ def test_motor_off_stops_rotor_1_and_ok_brings_it_back(
     others = station.rotor("ROT3_RAD_S", t_off + MOTOR_LAG_MARGIN_US)
     assert others and max(others) > SPINNING_RAD_S, others[:5]  # only rotor 1 is off
 
-    t1 = station.t_us
-    r = gcs(live, "failure", "motor", "ok", "--instance", "1")
-    assert r.returncode == 0, (r.stdout, r.stderr)
-    out = r.stdout.splitlines()
-    assert out[0] == "FAILURE motor ok -i 1: ACCEPTED", r.stdout
-    assert "vehicle: sim: failure cleared: motor 1" in out, r.stdout
-    t_ok = station.text_after(t1, "sim: failure cleared: motor 1")
+    t_ok = accepted(live, station, ["motor", "ok", "--instance", "1"], "FAILURE motor ok -i 1",
+                    "sim: failure cleared: motor 1")
     station.sleep_sim(1.0)
     back = station.rotor("ROT1_RAD_S", t_ok + MOTOR_LAG_MARGIN_US)
     assert back and max(back) > SPINNING_RAD_S, back[:5]
