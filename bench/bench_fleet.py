@@ -267,7 +267,8 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=1, help="rounds of both modes")
     parser.add_argument("--sim-spin-ms", type=float,
                         help="the simulators' --spin-ms (default: sitl fleet's, 0)")
-    parser.add_argument("--inproc-periods", type=int, default=760)
+    parser.add_argument("--inproc-periods", type=int, default=760,
+                        help="periods of the in-process part (0: skip it)")
     parser.add_argument("--modes", default=",".join(MODES),
                         help=f"comma-separated, of: {', '.join(MODES)}")
     parser.add_argument("--no-realtime", action="store_true")
@@ -277,12 +278,13 @@ def main() -> None:
     args = parser.parse_args()
     out: dict[str, Any] = {"ncpu": os.cpu_count(), "loadavg_start": os.getloadavg()}
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start")
-    r = inproc(args.count, args.inproc_periods)
-    out["inproc"] = r
-    print(f"in process, {args.count} vehicles, CPU us per vehicle and period: whole SimCore "
-          f"step {r['whole_us']:.1f} (of it the scalar plant RK4 {r['plant_us']:.1f}); the "
-          f"plants as one numpy batch {r['batch_numpy_us']:.1f}, compiled one by one "
-          f"{r['kernel_us']:.2f}")
+    if args.inproc_periods > 0:
+        r = inproc(args.count, args.inproc_periods)
+        out["inproc"] = r
+        print(f"in process, {args.count} vehicles, CPU us per vehicle and period: whole "
+              f"SimCore step {r['whole_us']:.1f} (of it the scalar plant RK4 "
+              f"{r['plant_us']:.1f}); the plants as one numpy batch "
+              f"{r['batch_numpy_us']:.1f}, compiled one by one {r['kernel_us']:.2f}")
     if not args.no_realtime:
         runs = []
         print(f"real time, sitl fleet --count {args.count}, {args.seconds:g} s armed:")
