@@ -19,6 +19,8 @@
    simulator process(es) per vehicle, of each autopilot (mean and max) and the router
    (``/proc/PID/stat``), the simulators' voluntary context switches per second (their
    wake-ups), the load average.  Acceptance (issue 15): worst p99 <= probe p99 + 0.5 ms.
+   Beside it, like for like: the probe's own ``|period - 1/76 s|`` p99 (a late wake-up
+   counts twice in a period measure, once in a lateness).
    Per control period (1/76 s): the user and system CPU of an autopilot and of the
    simulator per vehicle, and an autopilot's context switches (voluntary: its wake-ups;
    involuntary: preempted), every thread.
@@ -230,6 +232,9 @@ async def fleet_run(count: int, seconds: float, mode: str, sim_spin_ms: float | 
             "autopilot_cpu_mean": float(np.mean(ap)), "autopilot_cpu_max": max(ap),
             "router_cpu": sum(cpu[p] for p in router), "sim_wakeups_hz": ctx,
             "probe_p99_ms": pct(probe.late_ms, 99), "probe_max_ms": max(probe.late_ms),
+            # the probe's own |period - 1/76 s| (absolute deadlines: the difference of two
+            # latenesses), the vehicles' measure: a late wake-up counts twice in both
+            "probe_period_p99_ms": pct(list(np.abs(np.diff(probe.late_ms))), 99),
             "loadavg": (load0, load1)}
 
 
@@ -248,6 +253,9 @@ def print_run(r: dict[str, Any]) -> bool:
           f"{'OK' if ok else 'over'} (p99 - probe {worst['p99_ms'] - r['probe_p99_ms']:+.3f} "
           f"ms, limit +{MARGIN_MS}); armed {r['armed']}/{r['count']}, start-up "
           f"{r['startup_s']:.1f} s")
+    print(f"  {'':16s} like for like, the probe's |period - 1/76 s| p99 "
+          f"{r['probe_period_p99_ms']:.3f} ms: worst vehicle "
+          f"{worst['p99_ms'] - r['probe_period_p99_ms']:+.3f} ms over it")
     print(f"  {'':16s} CPU (cores): simulator per vehicle {r['sim_cpu_per_vehicle']:.4f}, "
           f"autopilot each {r['autopilot_cpu_mean']:.4f} (max {r['autopilot_cpu_max']:.4f}), "
           f"router {r['router_cpu']:.3f}; simulator wake-ups {r['sim_wakeups_hz']:.0f}/s; "
