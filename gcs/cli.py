@@ -258,6 +258,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
                        help="body (FRD, default) or world (NED)")
         p.add_argument("--at", type=nonnegative_float_arg, metavar="T",
                        help="start at simulated time T (s; default now)")
+        p.add_argument("--after-release", type=nonnegative_float_arg, metavar="S",
+                       help="start S seconds after the simulator's release (the first "
+                       "period flown armed; BA_DISTURBANCE time_base RELEASE): sent before "
+                       "arming, it acts from the release period on (0: in that period)")
         p.add_argument("--via", choices=("message", "command"), default="message",
                        help="BA_DISTURBANCE (default) or COMMAND_LONG MAV_CMD_BA_DISTURBANCE "
                        "(body frame, now, checked against its COMMAND_ACK)")

@@ -213,8 +213,13 @@ class GcsClient:
             0.0, 0.0, 0.0, 0.0 if thrust is None else thrust))
 
     def disturbance(self, torque_nm: Sequence[float], force_n: Sequence[float] = (0, 0, 0), *,
-                    duration_s: float, start_time_usec: int = 0, frame: int = 0) -> None:
-        """Our BA_DISTURBANCE, forwarded by the autopilot to the simulator."""
+                    duration_s: float, start_time_usec: int = 0, frame: int = 0,
+                    time_base: int = mavlink.BA_DISTURBANCE_TIME_BASE_SIMULATION) -> None:
+        """Our BA_DISTURBANCE, forwarded by the autopilot to the simulator.
+
+        ``start_time_usec`` counts from ``time_base`` (BA_DISTURBANCE_TIME_BASE): simulated
+        time since the simulation start (0: now), or time after the release (0: at it).
+        """
         self.send(mavlink.MAVLink_ba_disturbance_message(
             self.target_system, 0, start_time_usec, duration_s, list(torque_nm),
-            list(force_n), frame))
+            list(force_n), frame, time_base))

@@ -1,9 +1,11 @@
 """``disturb``: a torque and force disturbance injected into the simulator, through the vehicle.
 
-Sent as our BA_DISTURBANCE message (body or world frame, now or at a simulated time), or
-with ``--via command`` as COMMAND_LONG MAV_CMD_BA_DISTURBANCE (body frame, now) checked
-against its COMMAND_ACK.  The autopilot forwards either to the simulator, which confirms
-with a STATUSTEXT ``sim: disturbance ...``; it is waited for and printed.
+Sent as our BA_DISTURBANCE message (body or world frame; now, at a simulated time ``--at``,
+or ``--after-release`` seconds after the simulator's release, time_base RELEASE: sent
+before arming, it acts from the release period on), or with ``--via command`` as
+COMMAND_LONG MAV_CMD_BA_DISTURBANCE (body frame, now) checked against its COMMAND_ACK.
+The autopilot forwards either to the simulator, which confirms with a STATUSTEXT
+``sim: disturbance ...``; it is waited for and printed.
 """
 
 from __future__ import annotations
@@ -25,9 +27,12 @@ _M = mavlink
 async def cmd_disturb(args: argparse.Namespace) -> int:
     """``disturb``: BA_DISTURBANCE, or MAV_CMD_BA_DISTURBANCE with its ACK (``--via command``)."""
     torque, force = args.torque, args.force
-    if args.via == "command" and (args.frame != "body" or args.at is not None):
+    if args.at is not None and args.after_release is not None:
+        raise UsageError("give one of --at (simulated time) and --after-release")
+    if args.via == "command" and (args.frame != "body" or args.at is not None
+                                  or args.after_release is not None):
         raise UsageError("--via command applies a body-frame disturbance now: "
-                         "no --frame world, no --at")
+                         "no --frame world, no --at, no --after-release")
     frame = (_M.BA_DISTURBANCE_FRAME_WORLD_NED if args.frame == "world"
              else _M.BA_DISTURBANCE_FRAME_BODY_FRD)
     async with vehicle_link(args) as client:
@@ -38,9 +43,13 @@ async def cmd_disturb(args: argparse.Namespace) -> int:
                                          _M.MAV_CMD_BA_DISTURBANCE,
                                          (*torque, *force, args.duration))
             else:
-                start_us = 0 if args.at is None else round(args.at * 1e6)
+                after_release = args.after_release is not None
+                at = args.after_release if after_release else args.at
                 client.disturbance(torque, force, duration_s=args.duration,
-                                   start_time_usec=start_us, frame=frame)
+                                   start_time_usec=0 if at is None else round(at * 1e6),
+                                   frame=frame, time_base=(
+                                       _M.BA_DISTURBANCE_TIME_BASE_RELEASE if after_release
+                                       else _M.BA_DISTURBANCE_TIME_BASE_SIMULATION))
                 code = 0
             deadline = time.monotonic() + DISTURB_ANSWER_S
             while time.monotonic() < deadline and not texts.matching("disturbance"):

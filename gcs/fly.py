@@ -7,8 +7,10 @@ experiments, ``T = m g`` (section 5; normalised, the value of ``MPC_THR_HOVER``:
 :func:`hover_thrust`), as ``sitl simulate`` flies them; a profile's ``thrust`` (0..1) as
 given; its ``hold_height`` as the thrust-ignore bit (type_mask 64: the autopilot's vertical
 controller holds the height).  Disturbances go out as our BA_DISTURBANCE, in body or world
-axes (the autopilot forwards them to the simulator, which applies them at the commanded
-simulated time), and the run is gathered from telemetry: the simulator's ground truth
+axes, before the vehicle is armed, each timed from the release (time_base RELEASE,
+:func:`sitl.hil_messages.release_timing`; the autopilot forwards them to the simulator,
+which schedules them as the release period starts: one at 0 s acts in that period, as in
+``sitl simulate``), and the run is gathered from telemetry: the simulator's ground truth
 (HIL_STATE_QUATERNION, forwarded by the autopilot), the AHRS attitude
 (ATTITUDE_QUATERNION) and the law's output (BA_CONTROLLER_STATUS).  The summary has the
 keys of ``sitl simulate``.
@@ -17,10 +19,9 @@ Scenario time starts when the simulator releases the vehicle (its STATUSTEXT
 ``sim: released at t=...``), i.e. at the first period flown armed.  In lockstep the flight
 is flown in the autopilot's lockstep gate (``MAV_CMD_BA_GCS_LOCKSTEP``,
 :mod:`autopilot.services.lockstep_gate`): each control step waits for this station's
-answer, and the setpoint sent on step ``k``'s state, the release and the disturbances
-(sent as the release's text arrives) reach the vehicle before step ``k + 1``, whatever the
-machine's load: a flight repeats to the bit.  A vehicle that refuses the gate (real time,
-another station in it) is flown outside it.
+answer, and the setpoint sent on step ``k``'s state reaches the vehicle before step
+``k + 1``, whatever the machine's load: a flight repeats to the bit.  A vehicle that
+refuses the gate (real time, another station in it) is flown outside it.
 
 On a running stack (``gcs fly --connect``, the regression runner) the simulator is first
 set up for the scenario (``MAV_CMD_BA_SIM_SETUP``: seed, noise, test stand, rate-gyro
@@ -34,9 +35,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import re
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -61,6 +60,7 @@ from mavlink_dialect import mavlink
 from mavlink_dialect.constants import height_above_home_m
 from mavlink_dialect.fields import text_of
 from sitl.disturbance import Frame
+from sitl.hil_messages import RELEASED, release_timing
 from sitl.plant import Model
 from sitl.scenarios import Scenario
 
@@ -69,7 +69,6 @@ if TYPE_CHECKING:  # numpy: imported by the trajectory, once flown
 
     from sitl.simulation import Trajectory
 
-RELEASED = re.compile(r"released at t=([-\d.eE+]+)")
 START_TIMEOUT_S = 30.0
 ARM_TIMEOUT_S = 15.0
 RELEASE_TIMEOUT_S = 2.0
@@ -122,9 +121,6 @@ class FlightTelemetry:
     finished: asyncio.Event = field(default_factory=asyncio.Event)
     """Set at the end of the flight, or when it cannot go on (OFFBOARD or the gate lost)."""
     released: asyncio.Event = field(default_factory=asyncio.Event)
-    on_release: Callable[[int], None] | None = None
-    """Called with the scenario origin as the release's text arrives (in the lockstep
-    gate: before this station answers the step it names)."""
 
     def __call__(self, msg: Any) -> None:
         """Take one telemetry message."""
@@ -166,8 +162,6 @@ class FlightTelemetry:
             self.t0_us = min((r.t_us for r in self.rows),
                              key=lambda t: abs(t - self.released_us))  # type: ignore[operator]
             self.released.set()
-            if self.on_release is not None:
-                self.on_release(self.t0_us)
 
 
 async def fly(
@@ -188,12 +182,14 @@ async def fly(
     With ``setup`` (which implies ``reset``) the simulator is first given the scenario's
     seed, noise, test stand and rate-gyro range (:func:`gcs.flight_setup.setup_simulator`),
     in force from the reset that follows.  With ``reset`` the vehicle is first reset to the
-    scenario's initial state (:func:`reset_vehicle`).  The vehicle is put in OFFBOARD, with
-    setpoints streamed once per control period in reaction to its state (the reference's
-    attitude and thrust at that period; ``hold_height``: the thrust-ignore bit, the
-    vertical controller holds the height), then armed.  ``offboard_timeout_s`` sets
-    ``COM_OF_LOSS_T`` first (used in lockstep, :data:`LOCKSTEP_OFFBOARD_TIMEOUT_S`).  Every
-    subscription made on ``client`` is undone on return, so one client flies many flights.
+    scenario's initial state (:func:`reset_vehicle`); without, the simulator must not have
+    released the vehicle yet (the disturbances count from its release).  The vehicle is put
+    in OFFBOARD, with setpoints streamed once per control period in reaction to its state
+    (the reference's attitude and thrust at that period; ``hold_height``: the thrust-ignore
+    bit, the vertical controller holds the height), sent the disturbances, then armed.
+    ``offboard_timeout_s`` sets ``COM_OF_LOSS_T`` first (used in lockstep,
+    :data:`LOCKSTEP_OFFBOARD_TIMEOUT_S`).  Every subscription made on ``client`` is undone
+    on return, so one client flies many flights.
     """
     rec = FlightTelemetry()
     await client.wait_heartbeat(START_TIMEOUT_S)
@@ -270,30 +266,20 @@ async def _fly(client: GcsClient, rec: FlightTelemetry, undo: list[Any], scenari
         if not every_other or len(rec.rows) % 2 == 0:
             client.set_attitude_target(attitude(tau), thrust_at(tau))
 
-    pushed: list[int] = []
-
-    def push(t0_us: int) -> None:
-        """The disturbances, at their simulated times from the release (sent once)."""
-        if pushed:
-            return
-        pushed.append(t0_us)
-        # Times on the simulator's grid t_k = round(k T) us, from the exact k T: whole
-        # microseconds added to t0 would drift by one either way with the release period.
-        k0 = round(t0_us / period_us)
-        for d in scenario.disturbances:
-            client.disturbance(d.torque_nm, d.force_n, duration_s=d.duration_s,
-                               start_time_usec=round(k0 * period_us + d.start_s * 1e6),
-                               frame=int(d.frame))
-
-    rec.on_release = push  # as the release's text arrives, before the next step
     undo.append(client.subscribe("HIL_STATE_QUATERNION", stream))
     await _offboard(client, reference.quaternion(0.0), thrust_at(0.0))
+    # Before arming (after the reset's final ACK): the simulator has them before the
+    # release, with or without its hold, and schedules them as the release period starts.
+    for d in scenario.disturbances:
+        start_us, duration_s = release_timing(d, vehicle.control_period_s)
+        client.disturbance(d.torque_nm, d.force_n, duration_s=duration_s,
+                           start_time_usec=start_us, frame=int(d.frame),
+                           time_base=mavlink.BA_DISTURBANCE_TIME_BASE_RELEASE)
     await _arm(client)
     armed_after = len(rec.rows)
     wall0 = time.perf_counter()
     t0_us = await _release_time(rec, armed_after)
     rec.t0_us = t0_us
-    push(t0_us)  # no release text (a simulator without the hold): now
     k0 = round(t0_us / period_us)
     end_us = round((k0 + round(scenario.duration_s / vehicle.control_period_s)) * period_us)
     stall_s = 5.0 if lockstep else 2.0

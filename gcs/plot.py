@@ -14,9 +14,11 @@ disturbance intervals shaded.  Sources, in order of preference:
 - bounds and gains: the last PARAM_VALUE of ATT_GMAX_*, ATT_RHO_* and ATT_KAPPA (the
   paper's gains if absent);
 - disturbances: BA_DISTURBANCE (start ``start_time_usec`` of simulated time, or the
-  record's time when 0) and COMMAND_LONG MAV_CMD_BA_DISTURBANCE (now, ``param7`` s) not
-  refused by their COMMAND_ACK; overlapping intervals (a message and its forwarded copy)
-  are merged.
+  record's time when 0; with ``time_base`` RELEASE, ``start_time_usec`` after the release
+  the simulator's ``sim: released at t=...`` text gives: the first one logged after the
+  message, else the last one before it) and COMMAND_LONG MAV_CMD_BA_DISTURBANCE (now,
+  ``param7`` s) not refused by their COMMAND_ACK; overlapping intervals (a message and its
+  forwarded copy) are merged.
 
 Every series is sampled at the control steps (BA_CONTROLLER_STATUS) by zero-order hold.
 Simulated times are mapped to log time through HIL_STATE_QUATERNION ``time_usec`` when the
@@ -44,16 +46,18 @@ from gcs.replay import load_records
 from gcs.shell import ToolError
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import SIM_COMPONENT_ID
+from mavlink_dialect.fields import text_of
 from mavlink_dialect.params_wire import param_name, param_value
 from mavlink_dialect.tlog import TlogRecord
 from sitl.figures import plot_run
+from sitl.hil_messages import RELEASED
 from sitl.metrics import SETTLE_BAND_DEG, settle_time_s
 
 Array = NDArray[np.float64]
 PANELS = ("angles", "rates", "torques", "motors")
 PLOT_TYPES = ("HIL_STATE_QUATERNION", "ATTITUDE_QUATERNION", "BA_CONTROLLER_STATUS",
               "ATTITUDE_TARGET", "HIL_ACTUATOR_CONTROLS", "ACTUATOR_OUTPUT_STATUS",
-              "PARAM_VALUE", "BA_DISTURBANCE", "COMMAND_LONG", "COMMAND_ACK")
+              "PARAM_VALUE", "BA_DISTURBANCE", "COMMAND_LONG", "COMMAND_ACK", "STATUSTEXT")
 _ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 
 
@@ -169,6 +173,15 @@ def _disturbances(by_type: ByType) -> list[tuple[float, float]]:
         i = int(np.clip(np.searchsorted(sim_t, sim_us, side="right") - 1, 0, len(sim_t) - 1))
         return sim_us + offset[i]
 
+    releases = [(r.t_us, float(match.group(1)) * 1e6) for r in by_type.get("STATUSTEXT", [])
+                if (match := RELEASED.search(text_of(r.msg.text)))]  # (log, simulated) us
+
+    def release_us(t_us: int) -> float | None:
+        """The release a RELEASE-timed disturbance logged at ``t_us`` counts from."""
+        after = [sim for log, sim in releases if log >= t_us]
+        before = [sim for log, sim in releases if log < t_us]
+        return after[0] if after else before[-1] if before else None
+
     refused = {(r.msg.get_srcSystem(), r.msg.command) for r in by_type.get("COMMAND_ACK", [])
                if r.msg.result != _ACCEPTED}
     out: list[tuple[float, float]] = []
@@ -176,7 +189,13 @@ def _disturbances(by_type: ByType) -> list[tuple[float, float]]:
         m = r.msg
         kind = m.get_type()
         if kind == "BA_DISTURBANCE":
-            start = float(r.t_us) if m.start_time_usec == 0 else to_log(m.start_time_usec)
+            if getattr(m, "time_base", 0) == mavlink.BA_DISTURBANCE_TIME_BASE_RELEASE:
+                released = release_us(r.t_us)
+                if released is None:  # never released in this log: never applied
+                    continue
+                start = to_log(released + m.start_time_usec)
+            else:
+                start = float(r.t_us) if m.start_time_usec == 0 else to_log(m.start_time_usec)
             out.append((start, start + m.duration_s * 1e6))
         elif (kind == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_BA_DISTURBANCE
               and (m.target_system, m.command) not in refused):

@@ -1,17 +1,23 @@
-"""External disturbances: torque (N m) and force (N) pulses, in body or world axes."""
+"""External disturbances: torque (N m) and force (N) pulses, in body or world axes.
+
+A ``BA_DISTURBANCE`` gives its start in one of two time bases (:class:`TimeBase`): simulated
+time, or time after the release (:class:`AfterRelease`, scheduled by :meth:`AfterRelease.at`
+once the simulator knows its release time).
+"""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import IntEnum
 
 from autopilot import quaternion as quat
 
 Vec3 = tuple[float, float, float]
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
-_HALF_US = 0.5e-6
+HALF_US_S = 0.5e-6
+"""Times are compared at MAVLink's microsecond: a start acts from this much before it (s)."""
 
 
 class Frame(IntEnum):
@@ -19,6 +25,13 @@ class Frame(IntEnum):
 
     BODY = 0  # FRD
     WORLD = 1  # NED
+
+
+class TimeBase(IntEnum):
+    """What a disturbance's start counts from (values as in our MAVLink dialect)."""
+
+    SIMULATION = 0  # simulated time since the simulation start
+    RELEASE = 1  # time after the release: the start of the first period flown armed
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,8 +60,79 @@ class Disturbance:
         Times are compared at MAVLink's resolution of a microsecond: a start given as the
         whole microseconds of a sample time (rounded either way) acts from that sample.
         """
-        start = self.start_s - _HALF_US
+        start = self.start_s - HALF_US_S
         return start <= t_s < start + self.duration_s
+
+    def periods(self, period_s: float) -> range:
+        """The periods ``j >= 0`` it acts in on the grid ``t = j period_s``, as :meth:`active`.
+
+        ``j period_s`` computed as the plant computes its time, so that a run from ``t = 0``
+        (``sitl simulate``) applies it in exactly these.
+        """
+        start = self.start_s - HALF_US_S
+        first = _first_period(start, period_s)
+        return range(first, max(first, _first_period(start + self.duration_s, period_s)))
+
+
+def _first_period(t_s: float, period_s: float) -> int:
+    """The first ``j >= 0`` with ``j period_s >= t_s``, in floating point as written."""
+    j = max(0, math.ceil(t_s / period_s))
+    while j > 0 and (j - 1) * period_s >= t_s:
+        j -= 1
+    while j * period_s < t_s:
+        j += 1
+    return j
+
+
+@dataclass(frozen=True, slots=True)
+class AfterRelease:
+    """A disturbance whose ``start_s`` counts from the release (s after it; 0: at it)."""
+
+    disturbance: Disturbance
+
+    def at(self, release_s: float) -> Disturbance:
+        """The disturbance on simulated time, for a release at ``release_s`` (s).
+
+        ``release_s + start_s``: for a release on the grid, ``k0 T``, and a start of whole
+        microseconds it acts from period ``k0 + j`` with the same ``j`` whatever ``k0``
+        (:meth:`Disturbance.active` compares ``j T`` with ``start_s`` less half a
+        microsecond; at 76 Hz the fractional microseconds of ``j T`` are multiples of 1/19,
+        none within 0.026 us of a half, far more than the sum's rounding).
+        """
+        d = self.disturbance
+        return replace(d, start_s=release_s + d.start_s)
+
+
+class Schedule:
+    """A simulator's disturbances: ``active`` on simulated time, ``waiting`` for the release."""
+
+    def __init__(self) -> None:
+        self.active: list[Disturbance] = []
+        self.waiting: list[AfterRelease] = []
+
+    def add(self, d: Disturbance | AfterRelease, release_s: float | None) -> str:
+        """Schedule ``d``, after the release at ``release_s`` (s; None: it waits); says when."""
+        if isinstance(d, AfterRelease):
+            if release_s is None:
+                self.waiting.append(d)
+                w = d.disturbance
+                return f"at release + {w.start_s:.3f} s for {w.duration_s:.3f} s"
+            d = d.at(release_s)
+        self.active.append(d)
+        return f"at t={d.start_s:.3f} s for {d.duration_s:.3f} s"
+
+    def release(self, t_s: float) -> list[str]:
+        """The release at ``t_s`` (s): the waiting ones scheduled; says when each acts."""
+        waiting, self.waiting = self.waiting, []
+        return [self.add(d, t_s) for d in waiting]
+
+    def expire(self, now_s: float) -> None:
+        """Drop those that have ended by ``now_s`` (s)."""
+        self.active = [d for d in self.active if now_s < d.start_s + d.duration_s]
+
+    def clear(self) -> None:
+        """Drop every one, active or waiting (a reset)."""
+        self.active, self.waiting = [], []
 
 
 def resultant(

@@ -19,18 +19,21 @@ Pure functions: no sockets, no clock.  Each control period ``k`` (sample time
   and the IMU and magnetometer fields 0, ``fields_updated`` the three pressure bits
   (:data:`BARO_FIELDS`), ``id`` 0;
 * ``NAMED_VALUE_FLOAT`` ``ROT1_RAD_S`` .. ``ROT4_RAD_S`` (:func:`rotor_speed_payloads`), the
-  rotor speeds (rad/s) at ``time_boot_ms = t_k // 1000``, every few periods: what PX4's
-  simulators report as ESC_STATUS rpm (not in the bundled common.xml), so that a stopped
-  rotor (failure injection) shows.
+  rotor speeds (rad/s) at ``time_boot_ms = t_k // 1000``, every few periods, which the
+  autopilot streams as ESC_STATUS rpm and ESC_INFO, as PX4 does, so that a stopped rotor
+  (failure injection) shows.
 
 It reads ``BA_DISTURBANCE`` with :func:`disturbance_from_message` (``HIL_ACTUATOR_CONTROLS``
-with :meth:`ActuatorCommand.from_message`).
+with :meth:`ActuatorCommand.from_message`); :func:`release_timing` gives the timing of one
+sent before the release that acts as in ``sitl simulate``.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+import re
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -43,7 +46,12 @@ from mavlink_dialect.constants import HOME_ALT_MM, HOME_LAT_DEG, HOME_LON_DEG
 from mavlink_dialect.fastcodec import payload_packer, text_payload_packer
 from sitl.ahrs import AhrsSample
 from sitl.baro import BaroSample
-from sitl.disturbance import Disturbance, Frame
+from sitl.disturbance import HALF_US_S, AfterRelease, Disturbance, Frame, TimeBase
+
+RELEASE_TEXT = "sim: released at t={t:.3f} s"
+"""The simulator's INFO STATUSTEXT at the release (``t``: simulated time, s), formatted."""
+RELEASED = re.compile(r"released at t=([-\d.eE+]+)")
+""":data:`RELEASE_TEXT` as ground stations read it: group 1 is the release time (s)."""
 
 Vec3 = tuple[float, float, float]
 Vec4 = tuple[float, float, float, float]
@@ -295,14 +303,18 @@ def motor_commands(command: ActuatorCommand | None, t_s: float) -> Vec4:
     return command.motors
 
 
-def disturbance_from_message(msg: Any, now_s: float,
-                             capability: Capability | None = None) -> Disturbance | str:
-    """The :class:`~sitl.disturbance.Disturbance` a ``BA_DISTURBANCE`` asks for, or why not.
+def disturbance_from_message(msg: Any, now_s: float, capability: Capability | None = None
+                             ) -> Disturbance | AfterRelease | str:
+    """The disturbance a ``BA_DISTURBANCE`` asks for, or why not.
 
-    ``start_time_usec = 0`` means ``now_s`` (s).  Refused beyond the bounds of
-    ``capability`` (:meth:`airframe.capability.Capability.disturbance_reason`: at most
-    twice the deliverable torque per axis and the maximum thrust, at most 600 s); None
-    stands for the paper's vehicle.
+    ``time_base`` (:class:`~sitl.disturbance.TimeBase`, 0 when the sender has no such
+    extension field) SIMULATION: a :class:`~sitl.disturbance.Disturbance` at
+    ``start_time_usec`` of simulated time, 0 meaning ``now_s`` (s); RELEASE: an
+    :class:`~sitl.disturbance.AfterRelease`, ``start_time_usec`` after the release (0: at
+    it).  Refused beyond the bounds of ``capability``
+    (:meth:`airframe.capability.Capability.disturbance_reason`: at most twice the
+    deliverable torque per axis and the maximum thrust, at most 600 s; None stands for the
+    paper's vehicle), in an unknown frame or time base.
     """
     torque = tuple(float(v) for v in msg.torque_nm)
     force = tuple(float(v) for v in msg.force_n)
@@ -314,9 +326,49 @@ def disturbance_from_message(msg: Any, now_s: float,
         return reason
     if msg.frame not in (Frame.BODY, Frame.WORLD):
         return f"unknown frame {msg.frame}"
-    start = msg.start_time_usec / 1e6 if msg.start_time_usec else now_s
-    return Disturbance(start_s=start, duration_s=duration, torque_nm=torque,  # type: ignore[arg-type]
-                       force_n=force, frame=Frame(msg.frame))  # type: ignore[arg-type]
+    base = msg.time_base
+    if base not in (TimeBase.SIMULATION, TimeBase.RELEASE):
+        return f"unknown time_base {base}"
+    after_release = base == TimeBase.RELEASE
+    start = msg.start_time_usec / 1e6 if msg.start_time_usec or after_release else now_s
+    d = Disturbance(start_s=start, duration_s=duration, torque_nm=torque,  # type: ignore[arg-type]
+                    force_n=force, frame=Frame(msg.frame))  # type: ignore[arg-type]
+    return AfterRelease(d) if after_release else d
+
+
+_EDGE_S = 1e-9
+"""A disturbance's end this close to a period's start (s) is taken as ambiguous."""
+
+
+def release_timing(d: Disturbance, period_s: float) -> tuple[int, float]:
+    """``start_time_usec`` after the release and duration (s) acting as ``d`` in process.
+
+    For a ``BA_DISTURBANCE`` of time base RELEASE (``gcs fly``).  ``sitl simulate``
+    applies ``d`` over the periods ``j0 <= j < j1`` of
+    :meth:`~sitl.disturbance.Disturbance.periods`.  The start is ``j0 T`` in whole
+    microseconds (the simulator finds it active from ``j0`` on; ``d.start_s`` rounded could
+    be a period late); the duration what is left to ``d``'s end, unless on the wire
+    (float32) that end would move to another period: then the middle of period ``j1 - 1``.
+    """
+    periods = d.periods(period_s)
+    start_us = round(periods.start * period_s * 1e6)
+    if not periods:
+        return start_us, 0.0
+    start_s, stop = start_us * 1e-6, periods.stop
+
+    def ends_in_time(duration_s: float) -> bool:  # as the simulator compares, with margin
+        end = start_s + duration_s - HALF_US_S
+        return (stop - 1) * period_s + _EDGE_S < end <= stop * period_s - _EDGE_S
+
+    duration = _float32(d.start_s + d.duration_s - start_s)
+    if ends_in_time(duration):
+        return start_us, duration
+    return start_us, _float32((stop - 0.5) * period_s + HALF_US_S - start_s)
+
+
+def _float32(value: float) -> float:
+    """``value`` as the wire's float32 carries it."""
+    return float(struct.unpack("<f", struct.pack("<f", value))[0])
 
 
 @functools.cache

@@ -23,10 +23,12 @@ position with zero velocity, and the accelerometer at rest, ``C(q) (-g e3)``.
   Motors are commanded 0 while disarmed, and 0 when no command came for
   :data:`~sitl.hil_messages.ESC_TIMEOUT_S` of simulated time (an ESC timeout).  In lockstep a
   command whose ``time_usec`` is not the current sample's is stale: counted and ignored.
-* ``BA_DISTURBANCE`` (target system 0 or ours): scheduled at ``start_time_usec`` of simulated
-  time (0: now) and applied through :meth:`~sitl.plant.Plant.disturbance`; a start in the past
-  applies for what is left.  Invalid ones are answered ``STATUSTEXT`` WARNING
-  ``sim: disturbance rejected: <reason>``, valid ones INFO ``sim: disturbance at ...``.
+* ``BA_DISTURBANCE`` (target system 0 or ours): at ``start_time_usec`` of simulated time (0:
+  now), or (``time_base`` RELEASE) after the release, below: one sent before it waits and
+  is scheduled as the release period starts (:class:`~sitl.disturbance.Schedule`); applied
+  through :meth:`~sitl.plant.Plant.disturbance`; a start in the past applies for what is
+  left.  Invalid ones are answered ``STATUSTEXT`` WARNING ``sim: disturbance rejected:
+  <reason>``, valid ones INFO ``sim: disturbance at t=...`` (``at release + ...``: waiting).
 
 Hold until armed (:class:`Hold`, ``--no-hold`` disables): the vehicle is held at its
 initial state, time advancing, until the first armed command, and released at the start of
@@ -35,7 +37,8 @@ held, the ``ATTITUDE_QUATERNION`` repeats one sample: the one a freshly seeded A
 the initial state, which is sample 0 of :func:`sitl.simulation.simulate`.  At release the
 AHRS is restarted and that sample drawn again, so that from release on the samples, and the
 commands computed from them, are those of ``simulate(...)`` with the same seed, sample for
-sample (shifted by the release time).
+sample (shifted by the release time).  Without the hold the release is the first period
+flown armed (no text, nothing restarted).
 
 Barometer: ``HIL_SENSOR`` (:func:`~sitl.hil_messages.hil_sensor`) in the periods a sample
 is due, sent before that period's other messages.  Its noise is a stream of its own,
@@ -67,10 +70,11 @@ from mavlink_dialect.constants import SIM_COMPONENT_ID
 from mavlink_dialect.statustext import statustext_messages
 from sitl import baro as barometer
 from sitl.ahrs import AhrsSample
-from sitl.disturbance import ZERO3, Disturbance
+from sitl.disturbance import ZERO3, Schedule
 from sitl.failures import Failures
 from sitl.ground import ContactEvent
 from sitl.hil_messages import (
+    RELEASE_TEXT,
     ActuatorCommand,
     PeriodMessages,
     attitude_quaternion_fields,
@@ -148,11 +152,11 @@ class Hold:
 
     def __init__(self, enabled: bool = True) -> None:
         self.held = enabled
-        self.released_at_s: float | None = None if enabled else 0.0
+        self.released_at_s: float | None = None  # first period flown armed, held or not
 
     def start_period(self, armed: bool, t_s: float) -> bool:
         """Call at the start of each period with the armed bit in force; True on release."""
-        if self.held and armed:
+        if armed and self.released_at_s is None:
             self.held = False
             self.released_at_s = t_s
             return True
@@ -183,7 +187,7 @@ class SimCore:
         self._hold_j = 0  # the current sample's period since the hold began
         self.hold = Hold(config.hold)
         self.command: ActuatorCommand | None = None
-        self.disturbances: list[Disturbance] = []
+        self.schedule = Schedule()
         self.stale = 0
         self.rotor_speeds_rad_s: Vec4 = self.plant.rotor_speeds_rad_s
         self.end_k = (None if config.duration_s is None
@@ -267,9 +271,8 @@ class SimCore:
         d = disturbance_from_message(msg, self.plant.t_s, self.capability)
         if isinstance(d, str):
             return statustext_messages(_WARNING, f"sim: disturbance rejected: {d}")
-        self.disturbances.append(d)
-        return statustext_messages(
-            _INFO, f"sim: disturbance at t={d.start_s:.3f} s for {d.duration_s:.3f} s")
+        when = self.schedule.add(d, self.hold.released_at_s)
+        return statustext_messages(_INFO, f"sim: disturbance {when}")
 
     def command_long(self, msg: Any) -> list[Any]:
         """Take a ``COMMAND_LONG``; returns the answer (none if it is not for us).
@@ -314,7 +317,7 @@ class SimCore:
         p.k += 1  # time keeps running forward; nothing is integrated
         p.reset(state.euler_deg, state.rates_deg_s, state.altitude_m)
         self.initial = state
-        self.disturbances = []
+        self.schedule.clear()
         self.command = None
         self.failures.clear()
         self.rotor_speeds_rad_s = p.rotor_speeds_rad_s
@@ -335,17 +338,21 @@ class SimCore:
         events: list[Any] = []
         cmd = self.command
         armed = cmd is not None and cmd.armed and cmd.live(t)
+        held = self.hold.held
         if self.hold.start_period(armed, t):
-            p.restart_ahrs()
-            p.sample()  # the sample at release: the hold sample, now drawn from the AHRS
-            self.baro = self._fresh_baro()
-            self.baro.step(self._height_m())  # and the barometer's, the hold one
-            events.extend(statustext_messages(_INFO, f"sim: released at t={t:.3f} s"))
+            if held:
+                p.restart_ahrs()
+                p.sample()  # the sample at release: the hold sample, now drawn from the AHRS
+                self.baro = self._fresh_baro()
+                self.baro.step(self._height_m())  # and the barometer's, the hold one
+                events.extend(statustext_messages(_INFO, RELEASE_TEXT.format(t=t)))
+            for when in self.schedule.release(t):  # felt from this period on
+                events.extend(statustext_messages(_INFO, f"sim: disturbance {when}"))
         if self.hold.held:
             p.k += 1  # held by hand: time goes on, the state does not
             self._hold_j += 1
         else:
-            torque, force = p.disturbance(self.disturbances)
+            torque, force = p.disturbance(self.schedule.active)
             speeds = self.vehicle.geometry.speeds_from_commands(
                 self.failures.motors(motor_commands(cmd, t)))
             self.rotor_speeds_rad_s = speeds  # the rigid body's: no motor lag
@@ -365,7 +372,7 @@ class SimCore:
             elif event is ContactEvent.LIFTOFF:
                 events.extend(statustext_messages(_INFO, "sim: lift-off"))
         now = p.t_s
-        self.disturbances = [d for d in self.disturbances if now < d.start_s + d.duration_s]
+        self.schedule.expire(now)
         self._sample = self._make_sample()
         return events
 
@@ -416,8 +423,8 @@ class SimCore:
             f = specific_force_body(q, 0.0, ZERO3, mass_kg=self.vehicle.mass_kg,
                                     gravity_m_s2=self.vehicle.gravity_m_s2, resting=True)
         else:
-            f = specific_force_body(q, p.rotor_wrench()[3], p.disturbance(self.disturbances)[1],
-                                    mass_kg=self.vehicle.mass_kg,
+            force_n = p.disturbance(self.schedule.active)[1]
+            f = specific_force_body(q, p.rotor_wrench()[3], force_n, mass_kg=self.vehicle.mass_kg,
                                     gravity_m_s2=self.vehicle.gravity_m_s2, resting=False)
         velocity = ZERO3 if locked else p.velocity_m_s
         t_us = p.t_us

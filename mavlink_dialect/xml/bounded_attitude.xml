@@ -68,6 +68,15 @@
         <description>World frame, North-East-Down, fixed.</description>
       </entry>
     </enum>
+    <enum name="BA_DISTURBANCE_TIME_BASE">
+      <description>What the start_time_usec of a BA_DISTURBANCE counts from.</description>
+      <entry value="0" name="BA_DISTURBANCE_TIME_BASE_SIMULATION">
+        <description>Simulated time since the simulation start (the time_usec of the simulator's samples); 0: apply now.</description>
+      </entry>
+      <entry value="1" name="BA_DISTURBANCE_TIME_BASE_RELEASE">
+        <description>Microseconds after the release: the start of the first control period flown armed since the simulator's start or its last MAV_CMD_BA_SIM_RESET (the period its STATUSTEXT "sim: released at t=... s" names); 0: at the release itself. Sent before the release (e.g. before arming), the disturbance waits and acts from that period on; after it, a start in the past applies for what is left.</description>
+      </entry>
+    </enum>
     <enum name="BA_AXIS_SATURATION" bitmask="true">
       <description>Bitmask of the body axes (FRD) on which the control torque was saturated. Bit i is axis i of gamma_nm.</description>
       <entry value="1" name="BA_AXIS_SATURATION_X">
@@ -92,14 +101,16 @@
   </enums>
   <messages>
     <message id="61000" name="BA_DISTURBANCE">
-      <description>Disturbance command to the simulator: apply a constant torque and force to the rigid body for duration_s seconds, starting at start_time_usec of simulated time. Units not in the MAVLink unit list are given in the field descriptions. Private bounded_attitude dialect message; ids 61000-61099 are reserved for this dialect because no published MAVLink dialect range covers them (see the comment at the top of this file).</description>
+      <description>Disturbance command to the simulator: apply a constant torque and force to the rigid body for duration_s seconds, starting at start_time_usec of simulated time, or after the release (time_base BA_DISTURBANCE_TIME_BASE_RELEASE: the start of the first period flown armed, so that a disturbance at the release itself reaches the simulator in time when sent before arming). A reset (MAV_CMD_BA_SIM_RESET) clears every disturbance, scheduled or waiting for the release. Units not in the MAVLink unit list are given in the field descriptions. Private bounded_attitude dialect message; ids 61000-61099 are reserved for this dialect because no published MAVLink dialect range covers them (see the comment at the top of this file).</description>
       <field type="uint8_t" name="target_system">System ID</field>
       <field type="uint8_t" name="target_component">Component ID</field>
-      <field type="uint64_t" name="start_time_usec" units="us">Simulated time since simulation start at which to apply the disturbance. 0: apply now.</field>
+      <field type="uint64_t" name="start_time_usec" units="us">When to apply the disturbance, counted as time_base says: simulated time since the simulation start (0: apply now), or time after the release (0: at the release).</field>
       <field type="float" name="duration_s" units="s">Duration of the disturbance.</field>
       <field type="float[3]" name="torque_nm">Torque [x, y, z] in frame, unit N.m.</field>
       <field type="float[3]" name="force_n">Force [x, y, z] in frame, applied at the centre of mass, unit N.</field>
       <field type="uint8_t" name="frame" enum="BA_DISTURBANCE_FRAME">Frame of torque_nm and force_n.</field>
+      <extensions/>
+      <field type="uint8_t" name="time_base" enum="BA_DISTURBANCE_TIME_BASE">What start_time_usec counts from. 0 (BA_DISTURBANCE_TIME_BASE_SIMULATION, also what a sender without this extension field gives): simulated time since the simulation start. 1 (BA_DISTURBANCE_TIME_BASE_RELEASE): time after the release. Another value is rejected by the simulator (a STATUSTEXT warning naming it).</field>
     </message>
     <message id="61001" name="BA_CONTROLLER_STATUS">
       <description>Status of the bounded attitude controller, sent at the control loop rate or lower. Loop timing fields and watchdog_trips cover every loop since the autopilot started: nothing resets them, and the period across a stall of the samples (a watchdog fault) counts as one period; only the period across a lockstep simulator reconnection (whose time restarts from 0) is not counted. Units not in the MAVLink unit list are given in the field descriptions. Private bounded_attitude dialect message; ids 61000-61099 are reserved for this dialect because no published MAVLink dialect range covers them (see the comment at the top of this file).</description>

@@ -26,10 +26,12 @@ T0_US = 2_000_000  # the log's first control step
 
 
 def make_log(path: Path, *, steps: int = 760, params: bool = True, truth: bool = True,
-             sim_offset_us: int = 0) -> None:
+             sim_offset_us: int = 0, release_push: bool = False) -> None:
     """10 s of a flight: roll = 20 sin(t), truth from the simulator, disturbances.
 
     ``sim_offset_us``: the log clock minus the simulated time (a GCS's wall clock).
+    ``release_push``: also a RELEASE-timed BA_DISTURBANCE (0.5 s after the release, 0.2 s)
+    sent at 0.5 s, and the simulator's release text at 6 s (a release at 6.0 s).
     """
     sim, ap, gcs = make_codec(1, 25), make_codec(1, 1), make_codec(255, 190)
     with TlogWriter(path) as w:
@@ -75,6 +77,14 @@ def make_log(path: Path, *, steps: int = 760, params: bool = True, truth: bool =
                     0.25).pack(gcs))
                 w.write(t, mavlink.MAVLink_command_ack_message(
                     mavlink.MAV_CMD_BA_DISTURBANCE, 0, 0, 0, 255, 190).pack(ap))
+            if release_push and k == 38:
+                w.write(t, mavlink.MAVLink_ba_disturbance_message(
+                    1, 0, 500_000, 0.2, [0.1, 0, 0], [0, 0, 0], 0,
+                    mavlink.BA_DISTURBANCE_TIME_BASE_RELEASE).pack(gcs))
+            if release_push and k == 456:  # 6 s after the first step: the release
+                w.write(t, mavlink.MAVLink_statustext_message(
+                    mavlink.MAV_SEVERITY_INFO, f"sim: released at t={sim_t * 1e-6:.3f} s"
+                    .encode()).pack(sim))
             if k == 608:  # t = 8 s: a BA_DISTURBANCE "now" (start_time_usec = 0), 0.1 s
                 w.write(t, mavlink.MAVLink_ba_disturbance_message(
                     1, 0, 0, 0.1, [0, 0.1, 0], [0, 0, 0], 0).pack(gcs))
@@ -137,6 +147,16 @@ def test_figure_panels_bounds_and_disturbances(tmp_path: Path) -> None:
     gamma1 = np.asarray(tq.get_lines()[0].get_ydata())
     assert gamma1.max() == pytest.approx(0.3, abs=1e-3)
     assert np.asarray(mot.get_lines()[2].get_ydata()) == pytest.approx(0.7)
+
+
+def test_a_disturbance_timed_from_the_release_is_drawn_after_it(tmp_path: Path) -> None:
+    """time_base RELEASE: start_time_usec counts from the release text logged after it."""
+    path = tmp_path / "flight.tlog"
+    make_log(path, release_push=True, sim_offset_us=123_456_789)
+    series = log_series(list(read_tlog(path)))
+    got = [(round(a, 3), round(b, 3)) for a, b in series.disturbances]
+    # 6.0 s (the release) + 0.5 s, not 0.5 s of simulated time (before the log's start)
+    assert (6.5, 6.7) in got and len(got) == 4, got
 
 
 def test_ahrs_source_without_truth_and_wall_clock_log(tmp_path: Path) -> None:

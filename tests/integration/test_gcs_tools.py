@@ -223,6 +223,10 @@ def test_system_id_picks_the_vehicle() -> None:
     ["disturb", "--torque", "1,2,nan", "--duration", "1"],
     ["disturb", "--torque", "0,0,0", "--duration", "1", "--frame", "up"],
     ["disturb", "--torque", "0,0,0", "--duration", "1", "--via", "command", "--at", "3"],
+    ["disturb", "--torque", "0,0,0", "--duration", "1", "--via", "command",
+     "--after-release", "0"],
+    ["disturb", "--torque", "0,0,0", "--duration", "1", "--at", "3", "--after-release", "0"],
+    ["disturb", "--torque", "0,0,0", "--duration", "1", "--after-release", "-1"],
     ["mode", "flying"],
     ["param"], ["param", "frob"], ["param", "set", "ATT_KAPPA"],
     ["watch", "--duration", "-1"],
@@ -400,10 +404,16 @@ def test_disturb_message_and_command(stack: LiveStack) -> None:
     r = gcs("disturb", "--torque", "0,0,0.3", "--duration", "0.2", "--via", "command",
             *stack.connect)
     assert r.returncode == 0 and "BA_DISTURBANCE command: ACCEPTED" in r.stdout, r.stdout
+    r = gcs("disturb", "--torque", "0.01,0,0", "--duration", "0.1", "--after-release", "0.5",
+            *stack.connect)  # held: "at release + 0.500 s"; flown: at the last release + 0.5
+    assert r.returncode == 0 and "sim: disturbance at " in r.stdout, r.stdout
     to_sim = [m.msg for m in since(stack.log(), t0) if m.msg.get_type() == "BA_DISTURBANCE"
               and m.msg.get_srcComponent() == 1]  # forwarded by the autopilot
-    assert len(to_sim) == 3
-    for d, torque in zip(to_sim, ([0.05, 0, 0], [0, 0.02, 0], [0, 0, 0.3]), strict=True):
+    assert len(to_sim) == 4
+    assert [d.time_base for d in to_sim] == [0, 0, 0, mavlink.BA_DISTURBANCE_TIME_BASE_RELEASE]
+    assert to_sim[3].start_time_usec == 500_000
+    for d, torque in zip(to_sim, ([0.05, 0, 0], [0, 0.02, 0], [0, 0, 0.3], [0.01, 0, 0]),
+                         strict=True):
         assert list(d.torque_nm) == pytest.approx(torque)
     assert list(to_sim[0].force_n) == [0.0, 0.0, -1.0]
     assert to_sim[1].frame == 1 and to_sim[1].start_time_usec == 1_000_000_000

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import gc
 import json
 import math
@@ -41,6 +42,7 @@ from mavlink_dialect.statustext import StatusTextAssembler
 from mavlink_dialect.tlog import read_tlog
 from sitl.metrics import summarize
 from sitl.processes import Child, free_udp_port, spawn
+from sitl.scenario_files import load_scenario_file
 from sitl.scenarios import SCENARIOS, Scenario
 from sitl.simulation import Trajectory, simulate
 from sitl.stack import Stack
@@ -411,6 +413,54 @@ async def test_flown_rows_pair_each_sample_with_its_own_law_output() -> None:
     assert gap[0][0] < 1e-6 and gap[0][1] < 1e-6, (
         f"law output / AHRS sample of row k differ from simulate's period k by {gap[0]}; "
         f"against period k+1 by {gap[1]}")
+
+
+PUSH_AT_RELEASE = """\
+name = "push-at-release"
+duration_s = 1.0
+[initial]
+euler_deg = [-28.0, 13.0, -23.0]
+[[disturbance]]
+at_s = 0.0
+duration_s = 0.2
+torque_nm = [0.05, 0.0, 0.0]
+frame = "body"
+[[disturbance]]
+at_s = 0.1
+duration_s = 0.1
+torque_nm = [0.0, 0.0, 0.03]
+frame = "world"
+"""
+"""A push from the release period on (BA_DISTURBANCE time_base RELEASE, sent before arming),
+and one off the grid (0.1 s: from period 8, 0.105 s)."""
+
+
+@pytest.mark.timeout(60)
+async def test_a_push_at_the_release_acts_in_the_release_period(tmp_path: Path) -> None:
+    """Flown, the first periods' true rates are simulate's; one period late they are not.
+
+    Sent on the release's text, as gcs fly did, a push at 0 s reached the simulator after
+    the release period was integrated and acted from period 1 for what was left.
+    """
+    file = tmp_path / "push.toml"
+    file.write_text(PUSH_AT_RELEASE, encoding="utf-8")
+    scenario = load_scenario_file(file).scenario
+    flown, texts = await fly_in_process(scenario)
+    ref = simulate(scenario, BoundedLaw(GAINS), VEHICLE, seed=SEED, noise=True)
+    push, other = scenario.disturbances
+    late = simulate(dataclasses.replace(scenario, disturbances=(dataclasses.replace(
+        push, start_s=PERIOD_S, duration_s=push.duration_s - PERIOD_S), other)),
+        BoundedLaw(GAINS), VEHICLE, seed=SEED, noise=True)
+    common, i_fly, i_ref = aligned(flown, ref)
+    first = common < 24  # the pushes and a few periods after them
+    assert common[0] == 0 and np.count_nonzero(first) == 24, common[:24]
+    rates = flown.omega_rad_s[i_fly[first]]
+    on_time = float(np.abs(rates - ref.omega_rad_s[i_ref[first]]).max())
+    one_late = float(np.abs(rates - late.omega_rad_s[i_ref[first]]).max())
+    note("push_at_release.max_rate_gap_rad_s", {"on_time": on_time, "one_period_late": one_late})
+    assert any(t.startswith("sim: disturbance at release + 0.000 s for 0.200 s") for t in texts)
+    assert on_time < 1e-5, f"first periods' rates {on_time:.3g} rad/s from simulate's"
+    assert one_late > 100 * 1e-5  # the tolerance tells a one-period shift
 
 
 @pytest.mark.timeout(60)

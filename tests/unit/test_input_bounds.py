@@ -131,11 +131,11 @@ def test_simulator_refuses_a_huge_disturbance() -> None:
     core = SimCore(VEHICLE, ServeConfig())
     texts = core.disturbance(ba_disturbance((1e30, 0.0, 0.0)))
     assert texts and "sim: disturbance rejected: torque x" in texts[0].text
-    assert core.disturbances == []
+    assert core.schedule.active == []
     assert disturbance_from_message(ba_disturbance((0, 0, 0), (0, 0, 1e30)), 0.0).startswith(
         "force")
     texts = core.disturbance(ba_disturbance((0.05, 0.0, 0.0)))
-    assert "rejected" not in texts[0].text and len(core.disturbances) == 1
+    assert "rejected" not in texts[0].text and len(core.schedule.active) == 1
 
 
 def test_autopilot_refuses_a_huge_disturbance_message() -> None:

@@ -104,10 +104,10 @@ def test_a_flight_after_reset_repeats_a_flight_after_start() -> None:
     ref = fly(fresh, controller(), 150)
 
     core = SimCore(VEHICLE, ServeConfig(seed=9))
-    core.disturbances.append(Disturbance(start_s=0.5, duration_s=5.0, torque_nm=(0.05, 0, 0)))
+    core.schedule.active.append(Disturbance(start_s=0.5, duration_s=5.0, torque_nm=(0.05, 0, 0)))
     fly(core, controller(), 120)  # some other flight, then the reset
     core.command_long(reset_msg(*PAPER, 0.0, 0.0, 0.0, 10.0))
-    assert core.disturbances == [] and core.command is None and core.hold.held
+    assert core.schedule.active == [] and core.command is None and core.hold.held
     fly(core, controller(), 3, armed=False)  # held a different time
     after = fly(core, controller(), 150)
     for a, b in zip(ref, after, strict=True):
