@@ -34,7 +34,9 @@ there, refused as over TCP, lost when the simulator's process ends).
   the simulator's COMMAND_ACK for it is the one final ACK to the sender (every ground
   station), FAILED after 5 s without one or when the link closes.
 - A STATUSTEXT of the simulator is forwarded to the ground stations, and its rotor speeds
-  (NAMED_VALUE_FLOAT ``ROT1_RAD_S`` ..) where the NAMED_VALUE_FLOAT stream is on.
+  (NAMED_VALUE_FLOAT ``ROT1_RAD_S`` ..) where the NAMED_VALUE_FLOAT stream is on; each
+  whole report of them is kept (:class:`~autopilot.state.RotorSpeeds`) for ESC_STATUS and
+  ESC_INFO.
 - A simulator that refuses us (it already serves an autopilot: its STATUSTEXT, then the
   close) is said once (logged, and its STATUSTEXT forwarded) and retried every
   :data:`SIM_REFUSED_RETRY_S`, silently, until it accepts.
@@ -359,5 +361,6 @@ class SimSession:
                 if whole is not None and whole[0] <= mavlink.MAV_SEVERITY_WARNING:
                     log.warning("simulator: %s", whole[1])  # said where we run too
                 self.ground.broadcast(msg, mavlink.MAVLINK_MSG_ID_STATUSTEXT)
-            elif kind == "NAMED_VALUE_FLOAT":  # the rotor speeds
+            elif kind == "NAMED_VALUE_FLOAT":  # the rotor speeds: ESC telemetry, forwarded
+                st.rotors.take(text_of(msg.name), msg.time_boot_ms, msg.value, core.now_us)
                 self.ground.broadcast(msg, mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT)

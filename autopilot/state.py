@@ -32,6 +32,56 @@ class Sample:
     """Autopilot time of its arrival; None before the first sample."""
 
 
+ROTOR_NAMES = tuple(f"ROT{i}_RAD_S" for i in range(1, 5))
+"""NAMED_VALUE_FLOAT names of the simulator's rotor speeds (rad/s), in the vehicle's motor
+order (rotors 1 front, 2 left, 3 rear, 4 right; :func:`sitl.hil_messages.rotor_speed_payloads`)."""
+_ROTOR_INDEX = {name: i for i, name in enumerate(ROTOR_NAMES)}
+_ALL_ROTORS = (1 << len(ROTOR_NAMES)) - 1
+
+
+@dataclass(slots=True)
+class RotorSpeeds:
+    """The simulator's latest rotor speeds, whole: four names of one report (ESC telemetry).
+
+    A report is the four NAMED_VALUE_FLOAT of one ``time_boot_ms``; it replaces the last one
+    once all four arrived (:meth:`take`).
+    """
+
+    speeds_rad_s: tuple[float, ...] | None = None
+    """Rotors 1..4 (rad/s); None before the first whole report."""
+    sim_time_ms: int = 0
+    """The report's own time (``time_boot_ms``, simulated)."""
+    received_us: int | None = None
+    """Autopilot time of its arrival; None before the first report."""
+    counter: int = 0
+    """Reports received (uint16, wraps): ESC_INFO's ``counter``."""
+    pending: list[float] = field(default_factory=lambda: [0.0] * len(ROTOR_NAMES))
+    pending_ms: int = -1
+    pending_seen: int = 0
+    """Bit i: rotor i of the report of ``pending_ms`` has arrived."""
+
+    def take(self, name: str, time_boot_ms: int, value: float, now_us: int) -> bool:
+        """One NAMED_VALUE_FLOAT; True when it completed a report (now the latest).
+
+        Names other than :data:`ROTOR_NAMES` are ignored; a name of a newer report drops
+        the incomplete one before it.
+        """
+        i = _ROTOR_INDEX.get(name)
+        if i is None:
+            return False
+        if time_boot_ms != self.pending_ms:
+            self.pending_ms, self.pending_seen = time_boot_ms, 0
+        self.pending[i] = value
+        self.pending_seen |= 1 << i
+        if self.pending_seen != _ALL_ROTORS:
+            return False
+        self.speeds_rad_s = tuple(self.pending)
+        self.sim_time_ms, self.received_us = time_boot_ms, now_us
+        self.counter = (self.counter + 1) % 2**16
+        self.pending_seen = 0
+        return True
+
+
 @dataclass(slots=True)
 class VehicleState:
     """The vehicle's state between control steps (times in autopilot us)."""
@@ -83,6 +133,8 @@ class VehicleState:
     """The last stick input (MANUAL_CONTROL or RC_CHANNELS_OVERRIDE); None: none received."""
     sticks_us: int | None = None
     """Autopilot time of the last stick input (for the loss check, ``COM_RC_LOSS_T``)."""
+    rotors: RotorSpeeds = field(default_factory=RotorSpeeds)
+    """The simulator's latest rotor speeds (ESC_STATUS, ESC_INFO)."""
 
     @property
     def has_sample(self) -> bool:

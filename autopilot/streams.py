@@ -20,6 +20,8 @@ Source: PX4-Autopilot ``src/modules/mavlink/mavlink_main.cpp``, ``Mavlink::task_
     RC_CHANNELS              5 Hz      20 Hz        PX4; the sticks in use, while fresh
     SERVO_OUTPUT_RAW         1 Hz      10 Hz        PX4 (its SERVO_OUTPUT_RAW_0 stream)
     ACTUATOR_OUTPUT_STATUS   1 Hz      10 Hz        ours, as SERVO_OUTPUT_RAW (PX4: off)
+    ESC_INFO                 1 Hz      10 Hz        PX4; 4 ESCs online, the reports counted
+    ESC_STATUS               1 Hz      10 Hz        PX4; rpm of the simulator's rotor speeds
     BA_CONTROLLER_STATUS     10 Hz     20 Hz        ours: the law's torques, Lyapunov W
     NAMED_VALUE_FLOAT        1 Hz      10 Hz        PX4's debug-stream rates; W, saturation
                                                     flags, fault bits, kappa (4 names each)
@@ -29,6 +31,11 @@ Source: PX4-Autopilot ``src/modules/mavlink/mavlink_main.cpp``, ``Mavlink::task_
     TIMESYNC                 off       off          PX4 sends 10 Hz on onboard; we answer only
     SYSTEM_TIME              off       1 Hz         PX4
     STATUSTEXT               20 Hz     20 Hz        PX4; sent as events occur while enabled
+
+ESC_INFO and ESC_STATUS (PX4's ``streams_mode_normal`` and ``streams_mode_onboard`` in
+``mavlink_main.cpp``) carry the simulator's rotor speeds (NAMED_VALUE_FLOAT ``ROT1_RAD_S``
+.., every 8 periods, about 9.5 Hz): at 10 Hz about one send in twenty repeats the report
+before it (same ``time_usec`` and ``counter``), where PX4 waits for a new one.
 
 LOCAL_POSITION_NED (PX4: 1 Hz, 30 Hz) is not streamed: the vehicle has a height estimate
 but no horizontal one, and PX4 itself sends it only with a valid xy estimate.
@@ -113,6 +120,8 @@ _DEFAULTS: tuple[tuple[int, float, float], ...] = (
     (_M.MAVLINK_MSG_ID_RC_CHANNELS, 5.0, 20.0),
     (_M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 1.0, 10.0),
     (_M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, 1.0, 10.0),
+    (_M.MAVLINK_MSG_ID_ESC_INFO, 1.0, 10.0),
+    (_M.MAVLINK_MSG_ID_ESC_STATUS, 1.0, 10.0),
     (_M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS, 10.0, 20.0),
     (_M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, 1.0, 10.0),
     (_M.MAVLINK_MSG_ID_DEBUG_VECT, 1.0, 10.0),

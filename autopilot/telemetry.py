@@ -155,6 +155,45 @@ def servo_output_raw(time_usec: int, commands: Sequence[float]) -> Any:
     return _M.MAVLink_servo_output_raw_message(time_usec % 2**32, 0, *pwm, 0, 0, 0, 0)
 
 
+ESC_COUNT = 4
+"""ESCs (motors) of the vehicle: one ESC_STATUS / ESC_INFO (index 0) carries them all."""
+_INT32 = 2**31 - 1
+_INT16_MAX = 2**15 - 1
+_ZERO4_INT = (0,) * ESC_COUNT
+
+
+def rpm_of(omega_rad_s: float) -> int:
+    """A rotor speed (rad/s) in revolutions per minute, rounded (0 if not finite; int32)."""
+    if not math.isfinite(omega_rad_s):
+        return 0
+    return max(-_INT32 - 1, min(_INT32, round(omega_rad_s * 60.0 / (2.0 * math.pi))))
+
+
+def esc_status(time_usec: int, speeds_rad_s: Sequence[float],
+               voltage_v: Sequence[float] = (0.0,) * ESC_COUNT,
+               current_a: Sequence[float] = (0.0,) * ESC_COUNT, make: Any = None) -> Any:
+    """ESC_STATUS, index 0: each motor's rpm (:func:`rpm_of`), in the vehicle's motor order.
+
+    ``voltage_v`` and ``current_a`` per ESC; 0 by default (the vehicle models no battery).
+    """
+    return (make or _M.MAVLink_esc_status_message)(
+        0, time_usec, [rpm_of(w) for w in speeds_rad_s], list(voltage_v), list(current_a))
+
+
+def esc_info(time_usec: int, counter: int, failure_flags: Sequence[int] = _ZERO4_INT,
+             make: Any = None) -> Any:
+    """ESC_INFO, index 0, as PX4's SITL reports its simulated ESCs.
+
+    :data:`ESC_COUNT` ESCs, all online (``info`` bits 0..3), connection type
+    ESC_CONNECTION_TYPE_PPM (PX4's simulator leaves it 0), ``counter`` the reports received
+    (uint16), ``failure_flags`` per ESC (ESC_FAILURE_FLAGS), no errors, temperature not
+    supplied (INT16_MAX).
+    """
+    return (make or _M.MAVLink_esc_info_message)(
+        0, time_usec, counter % 2**16, ESC_COUNT, _M.ESC_CONNECTION_TYPE_PPM,
+        (1 << ESC_COUNT) - 1, list(failure_flags), [0] * ESC_COUNT, [_INT16_MAX] * ESC_COUNT)
+
+
 NAMED_VALUES = ("BA_W", "BA_SAT", "BA_FAULT", "BA_KAPPA")
 """NAMED_VALUE_FLOAT names of the law's scalars (all from BA_CONTROLLER_STATUS): Lyapunov
 W; the saturated axes (bit i: axis i, as a float); the fault bits; kappa in use."""

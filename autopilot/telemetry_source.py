@@ -6,7 +6,8 @@ before the first ground truth, ids this vehicle does not send).  Used for the st
 MAV_CMD_REQUEST_MESSAGE and for the flight log.  For the ids of :data:`MULTI` it gives a
 list: NAMED_VALUE_FLOAT and DEBUG_VECT carry the law's internals under several names
 (:data:`~autopilot.telemetry.NAMED_VALUES`, :data:`~autopilot.telemetry.DEBUG_VECTS`), one
-message per name, all sent whenever the stream is due.
+message per name, all sent whenever the stream is due.  ESC_STATUS and ESC_INFO report the
+simulator's rotor speeds (:data:`ROTORS`), none before they arrive.
 
 ``build(core, msg_id, fast=True)`` gives the hot messages of the streams
 (:data:`FAST`) as :class:`~mavlink_dialect.fastcodec.Payload`: the same fields packed once,
@@ -26,6 +27,7 @@ from autopilot.altitude import HOME_ALT_M
 from autopilot.core import FlightCore
 from autopilot.law import lyapunov_w_scalar
 from autopilot.manual import stick_pulses, sticks_fresh
+from autopilot.state import RotorSpeeds
 from mavlink_dialect import fastcodec, mavlink
 
 _M = mavlink
@@ -37,6 +39,15 @@ HEIGHT = frozenset({_M.MAVLINK_MSG_ID_ALTITUDE, _M.MAVLINK_MSG_ID_VFR_HUD})
 """Messages of the height estimate (:mod:`autopilot.altitude`): none without one (no baro
 data: a simulator without HIL_SENSOR, or none for a second), and UNSUPPORTED on request.
 LOCAL_POSITION_NED is not sent: with no horizontal estimate its x, y would be invented."""
+ROTORS = frozenset({_M.MAVLINK_MSG_ID_ESC_STATUS, _M.MAVLINK_MSG_ID_ESC_INFO})
+"""Messages of the simulator's rotor speeds (:class:`~autopilot.state.RotorSpeeds`): none
+before the first whole report nor once the last is older than :data:`ROTOR_TIMEOUT_US`
+(no simulator: no ESC telemetry, as PX4 sends none without ``esc_status``), and UNSUPPORTED
+on request.  Their ``time_usec``: the autopilot time the report arrived at (PX4 stamps
+``esc_status`` with its own clock when its simulator interface publishes it)."""
+ROTOR_TIMEOUT_US = 1_000_000
+"""Rotor speeds older than this (autopilot time; the simulator reports them every 8
+periods, ~105 ms) are not reported; nor are those of a clock that started again."""
 MULTI = frozenset({_M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, _M.MAVLINK_MSG_ID_DEBUG_VECT})
 """Ids for which :func:`build` gives a list of messages (one per name)."""
 FAST: dict[int, Any] = {
@@ -47,8 +58,11 @@ FAST: dict[int, Any] = {
 """Message id -> the payload packer :func:`build` uses with ``fast``."""
 _FAST_ALL: dict[int, Any] = {
     **FAST, **{getattr(_M, f"MAVLINK_MSG_ID_{name}"): fastcodec.text_payload_packer(name)
-               for name in ("NAMED_VALUE_FLOAT", "DEBUG_VECT")}}
-"""With the packers of :data:`MULTI`'s messages (text names): each of the list a payload."""
+               for name in ("NAMED_VALUE_FLOAT", "DEBUG_VECT")},
+    **{getattr(_M, f"MAVLINK_MSG_ID_{name}"): fastcodec.payload_packer(name)
+       for name in ("ESC_STATUS", "ESC_INFO")}}
+"""With the packers of :data:`MULTI`'s messages (text names): each of the list a payload;
+and of the ESC messages (payloads once the fast codec has them, pymavlink's classes until)."""
 
 
 def build(core: FlightCore, msg_id: int, fast: bool = False) -> Any:
@@ -120,6 +134,26 @@ def _vfr_hud(core: FlightCore, mk: Any) -> Any:
                       st.height.climb_m_s, mk)
 
 
+def _fresh_rotors(core: FlightCore) -> RotorSpeeds | None:
+    """The latest rotor speeds if within :data:`ROTOR_TIMEOUT_US`, else None."""
+    rotors = core.state.rotors
+    received = rotors.received_us
+    if received is None or not 0 <= core.now_us - received <= ROTOR_TIMEOUT_US:
+        return None
+    return rotors
+
+
+def _esc_status(core: FlightCore, mk: Any) -> Any:
+    rotors = _fresh_rotors(core)
+    return None if rotors is None else tm.esc_status(rotors.received_us, rotors.speeds_rad_s,
+                                                     make=mk)
+
+
+def _esc_info(core: FlightCore, mk: Any) -> Any:
+    rotors = _fresh_rotors(core)
+    return None if rotors is None else tm.esc_info(rotors.received_us, rotors.counter, make=mk)
+
+
 def _home_position(core: FlightCore, mk: Any) -> Any:
     home = core.state.home
     return tm.home_position(*home) if home is not None else None
@@ -152,6 +186,8 @@ _BUILDERS: dict[int, Any] = {
     _M.MAVLINK_MSG_ID_HOME_POSITION: _home_position,
     _M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: _actuator_output_status,
     _M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: _servo_output_raw,
+    _M.MAVLINK_MSG_ID_ESC_STATUS: _esc_status,
+    _M.MAVLINK_MSG_ID_ESC_INFO: _esc_info,
     _M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: lambda core, mk: core.state.truth,
     _M.MAVLINK_MSG_ID_RC_CHANNELS: lambda core, mk: rc_channels(core, mk),
     _M.MAVLINK_MSG_ID_SYSTEM_TIME: _system_time,

@@ -145,6 +145,7 @@ def collect_inputs(definitions: Path | None = None) -> Inputs:
     files: dict[str, bytes] = {}
     sources: list[Path] = []
     shipped_messages: dict[int, str] = {}
+    shipped_enums: set[str] = set()
     pending: list[tuple[str, Path]] = [(main.name, main)]
     stats = [_codegen_cache.stat_row(d) for d in (_XML_DIR, definitions)]
     while pending:
@@ -162,6 +163,7 @@ def collect_inputs(definitions: Path | None = None) -> Inputs:
         if path.parent != _XML_DIR:
             for message in root.iter("message"):
                 shipped_messages[int(message.get("id", "-1"))] = message.get("name", "")
+            shipped_enums.update(enum.get("name", "") for enum in root.iter("enum"))
         for include in _includes(root, path):
             ours = _XML_DIR / include
             if ours.is_file() and path.parent == _XML_DIR:
@@ -173,7 +175,7 @@ def collect_inputs(definitions: Path | None = None) -> Inputs:
 
     with_compat = COMPAT_XML in files
     if with_compat:
-        compat = _without_shipped(files[COMPAT_XML], shipped_messages)
+        compat = _without_shipped(files[COMPAT_XML], shipped_messages, shipped_enums)
         if compat is None:
             include = f"<include>{COMPAT_XML}</include>".encode()
             if files[main.name].count(include) != 1:
@@ -205,11 +207,14 @@ def _stamp(module: Path, inputs: Inputs, definitions: Path) -> None:
                                expected=inputs.read_stats)
 
 
-def _without_shipped(compat: bytes, shipped: dict[int, str]) -> bytes | None:
-    """The compat XML without the messages the shipped definitions have; None if none is left.
+def _without_shipped(compat: bytes, shipped: dict[int, str],
+                     shipped_enums: set[str] | frozenset[str] = frozenset()) -> bytes | None:
+    """The compat XML without the messages and enums the shipped definitions have.
 
-    Unchanged bytes when the shipped definitions have none of them.  A shipped message
-    with one of our ids but another name is an error (the ids collide).
+    None if no message is left; unchanged bytes when the shipped definitions have none of
+    them.  A shipped message with one of our ids but another name is an error (the ids
+    collide).  An enum is dropped whole (mavgen would merge it with the shipped one and
+    find its entries twice).
     """
     import xml.etree.ElementTree as ET
 
@@ -218,6 +223,11 @@ def _without_shipped(compat: bytes, shipped: dict[int, str]) -> bytes | None:
     if messages is None:
         return None
     removed = 0
+    enums = root.find("enums")
+    for enum in list(enums) if enums is not None else ():
+        if enum.get("name", "") in shipped_enums:
+            enums.remove(enum)
+            removed += 1
     for message in list(messages):
         msg_id, name = int(message.get("id", "-1")), message.get("name", "")
         if msg_id not in shipped:

@@ -36,7 +36,7 @@ HOT: tuple[str, ...] = (
     "HIL_ACTUATOR_CONTROLS", "HIL_SENSOR", "BA_CONTROLLER_STATUS", "SET_ATTITUDE_TARGET",
     "ACTUATOR_OUTPUT_STATUS", "NAMED_VALUE_FLOAT", "DEBUG_VECT", "SYS_STATUS", "ALTITUDE",
     "VFR_HUD", "EXTENDED_SYS_STATE", "MANUAL_CONTROL", "RC_CHANNELS", "TIMESYNC",
-    "SYSTEM_TIME", "BA_LOCKSTEP",
+    "SYSTEM_TIME", "BA_LOCKSTEP", "ESC_STATUS", "ESC_INFO",
 )
 """The message types of the fast path (those of them the dialect has).  Packing
 (:mod:`mavlink_dialect.fastcodec`) takes those without text; decoding also those whose

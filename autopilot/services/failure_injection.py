@@ -23,8 +23,9 @@ The autopilot's reaction to each failure (it has no second attitude or height so
   bounds (a commanded torque never exceeds ``ATT_GMAX_*``, Theorem 1, whatever the
   attitude does).  The simulator's rotor speeds (``NAMED_VALUE_FLOAT`` ``ROT1_RAD_S`` ..
   ``ROT4_RAD_S``, :func:`sitl.hil_messages.rotor_speed_payloads`) are forwarded to the
-  ground stations as they arrive (PX4 shows ESC_STATUS rpm; ESC_STATUS is not in the
-  bundled common.xml), next to the commands in ACTUATOR_OUTPUT_STATUS / SERVO_OUTPUT_RAW:
+  ground stations as they arrive and streamed as ESC_STATUS rpm, as PX4 shows them
+  (ESC_INFO's failure flags stay 0, as PX4's SITL leaves them), next to the commands in
+  ACTUATOR_OUTPUT_STATUS / SERVO_OUTPUT_RAW:
   a rotor at 0 rad/s under a non-zero command is the failed one.
 - AHRS OFF: no sample for 3 periods is the watchdog's case (:mod:`autopilot.app`): motors
   0, STATUSTEXT CRITICAL ``AHRS: no sample for 3 periods: motors stopped``, HEARTBEAT

@@ -25,6 +25,7 @@ SAMPLES: dict[str, dict[str, object]] = {
         "torque_nm": [0.125, -0.25, 1.5],
         "force_n": [-3.0, 0.0, 9.8125],
         "frame": ml.BA_DISTURBANCE_FRAME_WORLD_NED,
+        "time_base": ml.BA_DISTURBANCE_TIME_BASE_RELEASE,  # a MAVLink 2 extension field
     },
     "BA_CONTROLLER_STATUS": {
         "time_usec": 2**63 + 17,
@@ -150,6 +151,9 @@ def test_our_ids_in_documented_range_and_free() -> None:
 
 def test_enums() -> None:
     assert (ml.BA_DISTURBANCE_FRAME_BODY_FRD, ml.BA_DISTURBANCE_FRAME_WORLD_NED) == (0, 1)
+    assert (ml.BA_DISTURBANCE_TIME_BASE_SIMULATION, ml.BA_DISTURBANCE_TIME_BASE_RELEASE) == (0, 1)
+    # time_base is an extension: the CRC_EXTRA of the fields before it, older senders' 4
+    assert ml.MAVLink_ba_disturbance_message.crc_extra == 4
     assert [ml.BA_AXIS_SATURATION_X, ml.BA_AXIS_SATURATION_Y, ml.BA_AXIS_SATURATION_Z] == [1, 2, 4]
     assert ml.BA_CONTROLLER_FAULT_NONFINITE_INPUT == 1
     assert ml.BA_CONTROLLER_FAULT_AHRS_WATCHDOG == 2
@@ -211,7 +215,8 @@ def test_pymavlink_version_is_part_of_key(monkeypatch: pytest.MonkeyPatch) -> No
 
 
 def _definitions_with(tmp_path: Path, names: tuple[str, ...]) -> Path:
-    """The shipped definitions, with the compat XML's messages ``names`` added upstream."""
+    """The shipped definitions, with the compat XML's messages ``names`` and all its enums
+    added upstream."""
     shipped = mavlink_dialect.definitions_dir()
     defs = tmp_path / "defs"
     defs.mkdir()
@@ -223,14 +228,17 @@ def _definitions_with(tmp_path: Path, names: tuple[str, ...]) -> Path:
         start = compat.index(f'name="{name}"')
         start = compat.rindex("<message ", 0, start)
         messages += compat[start:compat.index("</message>", start) + len("</message>")]
+    enums = compat[compat.index("<enums>") + len("<enums>"):compat.index("</enums>")]
     minimal = (defs / "minimal.xml").read_text()
-    assert minimal.count("</messages>") == 1
+    assert minimal.count("</messages>") == 1 and minimal.count("</enums>") == 1
+    minimal = minimal.replace("</enums>", enums + "</enums>")
     (defs / "minimal.xml").write_text(minimal.replace("</messages>", messages + "</messages>"))
     return defs
 
 
 COMPAT_MESSAGES = ("PROTOCOL_VERSION", "COMPONENT_INFORMATION", "COMPONENT_METADATA",
-                   "AVAILABLE_MODES", "CURRENT_MODE", "AVAILABLE_MODES_MONITOR")
+                   "AVAILABLE_MODES", "CURRENT_MODE", "AVAILABLE_MODES_MONITOR", "ESC_INFO",
+                   "ESC_STATUS")
 
 
 def test_upstream_messages_of_the_compat_xml_are_dropped_one_by_one(tmp_path: Path) -> None:
@@ -239,6 +247,7 @@ def test_upstream_messages_of_the_compat_xml_are_dropped_one_by_one(tmp_path: Pa
     assert inputs.with_compat
     kept = inputs.files[_codegen.COMPAT_XML].decode()
     assert 'name="PROTOCOL_VERSION"' not in kept and 'name="COMPONENT_METADATA"' in kept
+    assert 'name="ESC_FAILURE_FLAGS"' not in kept  # upstream's enum, not ours twice
     module = _codegen.load(tmp_path / "cache", definitions=defs, module_name="_ba_upstream_one")
     assert module.mavlink_map[300].crc_extra == 217  # upstream's, from minimal.xml
     assert module.mavlink_map[397].crc_extra == 182  # ours, as upstream defines it
@@ -260,7 +269,7 @@ def test_upstream_protocol_version_does_not_clash(tmp_path: Path) -> None:
     files[mavlink_dialect.xml_path().name] = mavlink_dialect.xml_path().read_bytes()
     files[_codegen.COMPAT_XML] = (mavlink_dialect.xml_dir() / _codegen.COMPAT_XML).read_bytes()
     clash = _codegen.Inputs(files=files, key="clash", with_compat=True)
-    with pytest.raises(mavlink_dialect.DialectError, match="Duplicate message id 300"):
+    with pytest.raises(mavlink_dialect.DialectError, match="Duplicate"):
         _codegen.run_mavgen(clash, tmp_path / f"{mavlink_dialect.DIALECT_NAME}.py")
 
 
