@@ -92,17 +92,29 @@ def attitude_target(time_boot_ms: int, q_ref: Sequence[float], thrust: float,
 
 
 def sys_status(*, load: float, ahrs_healthy: bool, logging: bool | None = None,
-               make: Any = None) -> Any:
+               prearm_ok: bool = False, baro: bool | None = None, make: Any = None) -> Any:
     """SYS_STATUS with the loop load (fraction of the period spent computing).
 
     ``logging``: the flight log (MAV_SYS_STATUS_LOGGING, as PX4): None without one (bit
     absent), True while it writes, False once it failed (present, enabled, not healthy).
+    ``prearm_ok``: the pre-arm checks pass (MAV_SYS_STATUS_PREARM_CHECK, always present and
+    enabled, healthy when an arming would be accepted: :mod:`autopilot.prearm`).
+    ``baro``: the barometer (MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE): None before its first
+    sample (absent), then healthy while the height estimate it feeds is valid.
     """
     health = SENSORS if ahrs_healthy else SENSORS & ~(_M.MAV_SYS_STATUS_AHRS
                                                       | _M.MAV_SYS_STATUS_SENSOR_3D_GYRO)
-    present = SENSORS if logging is None else SENSORS | _M.MAV_SYS_STATUS_LOGGING
+    present = SENSORS | _M.MAV_SYS_STATUS_PREARM_CHECK
+    if prearm_ok:
+        health |= _M.MAV_SYS_STATUS_PREARM_CHECK
+    if logging is not None:
+        present |= _M.MAV_SYS_STATUS_LOGGING
     if logging:
         health |= _M.MAV_SYS_STATUS_LOGGING
+    if baro is not None:
+        present |= _M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    if baro:
+        health |= _M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
     per_mille = max(0, min(1000, round(load * 1000.0))) if math.isfinite(load) else 0
     return (make or _M.MAVLink_sys_status_message)(present, present, health, per_mille, 65535,
                                                    -1, -1, 0, 0, 0, 0, 0, 0)

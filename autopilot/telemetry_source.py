@@ -27,6 +27,7 @@ from autopilot.altitude import HOME_ALT_M
 from autopilot.core import FlightCore
 from autopilot.law import lyapunov_w_scalar
 from autopilot.manual import stick_pulses, sticks_fresh
+from autopilot.prearm import prearm_refusal
 from autopilot.state import RotorSpeeds
 from mavlink_dialect import fastcodec, mavlink
 
@@ -112,7 +113,9 @@ def _debug_vects(core: FlightCore, mk: Any) -> Any:
 def _sys_status(core: FlightCore, mk: Any) -> Any:
     st = core.state
     return tm.sys_status(load=st.load, ahrs_healthy=not st.fault_watchdog and st.has_sample,
-                         logging=st.logging, make=mk)
+                         logging=st.logging, prearm_ok=st.armed or prearm_refusal(core) is None,
+                         baro=None if st.baro_time_us is None else st.height.valid(core.now_us),
+                         make=mk)
 
 
 def _extended_sys_state(core: FlightCore, mk: Any) -> Any:
@@ -130,7 +133,9 @@ def _vfr_hud(core: FlightCore, mk: Any) -> Any:
     st = core.state
     if not st.height.valid(core.now_us):
         return None
-    return tm.vfr_hud(st.sample.q, st.thrust, HOME_ALT_M + st.height.height_m,
+    # the throttle of the motors: 0 while disarmed (as PX4), whatever the setpoint holds
+    return tm.vfr_hud(st.sample.q, st.thrust if st.armed else 0.0,
+                      HOME_ALT_M + st.height.height_m,
                       st.height.climb_m_s, mk)
 
 

@@ -28,11 +28,7 @@ Each accepted input sets ``state.sticks`` and ``state.sticks_us`` (now); the las
 either kind wins.  What the modes do with them, and the stick loss after
 ``COM_RC_LOSS_T``, is the control step's (:mod:`autopilot.step`).
 
-Arming (:func:`arming_denied`, PX4 Commander's rule): with fresh sticks, STABILIZED needs
-the throttle low (PX4's ``_is_throttle_low``: stick below -0.8 of -1..1, ``z < 0.1``),
-ALTCTL refuses it above centre (``_is_throttle_above_center``: above +0.2, ``z > 0.6``).
-Without sticks, or with lost ones, there is no throttle to check (PX4 skips the check when
-the manual control signal is lost).
+Arming with the sticks (PX4 Commander's throttle rule) is :mod:`autopilot.prearm`'s.
 
 The sticks in use are echoed as RC_CHANNELS (:func:`autopilot.telemetry_source.rc_channels`,
 streamed as PX4 does: 5 Hz on the GCS link, 20 Hz on the API link).
@@ -44,8 +40,8 @@ from collections.abc import Sequence
 from typing import Any
 
 from autopilot.core import FlightCore
-from autopilot.manual import RC_MAX_US, RC_MIN_US, Sticks, channel_sticks, sticks_fresh
-from autopilot.modes import MainMode
+from autopilot.manual import RC_MAX_US, RC_MIN_US, Sticks, channel_sticks
+from autopilot.prearm import arming_denied as arming_denied  # noqa: F401 - until commands imports it
 from autopilot.services.effects import Effect, Text
 from mavlink_dialect import mavlink
 
@@ -57,10 +53,6 @@ RC_PULSE_VALID_US = (500, 2500)
 """PX4's ``RC_INPUT_LOWEST_MIN_US`` .. ``RC_INPUT_HIGHEST_MAX_US``: a pulse outside is not RC."""
 RC_MAP_NAMES = ("RC_MAP_ROLL", "RC_MAP_PITCH", "RC_MAP_THROTTLE", "RC_MAP_YAW")
 BAD_TEXT_INTERVAL_US = 10_000_000
-THROTTLE_LOW_Z = 0.1
-"""PX4 ``_is_throttle_low``: throttle stick below -0.8 of -1..1, i.e. ``z < 0.1``."""
-THROTTLE_ABOVE_CENTRE_Z = 0.6
-"""PX4 ``_is_throttle_above_center``: throttle stick above +0.2 of -1..1, i.e. ``z > 0.6``."""
 
 
 def manual_control_sticks(x: int, y: int, z: int, r: int) -> Sticks | str:
@@ -101,26 +93,6 @@ def rc_map(core: FlightCore) -> tuple[int, int, int, int]:
     """``RC_MAP_ROLL``, ``RC_MAP_PITCH``, ``RC_MAP_THROTTLE``, ``RC_MAP_YAW``."""
     a, b, c, d = (int(core.params.value(n)) for n in RC_MAP_NAMES)
     return a, b, c, d
-
-
-def fresh_sticks(core: FlightCore) -> Sticks | None:
-    """The sticks if younger than ``COM_RC_LOSS_T``, else None."""
-    st = core.state
-    loss_s = float(core.params.value("COM_RC_LOSS_T"))
-    return st.sticks if sticks_fresh(st.sticks_us, core.now_us, loss_s) else None
-
-
-def arming_denied(core: FlightCore) -> str | None:
-    """PX4's throttle rule for arming in a manual mode: the refusal text, or None."""
-    sticks = fresh_sticks(core)
-    if sticks is None:
-        return None
-    main = core.mode.main_mode
-    if main is MainMode.STABILIZED and not sticks.z < THROTTLE_LOW_Z:
-        return "Arming denied: high throttle"
-    if main is MainMode.ALTCTL and sticks.z > THROTTLE_ABOVE_CENTRE_Z:
-        return "Arming denied: throttle above center"
-    return None
 
 
 class ManualControlService:

@@ -274,7 +274,8 @@ def test_height_telemetry_from_the_estimate(core: FlightCore, services: Services
     assert math.isnan(alt.bottom_clearance) and math.isnan(alt.altitude_terrain)
     hud = build(core, M.MAVLINK_MSG_ID_VFR_HUD)
     assert hud.alt == pytest.approx(HOME_ALT_MM / 1000 + 3.0, abs=1e-3)
-    assert hud.throttle == round(100 * core.state.thrust) and hud.groundspeed == 0.0
+    assert not core.state.armed and core.state.thrust > 0.5
+    assert hud.throttle == 0 and hud.groundspeed == 0.0  # disarmed: 0, as PX4
     ext = build(core, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)
     assert ext.landed_state == M.MAV_LANDED_STATE_ON_GROUND  # disarmed and still
     assert ext.vtol_state == M.MAV_VTOL_STATE_UNDEFINED

@@ -14,12 +14,12 @@ from autopilot import quaternion as quat
 from autopilot.core import FlightCore
 from autopilot.manual import Sticks, channel_sticks, stick_pulses
 from autopilot.modes import FlightMode, MainMode
+from autopilot.prearm import arming_denied
 from autopilot.services import Services
 from autopilot.services.effects import Reply, Text
 from autopilot.services.manual_control import (
     BAD_TEXT_INTERVAL_US,
     apply_override,
-    arming_denied,
     manual_control_sticks,
 )
 from autopilot.streams import LinkKind, StreamTable, default_rates_hz

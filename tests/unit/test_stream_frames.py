@@ -42,8 +42,12 @@ from mavlink_dialect.signing import KeyFile, LinkSigning
 WATCHED = (M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
            M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS, M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS)
 STEPS = 1070  # 14.08 s at 76 Hz
-GOLDEN = "fc4035572c6130a6e5596553b281709163b8d59d718a073514257cd55747d0d2"
-"""SHA-256 of :func:`fly` (see :func:`digest`), recorded with the autopilot before the change."""
+GOLDEN = "cf5a12cc1b4ab51a8a095c0e0b26b844b16cb844acaaf65e8766940889f9278e"
+"""SHA-256 of :func:`fly` (see :func:`digest`), recorded with the autopilot before the change.
+
+Recorded again when SYS_STATUS gained its pre-arm and barometer bits and VFR_HUD's throttle
+became 0 while disarmed: against the previous digest's frames only those two messages
+differed (SYS_STATUS 15/71/15 frames of the three links, VFR_HUD one each)."""
 
 
 def reference_send_streams(ground: GroundStations, now_us: int, build: Callable[[int], Any],
