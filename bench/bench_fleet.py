@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 import zenoh
-from bench_zenoh import LatencyProbe, cpu_seconds, free_tcp_port, pct, zenoh_config
+from bench_zenoh import LatencyProbe, cpu_seconds, free_tcp_port, machine_cpu_s, pct, zenoh_config
 from fleet_tools import arm_fleet, cpu_split, fleet_pids, stop_fleet
 
 from airframe.vehicle import load_vehicle
@@ -191,7 +191,9 @@ async def fleet_run(count: int, seconds: float, mode: str, sim_spin_ms: float | 
         probe = LatencyProbe()
         probe.start()
         w0 = time.monotonic()
+        _, steal0, _ = machine_cpu_s()
         await asyncio.sleep(seconds)
+        _, steal1, _ = machine_cpu_s()
         wall = time.monotonic() - w0
         probe.stop.set()
         cpu = {p: (cpu_seconds(p) - cpu0[p]) / wall for p in everyone}
@@ -235,7 +237,7 @@ async def fleet_run(count: int, seconds: float, mode: str, sim_spin_ms: float | 
             # the probe's own |period - 1/76 s| (absolute deadlines: the difference of two
             # latenesses), the vehicles' measure: a late wake-up counts twice in both
             "probe_period_p99_ms": pct(list(np.abs(np.diff(probe.late_ms))), 99),
-            "loadavg": (load0, load1)}
+            "steal_cores": (steal1 - steal0) / wall, "loadavg": (load0, load1)}
 
 
 def print_run(r: dict[str, Any]) -> bool:
@@ -258,7 +260,8 @@ def print_run(r: dict[str, Any]) -> bool:
           f"{worst['p99_ms'] - r['probe_period_p99_ms']:+.3f} ms over it")
     print(f"  {'':16s} CPU (cores): simulator per vehicle {r['sim_cpu_per_vehicle']:.4f}, "
           f"autopilot each {r['autopilot_cpu_mean']:.4f} (max {r['autopilot_cpu_max']:.4f}), "
-          f"router {r['router_cpu']:.3f}; simulator wake-ups {r['sim_wakeups_hz']:.0f}/s; "
+          f"router {r['router_cpu']:.3f}, taken by the hypervisor (steal) "
+          f"{r['steal_cores']:.3f}; simulator wake-ups {r['sim_wakeups_hz']:.0f}/s; "
           f"load average {r['loadavg'][0]:.1f} -> {r['loadavg'][1]:.1f}")
     a, sv = r["autopilot_period"], r["sim_period_per_vehicle"]
     print(f"  {'':16s} per period: autopilot user {a['user_us']:.0f} + system {a['sys_us']:.0f} "
