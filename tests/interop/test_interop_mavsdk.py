@@ -25,6 +25,9 @@ import pytest
 from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk, System, Vehicle
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.info import InfoAsync
+from mavsdk.asyncio.plugins.mission import MissionAsync, MissionError, MissionItem, MissionPlan
+from mavsdk.asyncio.plugins.mission_raw import MissionItem as RawItem
+from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync, MissionRawError
 from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync
 from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
@@ -162,7 +165,13 @@ async def test_mavsdk_discovers_a_px4_quadrotor(system: System) -> None:
             "ATT_GMAX_Z"} <= floats.keys()
     count = ParamStore.for_airframe(load_vehicle()).count  # the one table
     assert len(ints) + len(floats) == count and not params.custom_params
-    assert await TelemetryAsync(system).flight_mode() == FlightMode.STABILIZED
+    telemetry = TelemetryAsync(system)  # one plugin: a new one starts from an empty health
+    assert await telemetry.flight_mode() == FlightMode.STABILIZED
+
+    async def armable() -> bool:  # SYS_STATUS's pre-arm bit, which scripts wait for to arm
+        return (await telemetry.health()).is_armable
+
+    await eventually(armable, 5.0, "telemetry.health().is_armable")
 
 
 async def test_mavsdk_params_offboard_attitude_hold_and_a_second_gcs(
@@ -264,3 +273,35 @@ async def test_mavsdk_is_told_why_a_param_set_is_refused(system: System) -> None
     # MAVSDK joins STATUSTEXT chunks (id, chunk_seq) as PX4 sends them: the whole reason,
     # with the bound that was broken, must arrive.
     assert "0.05" in reason, f"reason cut short: {reason!r}"
+
+
+async def test_mavsdk_mission_uploads_fail_at_once_as_unsupported(system: System) -> None:
+    """No missions: each upload is answered UNSUPPORTED (not a 2.5 s TIMEOUT), with a text."""
+    telemetry = TelemetryAsync(system)
+    texts: list[str] = []
+
+    async def collect() -> None:
+        async for status in telemetry.subscribe_status_text():
+            texts.append(status.text)
+
+    collector = asyncio.create_task(collect())
+    try:
+        await asyncio.sleep(0.3)
+        item = MissionItem(47.3977, 8.5456, 20.0, 5.0, True, math.nan, math.nan,
+                           MissionItem.CameraAction.NONE, math.nan, math.nan, math.nan,
+                           math.nan, math.nan, MissionItem.VehicleAction.NONE)
+        with pytest.raises(MissionError) as refused:
+            await MissionAsync(system).upload_mission(MissionPlan([item]))
+        assert refused.value.result.name == "UNSUPPORTED", refused.value
+        vertices = [RawItem(i, 5, 5001, 0, 1, 4.0, 0.0, 0.0, 0.0, lat, 85455940, 0.0, 1)
+                    for i, lat in enumerate((473977420, 473987420, 473987420))]
+        with pytest.raises(MissionRawError) as fence:
+            await MissionRawAsync(system).upload_geofence(vertices)
+        assert fence.value.result.name == "UNSUPPORTED", fence.value
+        await eventually(lambda: asyncio.sleep(0, [t for t in texts if "fence upload" in t]),
+                         2.0, "a STATUSTEXT about the fence upload")
+    finally:
+        collector.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await collector
+    assert any(t.startswith("mission upload refused: no missions") for t in texts), texts
