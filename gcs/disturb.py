@@ -24,6 +24,9 @@ DISTURB_ANSWER_S = 2.0
 _M = mavlink
 
 
+FLOAT32_MAX = 3.4028234663852886e38
+"""The largest finite float32: the wire's type of the torque, force and duration."""
+
 async def cmd_disturb(args: argparse.Namespace) -> int:
     """``disturb``: BA_DISTURBANCE, or MAV_CMD_BA_DISTURBANCE with its ACK (``--via command``)."""
     torque, force = args.torque, args.force
@@ -33,6 +36,14 @@ async def cmd_disturb(args: argparse.Namespace) -> int:
                                   or args.after_release is not None):
         raise UsageError("--via command applies a body-frame disturbance now: "
                          "no --frame world, no --at, no --after-release")
+    for name, value in (("--at", args.at), ("--after-release", args.after_release)):
+        if value is not None and round(value * 1e6) >= 2**64:  # uint64 us on the wire
+            raise UsageError(f"{name} {value:g} s does not fit BA_DISTURBANCE's "
+                             f"start_time_usec (uint64 microseconds)")
+    for name, values in (("--torque", torque), ("--force", force),
+                         ("--duration", (args.duration,))):
+        if any(abs(v) > FLOAT32_MAX for v in values):  # float on the wire
+            raise UsageError(f"{name}: beyond a float32 ({FLOAT32_MAX:.3g}), cannot be sent")
     frame = (_M.BA_DISTURBANCE_FRAME_WORLD_NED if args.frame == "world"
              else _M.BA_DISTURBANCE_FRAME_BODY_FRD)
     async with vehicle_link(args) as client:

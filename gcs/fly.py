@@ -378,14 +378,16 @@ def _trajectory(rec: FlightTelemetry, scenario: Scenario, vehicle: Vehicle, gain
         raise FlightError("no complete telemetry rows in the flight")
     # k T since the release in whole microseconds, as the wire carries time: the same for
     # any release period (t_k - t_0 of the rounded times would differ by 1 us with k_0)
-    t = np.array([round(round((r.t_us - t0_us) / period_us) * period_us) for r in rows]) * 1e-6
+    j = [round((r.t_us - t0_us) / period_us) for r in rows]  # periods since the release
+    t = np.array([round(k * period_us) for k in j]) * 1e-6
     nan3 = (math.nan,) * 3
     q = np.array([r.q for r in rows])
     q_ref = np.array([scenario.reference.quaternion(tt) for tt in t])
     n = len(rows)
     dist = np.zeros((n, 3))
     for d in scenario.disturbances:  # in body axes, as sitl simulate records it
-        active = np.flatnonzero([d.active(tt) for tt in t])
+        acting = d.periods(vehicle.control_period_s)  # what was flown (release_timing)
+        active = np.flatnonzero([k in acting for k in j])
         if d.frame is Frame.BODY:
             dist[active] += np.array(d.torque_nm)
         else:

@@ -15,8 +15,9 @@ disturbance intervals shaded.  Sources, in order of preference:
   paper's gains if absent);
 - disturbances: BA_DISTURBANCE (start ``start_time_usec`` of simulated time, or the
   record's time when 0; with ``time_base`` RELEASE, ``start_time_usec`` after the release
-  the simulator's ``sim: released at t=...`` text gives: the first one logged after the
-  message, else the last one before it) and COMMAND_LONG MAV_CMD_BA_DISTURBANCE (now,
+  the simulator's ``sim: released at t=...`` texts give: the last one before the message
+  unless a ``sim: reset`` came between, else the next one unless a reset cleared it first)
+  and COMMAND_LONG MAV_CMD_BA_DISTURBANCE (now,
   ``param7`` s) not refused by their COMMAND_ACK; overlapping intervals (a message and its
   forwarded copy) are merged.
 
@@ -50,7 +51,7 @@ from mavlink_dialect.fields import text_of
 from mavlink_dialect.params_wire import param_name, param_value
 from mavlink_dialect.tlog import TlogRecord
 from sitl.figures import plot_run
-from sitl.hil_messages import RELEASED
+from sitl.hil_messages import RELEASED, RESET_TEXT
 from sitl.metrics import SETTLE_BAND_DEG, settle_time_s
 
 Array = NDArray[np.float64]
@@ -173,14 +174,24 @@ def _disturbances(by_type: ByType) -> list[tuple[float, float]]:
         i = int(np.clip(np.searchsorted(sim_t, sim_us, side="right") - 1, 0, len(sim_t) - 1))
         return sim_us + offset[i]
 
-    releases = [(r.t_us, float(match.group(1)) * 1e6) for r in by_type.get("STATUSTEXT", [])
-                if (match := RELEASED.search(text_of(r.msg.text)))]  # (log, simulated) us
+    texts = [(r.t_us, text_of(r.msg.text)) for r in by_type.get("STATUSTEXT", [])]
+    releases = [(t, float(match.group(1)) * 1e6) for t, text in texts
+                if (match := RELEASED.search(text))]  # (log, simulated) us
+    resets = [t for t, text in texts if text.startswith(RESET_TEXT.split("{")[0])]
 
     def release_us(t_us: int) -> float | None:
-        """The release a RELEASE-timed disturbance logged at ``t_us`` counts from."""
-        after = [sim for log, sim in releases if log >= t_us]
-        before = [sim for log, sim in releases if log < t_us]
-        return after[0] if after else before[-1] if before else None
+        """The release a RELEASE-timed disturbance logged at ``t_us`` counts from, if any.
+
+        The last release before it, unless a reset came between (the vehicle is held again);
+        else the next release, unless a reset clears it before (None: never applied).
+        """
+        before = [(log, sim) for log, sim in releases if log < t_us]
+        if before and not any(before[-1][0] < t < t_us for t in resets):
+            return before[-1][1]
+        after = [(log, sim) for log, sim in releases if log >= t_us]
+        if after and not any(t_us <= t < after[0][0] for t in resets):
+            return after[0][1]
+        return None
 
     refused = {(r.msg.get_srcSystem(), r.msg.command) for r in by_type.get("COMMAND_ACK", [])
                if r.msg.result != _ACCEPTED}
@@ -196,7 +207,11 @@ def _disturbances(by_type: ByType) -> list[tuple[float, float]]:
                 start = to_log(released + m.start_time_usec)
             else:
                 start = float(r.t_us) if m.start_time_usec == 0 else to_log(m.start_time_usec)
-            out.append((start, start + m.duration_s * 1e6))
+            end = start + m.duration_s * 1e6
+            start = max(start, float(r.t_us))  # a start in the past: what is left of it
+            end = min([end, *(float(t) for t in resets if start <= t < end)])  # a reset clears it
+            if end > start:
+                out.append((start, end))
         elif (kind == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_BA_DISTURBANCE
               and (m.target_system, m.command) not in refused):
             out.append((float(r.t_us), r.t_us + m.param7 * 1e6))

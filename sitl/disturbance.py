@@ -96,8 +96,9 @@ class AfterRelease:
         ``release_s + start_s``: for a release on the grid, ``k0 T``, and a start of whole
         microseconds it acts from period ``k0 + j`` with the same ``j`` whatever ``k0``
         (:meth:`Disturbance.active` compares ``j T`` with ``start_s`` less half a
-        microsecond; at 76 Hz the fractional microseconds of ``j T`` are multiples of 1/19,
-        none within 0.026 us of a half, far more than the sum's rounding).
+        microsecond): :func:`sitl.hil_messages.release_timing` sends ``j T`` rounded down,
+        half a microsecond from either side of that comparison, far more than the sum's
+        rounding.
         """
         d = self.disturbance
         return replace(d, start_s=release_s + d.start_s)

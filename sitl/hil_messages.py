@@ -52,6 +52,8 @@ RELEASE_TEXT = "sim: released at t={t:.3f} s"
 """The simulator's INFO STATUSTEXT at the release (``t``: simulated time, s), formatted."""
 RELEASED = re.compile(r"released at t=([-\d.eE+]+)")
 """:data:`RELEASE_TEXT` as ground stations read it: group 1 is the release time (s)."""
+RESET_TEXT = "sim: reset at t={t:.3f} s to {state}"
+"""The simulator's INFO STATUSTEXT of an accepted reset (it clears waiting disturbances)."""
 
 Vec3 = tuple[float, float, float]
 Vec4 = tuple[float, float, float, float]
@@ -346,12 +348,15 @@ def release_timing(d: Disturbance, period_s: float) -> tuple[int, float]:
     For a ``BA_DISTURBANCE`` of time base RELEASE (``gcs fly``).  ``sitl simulate``
     applies ``d`` over the periods ``j0 <= j < j1`` of
     :meth:`~sitl.disturbance.Disturbance.periods`.  The start is ``j0 T`` in whole
-    microseconds (the simulator finds it active from ``j0`` on; ``d.start_s`` rounded could
-    be a period late); the duration what is left to ``d``'s end, unless on the wire
-    (float32) that end would move to another period: then the middle of period ``j1 - 1``.
+    microseconds rounded down: the simulator, which compares a period's time with the start
+    less half a microsecond, then finds it active from ``j0`` on, with half a microsecond
+    of margin either way at any rate (``d.start_s`` rounded could be a period late; so could
+    ``j0 T`` rounded to the nearest, when it ends in exactly .5 us, as at 128 Hz); the
+    duration what is left to ``d``'s end, unless on the wire (float32) that end would move to
+    another period: then the middle of period ``j1 - 1``.
     """
     periods = d.periods(period_s)
-    start_us = round(periods.start * period_s * 1e6)
+    start_us = math.floor(periods.start * period_s * 1e6)
     if not periods:
         return start_us, 0.0
     start_s, stop = start_us * 1e-6, periods.stop

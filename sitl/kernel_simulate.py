@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 
 from airframe.vehicle import Vehicle
 from autopilot.law import AttitudeLaw, BoundedLaw, UnboundedLaw
-from sitl.disturbance import Disturbance, Frame
+from sitl.disturbance import HALF_US_S, Disturbance, Frame
 from sitl.kernels import AVAILABLE, _allocate, _jit
 from sitl.kernels import _attitude as _attitude_of
 from sitl.plant import Model, Plant
@@ -93,7 +93,7 @@ def ahrs_noise(plant: Plant, samples: int) -> Array:
 
 def _disturbance_table(disturbances: tuple[Disturbance, ...]) -> Array:
     """Rows ``start - 0.5 us, duration, torque (3), force (3), world`` for the kernel."""
-    rows = [(d.start_s - 0.5e-6, d.duration_s, *d.torque_nm, *d.force_n,
+    rows = [(d.start_s - HALF_US_S, d.duration_s, *d.torque_nm, *d.force_n,
              1.0 if d.frame is Frame.WORLD else 0.0) for d in disturbances]
     return np.array(rows, dtype=float).reshape(len(rows), 9)
 

@@ -75,6 +75,7 @@ from sitl.failures import Failures
 from sitl.ground import ContactEvent
 from sitl.hil_messages import (
     RELEASE_TEXT,
+    RESET_TEXT,
     ActuatorCommand,
     PeriodMessages,
     attitude_quaternion_fields,
@@ -306,7 +307,7 @@ class SimCore:
                     *statustext_messages(_WARNING, f"sim: reset rejected: {request}")]
         self.reset(request)
         return [_ack(msg, mavlink.MAV_RESULT_ACCEPTED), *statustext_messages(
-            _INFO, f"sim: reset at t={self.plant.t_s:.3f} s to {request.describe()}")]
+            _INFO, RESET_TEXT.format(t=self.plant.t_s, state=request.describe()))]
 
     def reset(self, state: InitialState) -> None:
         """Put the vehicle in ``state`` one period later, as at a start (module docstring)."""

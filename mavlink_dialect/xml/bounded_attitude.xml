@@ -74,7 +74,7 @@
         <description>Simulated time since the simulation start (the time_usec of the simulator's samples); 0: apply now.</description>
       </entry>
       <entry value="1" name="BA_DISTURBANCE_TIME_BASE_RELEASE">
-        <description>Microseconds after the release: the start of the first control period flown armed since the simulator's start or its last MAV_CMD_BA_SIM_RESET (the period its STATUSTEXT "sim: released at t=... s" names); 0: at the release itself. Sent before the release (e.g. before arming), the disturbance waits and acts from that period on; after it, a start in the past applies for what is left.</description>
+        <description>Microseconds after the release: the start of the first control period flown armed since the simulator's start or its last MAV_CMD_BA_SIM_RESET (with the hold, the period its STATUSTEXT "sim: released at t=... s" names; without it, --no-hold, no text is sent); 0: at the release itself. Sent before the release (e.g. before arming), the disturbance waits and acts from that period on; after it, a start in the past applies for what is left.</description>
       </entry>
     </enum>
     <enum name="BA_AXIS_SATURATION" bitmask="true">

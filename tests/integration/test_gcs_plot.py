@@ -221,3 +221,40 @@ def test_plot_cli_warnings_and_errors(tmp_path: Path) -> None:
     assert len(r.stderr.strip().splitlines()) == 1
     r = run_plot(str(tmp_path / "missing.tlog"), "-o", str(tmp_path / "m.png"))
     assert r.returncode == 1 and "cannot read" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_release_timed_pushes_across_releases_and_resets(tmp_path: Path) -> None:
+    """Sent after a release: from that release; cleared by a reset: not drawn (review R1)."""
+    sim, ap, gcs_codec = make_codec(1, 25), make_codec(1, 1), make_codec(255, 190)
+    path = tmp_path / "two-releases.tlog"
+
+    def text(w: TlogWriter, t: int, line: str) -> None:
+        w.write(t, mavlink.MAVLink_statustext_message(6, line.encode()).pack(sim))
+
+    def push(w: TlogWriter, t: int, after_us: int, duration_s: float) -> None:
+        w.write(t, mavlink.MAVLink_ba_disturbance_message(
+            1, 0, after_us, duration_s, [0.1, 0, 0], [0, 0, 0], 0,
+            mavlink.BA_DISTURBANCE_TIME_BASE_RELEASE).pack(gcs_codec))
+
+    with TlogWriter(path) as w:
+        for k in range(760):
+            t = k * PERIOD_US
+            w.write(t, mavlink.MAVLink_hil_state_quaternion_message(
+                t, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0).pack(sim))
+            w.write(t, mavlink.MAVLink_ba_controller_status_message(
+                t, [0.0] * 3, [0.0] * 3, 0, 0, 0.05, 0.0, 0.013, 0.013, 0.013, 0.0, 0,
+                k).pack(ap))
+            if k == 76:  # 1 s: a release
+                text(w, t, f"sim: released at t={t * 1e-6:.3f} s")
+            if k == 152:  # 2 s: 0.5 s after that release, 0.7 s: what is left, [2.0, 2.2)
+                push(w, t, 500_000, 0.7)
+            if k == 228:  # 3 s: a reset, then a push waiting for the next release ...
+                text(w, t, "sim: reset at t=3.000 s to roll 0.0 deg")
+            if k == 240:
+                push(w, t, 100_000, 0.1)
+            if k == 266:  # ... cleared by a second reset before it
+                text(w, t, "sim: reset at t=3.500 s to roll 0.0 deg")
+            if k == 304:  # 4 s: the next release
+                text(w, t, f"sim: released at t={t * 1e-6:.3f} s")
+    got = [(round(a, 2), round(b, 2)) for a, b in log_series(list(read_tlog(path))).disturbances]
+    assert got == [(2.0, 2.2)], got

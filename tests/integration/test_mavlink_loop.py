@@ -426,13 +426,15 @@ duration_s = 0.2
 torque_nm = [0.05, 0.0, 0.0]
 frame = "body"
 [[disturbance]]
-at_s = 0.1
+at_s = 0.1052636
 duration_s = 0.1
 torque_nm = [0.0, 0.0, 0.03]
 frame = "world"
 """
 """A push from the release period on (BA_DISTURBANCE time_base RELEASE, sent before arming),
-and one off the grid (0.1 s: from period 8, 0.105 s)."""
+and one off the grid, 0.4 us before period 8 (0.1052632 s): in process it acts from period 8,
+whose time in whole microseconds (105263) is before it (review R1: gcs fly's recorded column
+said period 9)."""
 
 
 @pytest.mark.timeout(60)
@@ -461,6 +463,9 @@ async def test_a_push_at_the_release_acts_in_the_release_period(tmp_path: Path) 
     assert any(t.startswith("sim: disturbance at release + 0.000 s for 0.200 s") for t in texts)
     assert on_time < 1e-5, f"first periods' rates {on_time:.3g} rad/s from simulate's"
     assert one_late > 100 * 1e-5  # the tolerance tells a one-period shift
+    # the recorded disturbance column is what was flown, period for period (body axes)
+    assert flown.disturbance_nm[i_fly[first]] == pytest.approx(
+        ref.disturbance_nm[i_ref[first]], abs=1e-6)
 
 
 @pytest.mark.timeout(60)

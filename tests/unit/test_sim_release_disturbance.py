@@ -188,3 +188,20 @@ def test_release_timing_acts_over_the_periods_simulate_does(at_s: float,
         scheduled = sent.at(k0 * PERIOD_S)
         flown = [j for j in range(last) if scheduled.active((k0 + j) * PERIOD_S)]
         assert flown == in_process, (k0, start_us, wire_s)
+
+
+@pytest.mark.parametrize("rate_hz", [76.0, 100.0, 128.0, 250.0, 256.0, 640.0, 77.7])
+def test_release_timing_holds_at_other_ahrs_rates(rate_hz: float) -> None:
+    """At 128, 256, 640 Hz ``j T`` can end in exactly .5 us: rounded to the nearest (half to
+    even) it started a period late for some release periods (review R1)."""
+    period_s = 1.0 / rate_hz
+    for at_s in (0.0, 3 * period_s, 0.05, 0.5, 1.05, 2.35, 5.0):
+        d = Disturbance(at_s, 0.2, PUSH_NM)
+        start_us, wire_s = release_timing(d, period_s)
+        sent = AfterRelease(Disturbance(start_us / 1e6, wire_s, PUSH_NM))
+        last = math.ceil((at_s + 0.2) / period_s) + 2
+        in_process = [j for j in range(last) if d.active(j * period_s)]
+        for k0 in range(0, 2001, 7):
+            scheduled = sent.at(k0 * period_s)
+            flown = [j for j in range(last) if scheduled.active((k0 + j) * period_s)]
+            assert flown == in_process, (rate_hz, at_s, k0, start_us)
