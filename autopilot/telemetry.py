@@ -194,12 +194,13 @@ def esc_status(time_usec: int, speeds_rad_s: Sequence[float],
 
 def esc_info(time_usec: int, counter: int, failure_flags: Sequence[int] = _ZERO4_INT,
              make: Any = None) -> Any:
-    """ESC_INFO, index 0, as PX4's SITL reports its simulated ESCs.
+    """ESC_INFO, index 0, for the simulated ESCs.
 
     :data:`ESC_COUNT` ESCs, all online (``info`` bits 0..3), connection type
     ESC_CONNECTION_TYPE_PPM (PX4's simulator leaves it 0), ``counter`` the reports received
     (uint16), ``failure_flags`` per ESC (ESC_FAILURE_FLAGS), no errors, temperature not
-    supplied (INT16_MAX).
+    supplied (INT16_MAX: our simulator has no ESC model; PX4's SITL invents one, 20 + 40 |u|
+    deg C, and a current and voltage too).
     """
     return (make or _M.MAVLink_esc_info_message)(
         0, time_usec, counter % 2**16, ESC_COUNT, _M.ESC_CONNECTION_TYPE_PPM,

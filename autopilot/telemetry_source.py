@@ -143,8 +143,9 @@ def _fresh_rotors(core: FlightCore) -> RotorSpeeds | None:
     """The latest rotor speeds if within :data:`ROTOR_TIMEOUT_US`, else None."""
     rotors = core.state.rotors
     received = rotors.received_us
-    if received is None or not 0 <= core.now_us - received <= ROTOR_TIMEOUT_US:
-        return None
+    if not core.state.sim_connected or received is None \
+            or not 0 <= core.now_us - received <= ROTOR_TIMEOUT_US:
+        return None  # gone with the simulator: in lockstep its clock stops with it (R2)
     return rotors
 
 

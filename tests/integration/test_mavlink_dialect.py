@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import struct
 import subprocess
@@ -264,12 +265,15 @@ def test_upstream_protocol_version_does_not_clash(tmp_path: Path) -> None:
     assert module.mavlink_map[397].crc_extra == 182
     assert module.MAVLINK_MSG_ID_BA_DISTURBANCE == ml.MAVLINK_MSG_ID_BA_DISTURBANCE
 
-    # Without dropping our copy, mavgen rejects the duplicate id.
+    # Without dropping our copy, mavgen rejects the duplicate id (our compat's enums left
+    # out: the fake upstream has them too, and mavgen would stop at those first).
     files = dict(inputs.files)
     files[mavlink_dialect.xml_path().name] = mavlink_dialect.xml_path().read_bytes()
-    files[_codegen.COMPAT_XML] = (mavlink_dialect.xml_dir() / _codegen.COMPAT_XML).read_bytes()
+    compat = (mavlink_dialect.xml_dir() / _codegen.COMPAT_XML).read_text(encoding="utf-8")
+    files[_codegen.COMPAT_XML] = re.sub(r"<enums>.*?</enums>", "", compat,
+                                        flags=re.DOTALL).encode()
     clash = _codegen.Inputs(files=files, key="clash", with_compat=True)
-    with pytest.raises(mavlink_dialect.DialectError, match="Duplicate"):
+    with pytest.raises(mavlink_dialect.DialectError, match="Duplicate message id 300"):
         _codegen.run_mavgen(clash, tmp_path / f"{mavlink_dialect.DIALECT_NAME}.py")
 
 

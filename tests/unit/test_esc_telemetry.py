@@ -96,6 +96,7 @@ def test_esc_status_and_info_fields() -> None:
 
 def test_built_from_the_latest_rotor_speeds_while_fresh() -> None:
     core = make_core()  # autopilot time 1 s
+    core.state.sim_connected = True
     assert telemetry_source.ROTORS == {ESC_STATUS, ESC_INFO}
     for msg_id in telemetry_source.ROTORS:
         assert telemetry_source.build(core, msg_id) is None  # no report yet
@@ -105,6 +106,10 @@ def test_built_from_the_latest_rotor_speeds_while_fresh() -> None:
     assert (status.index, status.time_usec, status.rpm) == (0, 1_000_000, RPM)
     info = decoded(telemetry_source.build(core, ESC_INFO))
     assert (info.counter, info.time_usec) == (2, 1_000_000)
+    core.state.sim_connected = False  # the simulator gone: in lockstep time stops with it
+    assert telemetry_source.build(core, ESC_STATUS) is None
+    assert telemetry_source.build(core, ESC_INFO) is None
+    core.state.sim_connected = True
     core.clock.set_us(1_000_000 + telemetry_source.ROTOR_TIMEOUT_US)
     assert telemetry_source.build(core, ESC_STATUS) is not None
     core.clock.set_us(1_000_001 + telemetry_source.ROTOR_TIMEOUT_US)  # stale: none
@@ -142,6 +147,7 @@ def test_streamed_from_the_simulator_report_on(kind: LinkKind, per_8s: int) -> N
         gcs = KeptLink("gcs")
         ap.ground.add(gcs, StreamTable(kind, loop_period_us=loop_us))
         ap.sim.link = KeptLink("sim")  # type: ignore[assignment]
+        ap.core.state.sim_connected = True  # as the connection's callback sets it
         before: list[Any] = []
         for k in range(1, 1 + 2 * 76):  # 2 s without rotor reports: no ESC messages
             for m in _frames(k * loop_us, None):
@@ -178,6 +184,7 @@ def test_streamed_from_the_simulator_report_on(kind: LinkKind, per_8s: int) -> N
 
 def test_request_message_and_message_interval_of_the_esc_messages() -> None:
     core = make_core()
+    core.state.sim_connected = True
     service = CommandService(core)
 
     def request(msg_id: int) -> list[Any]:
