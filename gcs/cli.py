@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 from mavlink_dialect.cliargs import (
     CliParser,
     UsageError,
+    angle_deg_arg,
     describe_subcommands,
     finite_float_arg,
     floats_arg,
@@ -225,9 +226,11 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         p = sub.add_parser("attitude", help="stream a constant attitude setpoint "
                            "(SET_ATTITUDE_TARGET)")
         add_link_options(p)
-        for axis in AXES:
-            p.add_argument(f"--{axis}", type=finite_float_arg, default=0.0, metavar="DEG",
-                           help=f"{axis} angle (deg, ZYX Euler; default 0)")
+        for axis in AXES:  # ZYX Euler: pitch within +-90 deg, roll and yaw within +-180 deg
+            p.add_argument(f"--{axis}", type=angle_deg_arg(90.0 if axis == "pitch" else 180.0),
+                           default=0.0, metavar="DEG",
+                           help=f"{axis} angle (deg, ZYX Euler, within "
+                           f"+-{90 if axis == 'pitch' else 180}; default 0)")
         _add_setpoint_options(p)
         p.set_defaults(func=_lazy("gcs.setpoint_tools:cmd_attitude"))
     if want("track"):

@@ -47,6 +47,7 @@ class GcsClient:
         self.link = UdpLink("gcs", system_id, component_id, self._on_message, local=local,
                             remote=remote, signing=station_signing(signing))
         self.vehicle: Address | None = remote
+        self._remote = remote  # the endpoint given (udpout), for the messages
         self.target_system = 1
         self.target_component = AUTOPILOT_COMPONENT_ID
         self._subscribers: dict[str, list[Callable[[Any], None]]] = defaultdict(list)
@@ -143,8 +144,11 @@ class GcsClient:
         try:
             await asyncio.wait_for(self._heartbeat.wait(), timeout_s)
         except TimeoutError:
-            raise LinkTimeout(f"no vehicle heartbeat on udp:{self.local[0]}:{self.local[1]} "
-                              f"within {timeout_s:g} s") from None
+            here = f"udp:{self.local[0]}:{self.local[1]}"
+            where = here if self._remote is None else \
+                f"udp:{self._remote[0]}:{self._remote[1]} (listening on {here})"
+            raise LinkTimeout(f"no vehicle heartbeat from {where} within {timeout_s:g} s") \
+                from None
 
     def send(self, msg: Any) -> None:
         """Send to the vehicle."""

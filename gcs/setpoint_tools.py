@@ -15,6 +15,7 @@ import argparse
 import asyncio
 import contextlib
 import math
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -161,6 +162,13 @@ async def stream_setpoints(client: GcsClient, reference: Callable[[float], Seque
         progress = Progress(STATUS_PERIOD_S)
         undo = (lambda: None) if tracking is None else client.subscribe(
             "ATTITUDE_QUATERNION", tracking.take)
+        seen: list[modes.FlightMode | None] = []  # the vehicle's modes, from its HEARTBEAT
+
+        def heartbeat(msg: Any) -> None:
+            if msg.get_srcComponent() == AUTOPILOT_COMPONENT_ID:
+                seen.append(modes.decode(msg.custom_mode))
+
+        undo_heartbeat = client.subscribe("HEARTBEAT", heartbeat)
         task = asyncio.create_task(stream())
         try:
             if offboard:
@@ -178,7 +186,13 @@ async def stream_setpoints(client: GcsClient, reference: Callable[[float], Seque
             with contextlib.suppress(asyncio.CancelledError):
                 await task
             undo()
+            undo_heartbeat()
             progress.done()
+    if not offboard and seen and modes.FlightMode.OFFBOARD not in seen:
+        mode = seen[-1]
+        print(f"note: the vehicle stayed in {'an unknown mode' if mode is None else mode.name}, "
+              "not OFFBOARD, so it did not follow these setpoints: add --offboard, or switch "
+              "it to OFFBOARD (gcs mode offboard) while they stream", file=sys.stderr)
     return sent
 
 

@@ -76,6 +76,20 @@ def nonnegative_float_arg(text: str) -> float:
     return value
 
 
+def angle_deg_arg(limit_deg: float) -> Callable[[str], float]:
+    """Argparse type for an angle in ``[-limit_deg, limit_deg]`` degrees (a finite number)."""
+
+    def parse(text: str) -> float:
+        value = finite_float_arg(text)
+        if not -limit_deg <= value <= limit_deg:
+            raise argparse.ArgumentTypeError(
+                f"must be within -{limit_deg:g}..{limit_deg:g} deg, got {text!r}")
+        return value
+
+    parse.__name__ = "angle"
+    return parse
+
+
 def int_arg(noun: str, rule: str, low: int, high: int | None = None) -> Callable[[str], int]:
     """Argparse type for an integer in ``[low, high]``: "not NOUN: 'x'", "RULE, got N"."""
 

@@ -227,6 +227,11 @@ def test_system_id_picks_the_vehicle() -> None:
      "--after-release", "0"],
     ["disturb", "--torque", "0,0,0", "--duration", "1", "--at", "3", "--after-release", "0"],
     ["disturb", "--torque", "0,0,0", "--duration", "1", "--after-release", "-1"],
+    ["disturb", "--torque", "0,0,0", "--duration", "1", "--after-release", "1e20"],
+    ["disturb", "--torque", "0,0,0", "--duration", "1", "--at", "1e20"],
+    ["disturb", "--torque", "1e39,0,0", "--duration", "1"],
+    ["disturb", "--torque", "0,0,0", "--duration", "1e39"],
+    ["attitude", "--roll", "400"], ["attitude", "--pitch", "-90.5"],
     ["mode", "flying"],
     ["param"], ["param", "frob"], ["param", "set", "ATT_KAPPA"],
     ["watch", "--duration", "-1"],
@@ -262,8 +267,13 @@ def test_no_vehicle_exits_1_with_one_line() -> None:
     t0 = time.monotonic()
     r = gcs("arm", "--connect", f"udp:127.0.0.1:{port}", "--timeout", "0.5")
     assert r.returncode == 1
-    assert "no vehicle heartbeat" in one_line_error(r)
+    assert f"no vehicle heartbeat from udp:127.0.0.1:{port} within" in one_line_error(r)
     assert time.monotonic() - t0 < 10
+    far = free_udp_port()  # udpout: the message names the endpoint given, not our own port
+    r = gcs("arm", "--connect", f"udpout:127.0.0.1:{far}", "--timeout", "0.5")
+    assert r.returncode == 1
+    assert f"no vehicle heartbeat from udp:127.0.0.1:{far} (listening on udp:127.0.0.1:" \
+        in one_line_error(r), one_line_error(r)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
         busy.bind(("127.0.0.1", 0))
         r = gcs("watch", "--once", "--connect", f"udp:127.0.0.1:{busy.getsockname()[1]}")
@@ -337,6 +347,15 @@ def test_arm_mode_disarm(stack: LiveStack) -> None:
                 for rec in stack.log() if rec.msg.get_type() == "COMMAND_LONG"]
     assert (176, 1.0, 4.0, 3.0) in commands  # DO_SET_MODE custom, AUTO, LOITER
     assert (400, 0.0, 21196.0, 0.0) in commands  # forced disarm
+
+
+def test_attitude_without_offboard_says_the_vehicle_did_not_follow(stack: LiveStack) -> None:
+    assert gcs("mode", "STABILIZED", *stack.connect).returncode == 0
+    r = gcs("attitude", "--roll", "5", "--duration", "1", *stack.connect)
+    assert r.returncode == 0, (r.stdout, r.stderr)
+    assert "stayed in STABILIZED, not OFFBOARD" in r.stderr and "--offboard" in r.stderr
+    r = gcs("attitude", "--roll", "400", "--duration", "1", *stack.connect)  # 40 deg? no
+    assert r.returncode == 2 and "must be within -180..180 deg" in one_line_error(r)
 
 
 def test_attitude_offboard_is_flown(stack: LiveStack) -> None:
