@@ -361,7 +361,8 @@ class ParamStore:
             if not result.accepted:
                 value = repr(data[name])
                 value = value if len(value) <= 40 else value[:37] + "..."
-                warnings.append(f"{target}: {name} = {value} ignored: {result.reason}")
+                reason = (result.reason or "").removeprefix(f"{name}: ")  # named once
+                warnings.append(f"{target}: {name} = {value} ignored: {reason}")
         if len(warnings) > MAX_LOAD_WARNINGS:
             more = len(warnings) - MAX_LOAD_WARNINGS + 1
             warnings[MAX_LOAD_WARNINGS - 1:] = [f"{target}: {more} more entries ignored"]

@@ -50,6 +50,10 @@ class Services:
                               ("SET_MODE", set_mode),
                               ("MISSION_REQUEST_LIST", missions.request_list),
                               ("MISSION_CLEAR_ALL", missions.clear_all),
+                              ("MISSION_COUNT", missions.count),
+                              ("MISSION_ITEM", missions.item),
+                              ("MISSION_ITEM_INT", missions.item),
+                              ("MISSION_SET_CURRENT", missions.set_current),
                               ("TIMESYNC", misc.timesync),
                               ("BA_DISTURBANCE", misc.disturbance)):
             on[name] = self._bind(service)

@@ -7,16 +7,22 @@ AUTOPILOT_VERSION of REQUEST_AUTOPILOT_CAPABILITIES...), as PX4 does.
 - ARM_DISARM: arming needs an AHRS sample, no watchdog fault and a connected simulator
   (TEMPORARILY_REJECTED and a STATUSTEXT otherwise), and in STABILIZED or ALTCTL with
   fresh sticks the throttle low (PX4's rule,
-  :func:`autopilot.services.manual_control.arming_denied`; TEMPORARILY_REJECTED and PX4's
+  :func:`autopilot.prearm.arming_denied`; TEMPORARILY_REJECTED and PX4's
   text; a forced arm, param2 21196, skips it as PX4's); disarming is allowed in the air,
-  landed or not (a kill switch); param1 other than 0 or 1 is DENIED.
+  landed or not (a kill switch); param1 and param2 are rounded as PX4's Commander does
+  (:func:`lround`: 0.5 arms), another param1 is DENIED with PX4's text.
 - REQUEST_MESSAGE: any message of :func:`autopilot.telemetry_source.build` that can be sent
   now; AVAILABLE_MODES (param2 0: every mode, i: the i-th; another index DENIED with a
   text, :mod:`autopilot.standard_modes`); COMPONENT_METADATA and COMPONENT_INFORMATION
   (the component metadata over MAVLink FTP, :mod:`autopilot.component_metadata`).
 - DO_SET_STANDARD_MODE: the standard modes protocol (ALTITUDE_HOLD is ALTCTL; another
   standard mode FAILED with a text, as the protocol says).
-- SET_MESSAGE_INTERVAL / GET_MESSAGE_INTERVAL: the stream table of the link it came on.
+- SET_MESSAGE_INTERVAL / GET_MESSAGE_INTERVAL: the stream table of the link it came on
+  (an interval below -1 is DENIED with a text: MAVLink defines -1, 0 and > 0 only).
+- DO_SET_MISSION_CURRENT, MISSION_START: DENIED with a text, as PX4 answers them with an
+  empty mission (:mod:`~autopilot.services.missions`).
+- A command of :data:`UNSUPPORTED_TEXTS` (takeoff, land, reboot...): UNSUPPORTED and one
+  STATUSTEXT with the reason and what to do instead.
 - BA_SIM_RESET (the reset over MAVLink): :meth:`CommandService.sim_reset`; its ACK comes
   later, from :mod:`autopilot.sim_session`.
 - BA_SIM_SETUP (seed, noise, test stand, gyro range for the simulator's next reset):
@@ -37,7 +43,7 @@ from collections.abc import Callable
 from typing import Any
 
 from airframe.capability import Capability
-from autopilot import standard_modes
+from autopilot import standard_modes, telemetry_source
 from autopilot import telemetry as tm
 from autopilot.component_metadata import (
     component_information_message,
@@ -47,12 +53,11 @@ from autopilot.component_metadata import (
 from autopilot.core import RESET_TIMEOUT_US, FlightCore, PendingReset
 from autopilot.manual import sticks_fresh
 from autopilot.modes import FlightMode, from_do_set_mode
-from autopilot.services import failure_injection, lockstep_gate
+from autopilot.prearm import ahrs_refusal, arming_denied
+from autopilot.services import failure_injection, lockstep_gate, missions
 from autopilot.services.effects import Broadcast, Effect, Reply, Text, ToSim
-from autopilot.services.manual_control import arming_denied
 from autopilot.services.mode_requests import request_mode
 from autopilot.streams import StreamTable
-from autopilot.telemetry_source import build
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import (
     FORCE_ARM_DISARM_MAGIC,
@@ -103,8 +108,13 @@ class CommandService:
         handler = _HANDLERS.get(msg.command)
         after: list[Any] = []
         self._sender = (msg.get_srcSystem(), msg.get_srcComponent())
-        result = _M.MAV_RESULT_UNSUPPORTED if handler is None \
-            else handler(self, command_params(msg), streams, effects, after)
+        if handler is None:
+            result = _M.MAV_RESULT_UNSUPPORTED
+            if msg.command in UNSUPPORTED_TEXTS:
+                effects.append(Text(_M.MAV_SEVERITY_WARNING, UNSUPPORTED_TEXTS[msg.command],
+                                    to_sender=True))
+        else:
+            result = handler(self, command_params(msg), streams, effects, after)
         if result == ACK_LATER:
             return effects
         effects.append(Reply(_M.MAVLink_command_ack_message(
@@ -116,11 +126,13 @@ class CommandService:
                    after: list[Any]) -> int:
         """MAV_CMD_COMPONENT_ARM_DISARM (param1 1 arm, 0 disarm; param2 21196 forces)."""
         st, core = self.core.state, self.core
-        if p[0] == 1.0:
-            if not st.has_sample or st.fault_watchdog or not st.sim_connected:
-                effects.append(Text(_M.MAV_SEVERITY_CRITICAL, "arming denied: no AHRS data"))
+        action, forced = lround(p[0]), lround(p[1]) == FORCE_ARM_DISARM_MAGIC
+        if action == 1:
+            no_ahrs = ahrs_refusal(core)  # forced or not: the law needs samples
+            if no_ahrs is not None:
+                effects.append(Text(_M.MAV_SEVERITY_CRITICAL, no_ahrs))
                 return _M.MAV_RESULT_TEMPORARILY_REJECTED
-            denied = None if st.armed or p[1] == FORCE_ARM_DISARM_MAGIC else arming_denied(core)
+            denied = None if st.armed or forced else arming_denied(core)
             if denied is not None:  # PX4: the throttle stick of a manual mode
                 effects.append(Text(_M.MAV_SEVERITY_CRITICAL, denied))
                 return _M.MAV_RESULT_TEMPORARILY_REJECTED
@@ -133,13 +145,14 @@ class CommandService:
                     core.modes.capture_heading(st.sample.q)
                 effects.append(Text(_M.MAV_SEVERITY_INFO, "armed"))
             return _M.MAV_RESULT_ACCEPTED
-        if p[0] == 0.0:
+        if action == 0:
             if st.armed:
                 st.armed = False
-                forced = p[1] == FORCE_ARM_DISARM_MAGIC
                 effects.append(Text(_M.MAV_SEVERITY_INFO,
                                     "disarmed (forced)" if forced else "disarmed"))
             return _M.MAV_RESULT_ACCEPTED
+        effects.append(Text(_M.MAV_SEVERITY_CRITICAL,
+                            f"Unsupported ARM_DISARM param: {p[0]:.3f}"))  # PX4's text
         return _M.MAV_RESULT_DENIED
 
     def do_set_mode(self, p: Params, streams: StreamTable | None, effects: list[Effect],
@@ -164,7 +177,7 @@ class CommandService:
             files = metadata_files(self.core.params.definitions, firmware_version=FIRMWARE)
             after.append(METADATA[int(msg_id)](files, self.core.time_boot_ms))
             return _M.MAV_RESULT_ACCEPTED
-        msg = build(self.core, int(msg_id))
+        msg = telemetry_source.build(self.core, int(msg_id))  # at call time: no cycle
         if msg is None:
             return _M.MAV_RESULT_UNSUPPORTED
         after.extend(msg if isinstance(msg, list) else [msg])  # a list: one per name
@@ -177,8 +190,26 @@ class CommandService:
 
     def set_message_interval(self, p: Params, streams: StreamTable | None,
                              effects: list[Effect], after: list[Any]) -> int:
-        """MAV_CMD_SET_MESSAGE_INTERVAL on the link it came on."""
+        """MAV_CMD_SET_MESSAGE_INTERVAL on the link it came on (param2 < -1 is DENIED)."""
+        if p[1] < -1:  # MAVLink defines -1 (off), 0 (default) and > 0 (us) only
+            effects.append(Text(_M.MAV_SEVERITY_WARNING,
+                                f"message interval {p[1]:g} us refused: -1 stops, 0 is the "
+                                "default, > 0 is the interval in us", to_sender=True))
+            return _M.MAV_RESULT_DENIED
         return _M.MAV_RESULT_DENIED if streams is None else streams.set_interval(p[0], p[1])
+
+    def set_mission_current(self, p: Params, streams: StreamTable | None,
+                            effects: list[Effect], after: list[Any]) -> int:
+        """MAV_CMD_DO_SET_MISSION_CURRENT: DENIED, the mission is empty (as PX4's)."""
+        effects.append(Text(_M.MAV_SEVERITY_WARNING, missions.NO_MISSION, to_sender=True))
+        return _M.MAV_RESULT_DENIED
+
+    def mission_start(self, p: Params, streams: StreamTable | None, effects: list[Effect],
+                      after: list[Any]) -> int:
+        """MAV_CMD_MISSION_START: DENIED, no valid mission (as PX4's Commander)."""
+        effects.append(Text(_M.MAV_SEVERITY_WARNING, f"mission start denied: {missions.WHY}",
+                            to_sender=True))
+        return _M.MAV_RESULT_DENIED
 
     def get_message_interval(self, p: Params, streams: StreamTable | None,
                              effects: list[Effect], after: list[Any]) -> int:
@@ -317,4 +348,37 @@ _HANDLERS: dict[int, Handler] = {
     _M.MAV_CMD_BA_SIM_SETUP: CommandService.sim_setup,
     _M.MAV_CMD_INJECT_FAILURE: CommandService.inject_failure,
     _M.MAV_CMD_BA_GCS_LOCKSTEP: lockstep_gate.command,
+    _M.MAV_CMD_DO_SET_MISSION_CURRENT: CommandService.set_mission_current,
+    _M.MAV_CMD_MISSION_START: CommandService.mission_start,
 }
+
+UNSUPPORTED_TEXTS: dict[int, str] = {
+    _M.MAV_CMD_NAV_TAKEOFF: "takeoff not supported: arm in ALTCTL and raise the throttle",
+    _M.MAV_CMD_NAV_LAND: "land not supported: in ALTCTL hold the throttle low to descend, "
+                         "then disarm",
+    _M.MAV_CMD_NAV_RETURN_TO_LAUNCH: "return not supported (no position control): fly back "
+                                     "in ALTCTL or STABILIZED",
+    _M.MAV_CMD_DO_REPOSITION: "reposition not supported (no position control): fly in "
+                              "ALTCTL or STABILIZED",
+    _M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: "reboot/shutdown not supported: restart the "
+                                          "autopilot process",
+    _M.MAV_CMD_DO_FLIGHTTERMINATION: "flight termination not supported: a forced disarm "
+                                     "(ARM_DISARM 0, 21196) stops the motors",
+    _M.MAV_CMD_DO_MOTOR_TEST: "motor test not supported: arm in STABILIZED and raise the "
+                              "throttle",
+    _M.MAV_CMD_DO_SET_ACTUATOR: "set actuator not supported: the motors follow the "
+                                "attitude law only",
+}
+"""The reason and what to do instead, sent once with the UNSUPPORTED ACK of each command a
+PX4 user tries first.  Other unknown commands get the ACK alone: ground stations send some
+on every connection, and a text each would flood the user."""
+
+
+def lround(value: float) -> int | None:
+    """``value`` to the nearest integer, halves away from zero; None for NaN and infinities.
+
+    C's ``lroundf``, as PX4's Commander reads ARM_DISARM's param1 and param2.
+    """
+    if not math.isfinite(value):
+        return None
+    return int(math.copysign(math.floor(abs(value) + 0.5), value))

@@ -41,7 +41,6 @@ from typing import Any
 
 from autopilot.core import FlightCore
 from autopilot.manual import RC_MAX_US, RC_MIN_US, Sticks, channel_sticks
-from autopilot.prearm import arming_denied as arming_denied  # noqa: F401 - until commands imports it
 from autopilot.services.effects import Effect, Text
 from mavlink_dialect import mavlink
 

@@ -3,8 +3,10 @@
 As PX4 answers them: the list is every PARAM_VALUE in index order; a read of an unknown
 name or index is a PARAM_ERROR (DOES_NOT_EXIST) and a STATUSTEXT; an accepted set is
 broadcast as PARAM_VALUE to every ground station (and saved when the vehicle has a params
-file); a refused one is answered by a STATUSTEXT with the reason and the unchanged
-PARAM_VALUE.  ``SIM_TWIST_TIME`` > 0 sends the ``SIM_TWIST_*`` torque to the simulator
+file); a refused one is answered by a STATUSTEXT with the reason (naming the parameter
+once) and the unchanged PARAM_VALUE.  A PARAM_SET whose ``param_type`` is not the
+parameter's is refused so (PX4: "param types mismatch"), never read as the other type.
+``SIM_TWIST_TIME`` > 0 sends the ``SIM_TWIST_*`` torque to the simulator
 for that many ms (the simulator disturbance as a parameter, for ground stations that can
 only set parameters).
 """
@@ -20,6 +22,12 @@ from mavlink_dialect import mavlink
 from mavlink_dialect.params_wire import PARAM_ID_LEN, param_name
 
 _M = mavlink
+
+
+def type_name(param_type: int) -> str:
+    """MAV_PARAM_TYPE ``param_type`` as PX4 and QGroundControl print it: INT32, REAL32..."""
+    entry = _M.enums["MAV_PARAM_TYPE"].get(int(param_type))
+    return entry.name.removeprefix("MAV_PARAM_TYPE_") if entry else f"type {param_type}"
 
 
 class ParameterService:
@@ -65,13 +73,16 @@ class ParameterService:
         if not core.for_us(msg):
             return []
         name = param_name(msg)
-        index = core.params.index_of(name)
-        if index is None:
+        index, d = core.params.index_of(name), core.params.definition(name)
+        if index is None or d is None:
             return self._unknown(name, -1, msg)
+        if int(msg.param_type) != int(d.type):
+            # PX4's "param types mismatch", in one STATUSTEXT chunk (at most 49 characters)
+            return self._refused(name, index, f"{name} is {type_name(d.type)}, not "
+                                 f"{type_name(msg.param_type)}: refused")
         result = core.params.set_from_wire(name, msg.param_value)
         if not result.accepted:
-            return [Text(_M.MAV_SEVERITY_WARNING, f"{name}: {result.reason}", to_sender=True),
-                    Reply(self.param_value(index))]
+            return self._refused(name, index, result.reason or "refused")
         effects: list[Effect] = [Broadcast(self.param_value(index))]
         if self.persistent and result.changed:
             effects.append(SaveParams())
@@ -85,6 +96,12 @@ class ParameterService:
                 effects.append(Text(_M.MAV_SEVERITY_WARNING,
                                     "SIM_TWIST: no simulator connected", to_sender=True))
         return effects
+
+    def _refused(self, name: str, index: int, reason: str) -> list[Effect]:
+        """A refused PARAM_SET: the reason (named once) and the unchanged PARAM_VALUE."""
+        text = reason if reason.startswith((f"{name}:", f"{name} ")) else f"{name}: {reason}"
+        return [Text(_M.MAV_SEVERITY_WARNING, text, to_sender=True),
+                Reply(self.param_value(index))]
 
     def _unknown(self, name: str, index: int, msg: Any) -> list[Effect]:
         error = _M.MAVLink_param_error_message(msg.get_srcSystem(), msg.get_srcComponent(),

@@ -181,6 +181,7 @@ class SideGcs:
                                                source_system=254, source_component=190)
         self.beats: list[tuple[float, int, int]] = []  # t, base_mode, custom_mode
         self.params: list[tuple[float, str, float]] = []
+        self.texts: list[tuple[float, str]] = []  # the STATUSTEXT this GCS gets
         self.thrust = 0.5
         self.streaming = threading.Event()
         self._stop = threading.Event()
@@ -209,6 +210,8 @@ class SideGcs:
                         self.beats.append((time.monotonic(), msg.base_mode, msg.custom_mode))
                     elif kind == "PARAM_VALUE":
                         self.params.append((time.monotonic(), msg.param_id, msg.param_value))
+                    elif kind == "STATUSTEXT":
+                        self.texts.append((time.monotonic(), msg.text))
                 msg = self.conn.recv_match(blocking=False)
 
     def heartbeat(self, custom_mode: int, armed: bool, since: float,
@@ -320,6 +323,69 @@ def test_param_set_and_a_refused_set(rig: Rig) -> None:
         time.sleep(0.5)
     mark = mp.cmd("param show ATT_KAPPA")
     assert abs(float(mp.expect(r"ATT_KAPPA\s+(\S+)\s*$", 5.0, mark).group(1)) - 0.075) < 1e-6
+
+
+def test_param_set_of_an_integer_and_a_pymavlink_set_of_the_wrong_type(rig: Rig) -> None:
+    """MAVProxy sends an INT32 as INT32 (the type it read); pymavlink's ``param_set_send``
+    sends REAL32 unless told: refused, nothing changed, the reason to that GCS only."""
+    mp, side = rig.mavproxy, rig.side
+    mp.expect(rf"Received {PARAM_COUNT} parameters", 10.0)
+    try:
+        mp.cmd("param set SYS_FAILURE_EN 1")
+        time.sleep(0.5)
+        mark = mp.cmd("param show SYS_FAILURE_EN")
+        assert mp.expect(r"SYS_FAILURE_EN\s+(\S+)\s*$", 5.0, mark).group(1) == "1"
+    finally:
+        mp.cmd("param set SYS_FAILURE_EN 0")
+        time.sleep(0.5)
+    mark = mp.cmd("param show SYS_FAILURE_EN")
+    assert mp.expect(r"SYS_FAILURE_EN\s+(\S+)\s*$", 5.0, mark).group(1) == "0"
+    assert "SYS_FAILURE_EN is INT32" not in mp.output()
+
+    t0 = time.monotonic()
+    side.conn.param_set_send("SIM_TWIST_TIME", 100.0)  # INT32, sent as pymavlink's REAL32
+    deadline = time.monotonic() + 5.0
+    want = "SIM_TWIST_TIME is INT32, not REAL32: refused"
+    while time.monotonic() < deadline:
+        with side._lock:
+            got = [text for t, text in side.texts if t >= t0 and "SIM_TWIST_TIME" in text]
+        if got:
+            break
+        time.sleep(0.05)
+    assert got == [want], got
+    with side._lock:
+        echoed = [v for t, name, v in side.params if t >= t0 and name == "SIM_TWIST_TIME"]
+    assert echoed and echoed[-1] == 0.0, "the unchanged value (0) must be echoed"
+    mark = mp.cmd("param show SIM_TWIST_TIME")
+    assert mp.expect(r"SIM_TWIST_TIME\s+(\S+)\s*$", 5.0, mark).group(1) == "0"
+
+
+def test_wp_load_is_refused_with_the_reason(rig: Rig, tmp_path: Path) -> None:
+    """``wp load``: MISSION_COUNT answered at once by MISSION_ACK UNSUPPORTED and a text."""
+    mp = rig.mavproxy
+    mp.expect(rf"Received {PARAM_COUNT} parameters", 10.0)
+    mission = tmp_path / "mission.txt"
+    mission.write_text("QGC WPL 110\n"
+                       "0\t1\t0\t16\t0\t0\t0\t0\t47.397742\t8.545594\t488.0\t1\n"
+                       "1\t0\t3\t22\t0\t0\t0\t0\t47.397742\t8.545594\t10.0\t1\n"
+                       "2\t0\t3\t16\t0\t0\t0\t0\t47.398000\t8.546000\t10.0\t1\n")
+    mark = mp.cmd(f"wp load {mission}")
+    mp.expect(r"Loaded 3 waypoints", 5.0, mark)
+    mp.expect(r"Got MISSION_ACK: TYPE_MISSION: UNSUPPORTED", 5.0, mark)
+    reason = mp.expect(r"AP: (mission upload refused: .*)$", 5.0, mark).group(1)
+    assert "no missions" in reason and "altitude" in reason, reason
+    mark = mp.cmd("wp list")
+    mp.expect(r"Requesting 0 waypoints", 5.0, mark)
+    assert "Traceback" not in mp.output()
+
+
+def test_takeoff_and_reboot_say_why_they_are_unsupported(rig: Rig) -> None:
+    mp = rig.mavproxy
+    mp.expect(rf"Received {PARAM_COUNT} parameters", 10.0)
+    mp.answer("takeoff 10", r"AP: takeoff not supported: arm in ALTCTL and raise the throttle",
+              r"Got COMMAND_ACK: NAV_TAKEOFF: UNSUPPORTED")
+    mp.answer("reboot", r"AP: reboot/shutdown not supported: restart the autopilot process",
+              r"Got COMMAND_ACK: PREFLIGHT_REBOOT_SHUTDOWN: UNSUPPORTED")
 
 
 def test_modes_arming_and_offboard_from_mavproxy(rig: Rig) -> None:

@@ -57,10 +57,28 @@ def test_arm_captures_the_heading_then_disarm(core: FlightCore) -> None:
     assert [e.text for e in effects if isinstance(e, Text)] == ["disarmed (forced)"]
 
 
-def test_arm_with_another_value_is_denied(core: FlightCore) -> None:
+@pytest.mark.parametrize("param1, shown", [(2.0, "2.000"), (1.5, "1.500"), (-0.5, "-0.500"),
+                                           (math.nan, "nan")])
+def test_arm_with_another_value_is_denied_with_px4s_text(core: FlightCore, param1: float,
+                                                          shown: str) -> None:
     with_sample(core)
-    effects = CommandService(core).handle(command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0.5), None)
+    effects = CommandService(core).handle(command(M.MAV_CMD_COMPONENT_ARM_DISARM, param1),
+                                          None)
     assert ack_of(effects).result == M.MAV_RESULT_DENIED and not core.state.armed
+    assert [(e.severity, e.text) for e in effects if isinstance(e, Text)] == [
+        (M.MAV_SEVERITY_CRITICAL, f"Unsupported ARM_DISARM param: {shown}")]
+
+
+def test_arm_disarm_params_are_rounded_as_px4s(core: FlightCore) -> None:
+    """PX4's Commander: lroundf(param1) (0.5 arms, 0.49 disarms), lroundf(param2) forces."""
+    with_sample(core)
+    service = CommandService(core)
+    assert ack_of(service.handle(command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0.5), None)).result \
+        == M.MAV_RESULT_ACCEPTED and core.state.armed
+    effects = service.handle(command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0.49,
+                                     FORCE_ARM_DISARM_MAGIC + 0.3), None)
+    assert ack_of(effects).result == M.MAV_RESULT_ACCEPTED and not core.state.armed
+    assert [e.text for e in effects if isinstance(e, Text)] == ["disarmed (forced)"]
 
 
 def test_unknown_command_is_unsupported_and_other_systems_are_ignored(core: FlightCore) -> None:
