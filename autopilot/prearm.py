@@ -1,9 +1,13 @@
 """The pre-arm check: whether the vehicle would arm now, and why not (one place).
 
 Used by the arming command (MAV_CMD_COMPONENT_ARM_DISARM refuses with the text) and by
-SYS_STATUS, whose ``MAV_SYS_STATUS_PREARM_CHECK`` health bit says "the checks pass" as PX4
-sets it from its health report (``can_arm`` of the current mode): MAVSDK's
-``telemetry.health().is_armable`` and QGroundControl's "Ready to fly" read that bit.
+SYS_STATUS, whose ``MAV_SYS_STATUS_PREARM_CHECK`` health bit says "an arming would be
+accepted now": MAVSDK's ``telemetry.health().is_armable`` and QGroundControl's "Ready to
+fly" read that bit.  PX4 sets it from its health report (``can_arm`` of the current mode),
+in the health field only, and checks the throttle stick later, in Commander's arming; here
+the bit also counts the throttle rule, so that it says what an arming gets, and is also
+marked present and enabled (the MAVLink meaning of those fields; MAVSDK and QGroundControl
+read only the health).
 
 The throttle rule (:func:`arming_denied`, PX4 Commander's): with fresh sticks, STABILIZED
 needs the throttle low (PX4's ``_is_throttle_low``: stick below -0.8 of -1..1, ``z < 0.1``),

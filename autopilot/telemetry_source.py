@@ -110,11 +110,22 @@ def _debug_vects(core: FlightCore, mk: Any) -> Any:
     return tm.debug_vects(controller_status(core), mk) if core.state.last_output else None
 
 
+def _height_valid(core: FlightCore) -> bool:
+    """The baro height estimate is current: valid, and from a simulator still connected.
+
+    In lockstep the clock is the samples' time, which stops with the simulator: without
+    the connection, the last estimate would stay "valid" for ever (review R3).
+    """
+    st = core.state
+    return st.sim_connected and st.height.valid(core.now_us)
+
+
 def _sys_status(core: FlightCore, mk: Any) -> Any:
     st = core.state
-    return tm.sys_status(load=st.load, ahrs_healthy=not st.fault_watchdog and st.has_sample,
+    return tm.sys_status(load=st.load,
+                         ahrs_healthy=st.sim_connected and st.has_sample and not st.fault_watchdog,
                          logging=st.logging, prearm_ok=st.armed or prearm_refusal(core) is None,
-                         baro=None if st.baro_time_us is None else st.height.valid(core.now_us),
+                         baro=None if st.baro_time_us is None else _height_valid(core),
                          make=mk)
 
 
@@ -124,14 +135,14 @@ def _extended_sys_state(core: FlightCore, mk: Any) -> Any:
 
 def _altitude(core: FlightCore, mk: Any) -> Any:
     height = core.state.height
-    if not height.valid(core.now_us):
+    if not _height_valid(core):
         return None
     return tm.altitude(core.now_us, height.height_m, HOME_ALT_M, mk)
 
 
 def _vfr_hud(core: FlightCore, mk: Any) -> Any:
     st = core.state
-    if not st.height.valid(core.now_us):
+    if not _height_valid(core):
         return None
     # the throttle of the motors: 0 while disarmed (as PX4), whatever the setpoint holds
     return tm.vfr_hud(st.sample.q, st.thrust if st.armed else 0.0,

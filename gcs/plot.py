@@ -208,8 +208,9 @@ def _disturbances(by_type: ByType) -> list[tuple[float, float]]:
             else:
                 start = float(r.t_us) if m.start_time_usec == 0 else to_log(m.start_time_usec)
             end = start + m.duration_s * 1e6
+            # a reset after the message clears it, waiting or acting (R3: before its start too)
+            end = min([end, *(float(t) for t in resets if r.t_us <= t < end)])
             start = max(start, float(r.t_us))  # a start in the past: what is left of it
-            end = min([end, *(float(t) for t in resets if start <= t < end)])  # a reset clears it
             if end > start:
                 out.append((start, end))
         elif (kind == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_BA_DISTURBANCE

@@ -9,8 +9,9 @@ AUTOPILOT_VERSION of REQUEST_AUTOPILOT_CAPABILITIES...), as PX4 does.
   fresh sticks the throttle low (PX4's rule,
   :func:`autopilot.prearm.arming_denied`; TEMPORARILY_REJECTED and PX4's
   text; a forced arm, param2 21196, skips it as PX4's); disarming is allowed in the air,
-  landed or not (a kill switch); param1 and param2 are rounded as PX4's Commander does
-  (:func:`lround`: 0.5 arms), another param1 is DENIED with PX4's text.
+  landed or not (a kill switch); param1 must be exactly 1 or 0 (PX4 rounds it, so 0.3
+  disarms there: not with an in-air disarm), another value is DENIED with PX4's text;
+  param2 is rounded as PX4's Commander does.
 - REQUEST_MESSAGE: any message of :func:`autopilot.telemetry_source.build` that can be sent
   now; AVAILABLE_MODES (param2 0: every mode, i: the i-th; another index DENIED with a
   text, :mod:`autopilot.standard_modes`); COMPONENT_METADATA and COMPONENT_INFORMATION
@@ -43,7 +44,7 @@ from collections.abc import Callable
 from typing import Any
 
 from airframe.capability import Capability
-from autopilot import standard_modes, telemetry_source
+from autopilot import standard_modes
 from autopilot import telemetry as tm
 from autopilot.component_metadata import (
     component_information_message,
@@ -58,6 +59,7 @@ from autopilot.services import failure_injection, lockstep_gate, missions
 from autopilot.services.effects import Broadcast, Effect, Reply, Text, ToSim
 from autopilot.services.mode_requests import request_mode
 from autopilot.streams import StreamTable
+from autopilot.telemetry_source import build
 from mavlink_dialect import mavlink
 from mavlink_dialect.constants import (
     FORCE_ARM_DISARM_MAGIC,
@@ -126,7 +128,11 @@ class CommandService:
                    after: list[Any]) -> int:
         """MAV_CMD_COMPONENT_ARM_DISARM (param1 1 arm, 0 disarm; param2 21196 forces)."""
         st, core = self.core.state, self.core
-        action, forced = lround(p[0]), lround(p[1]) == FORCE_ARM_DISARM_MAGIC
+        # param1 exactly 1 or 0 (float32 on the wire: exact).  PX4 rounds it (0.3 disarms);
+        # here a disarm stops the motors even in the air (a kill switch), so a stray value
+        # must not: it gets PX4's refusal text instead (review R4).
+        action = {1.0: 1, 0.0: 0}.get(p[0], -1)
+        forced = lround(p[1]) == FORCE_ARM_DISARM_MAGIC
         if action == 1:
             no_ahrs = ahrs_refusal(core)  # forced or not: the law needs samples
             if no_ahrs is not None:
@@ -177,7 +183,7 @@ class CommandService:
             files = metadata_files(self.core.params.definitions, firmware_version=FIRMWARE)
             after.append(METADATA[int(msg_id)](files, self.core.time_boot_ms))
             return _M.MAV_RESULT_ACCEPTED
-        msg = telemetry_source.build(self.core, int(msg_id))  # at call time: no cycle
+        msg = build(self.core, int(msg_id))
         if msg is None:
             return _M.MAV_RESULT_UNSUPPORTED
         after.extend(msg if isinstance(msg, list) else [msg])  # a list: one per name

@@ -224,7 +224,7 @@ def test_plot_cli_warnings_and_errors(tmp_path: Path) -> None:
 
 
 def test_release_timed_pushes_across_releases_and_resets(tmp_path: Path) -> None:
-    """Sent after a release: from that release; cleared by a reset: not drawn (review R1)."""
+    """Sent after a release: from that release; cleared by a reset: not drawn (reviews R1, R3)."""
     sim, ap, gcs_codec = make_codec(1, 25), make_codec(1, 1), make_codec(255, 190)
     path = tmp_path / "two-releases.tlog"
 
@@ -246,6 +246,10 @@ def test_release_timed_pushes_across_releases_and_resets(tmp_path: Path) -> None
                 k).pack(ap))
             if k == 76:  # 1 s: a release
                 text(w, t, f"sim: released at t={t * 1e-6:.3f} s")
+            if k == 100:  # a push for simulated time 6 s: the reset at 3 s clears it
+                w.write(t, mavlink.MAVLink_ba_disturbance_message(
+                    1, 0, 6_000_000, 0.5, [0.1, 0, 0], [0, 0, 0], 0,
+                    mavlink.BA_DISTURBANCE_TIME_BASE_SIMULATION).pack(gcs_codec))
             if k == 152:  # 2 s: 0.5 s after that release, 0.7 s: what is left, [2.0, 2.2)
                 push(w, t, 500_000, 0.7)
             if k == 228:  # 3 s: a reset, then a push waiting for the next release ...

@@ -432,9 +432,9 @@ torque_nm = [0.0, 0.0, 0.03]
 frame = "world"
 """
 """A push from the release period on (BA_DISTURBANCE time_base RELEASE, sent before arming),
-and one off the grid, 0.4 us before period 8 (0.1052632 s): in process it acts from period 8,
-whose time in whole microseconds (105263) is before it (review R1: gcs fly's recorded column
-said period 9)."""
+and one off the grid, 0.44 us after the start of period 8 (0.1052632 s), within the half
+microsecond: in process it acts from period 8, whose time in whole microseconds (105263) is
+0.6 us before it (review R1: gcs fly's recorded column said period 9)."""
 
 
 @pytest.mark.timeout(60)

@@ -58,7 +58,7 @@ def test_arm_captures_the_heading_then_disarm(core: FlightCore) -> None:
 
 
 @pytest.mark.parametrize("param1, shown", [(2.0, "2.000"), (1.5, "1.500"), (-0.5, "-0.500"),
-                                           (math.nan, "nan")])
+                                           (0.5, "0.500"), (0.3, "0.300"), (math.nan, "nan")])
 def test_arm_with_another_value_is_denied_with_px4s_text(core: FlightCore, param1: float,
                                                           shown: str) -> None:
     with_sample(core)
@@ -69,13 +69,17 @@ def test_arm_with_another_value_is_denied_with_px4s_text(core: FlightCore, param
         (M.MAV_SEVERITY_CRITICAL, f"Unsupported ARM_DISARM param: {shown}")]
 
 
-def test_arm_disarm_params_are_rounded_as_px4s(core: FlightCore) -> None:
-    """PX4's Commander: lroundf(param1) (0.5 arms, 0.49 disarms), lroundf(param2) forces."""
+def test_a_stray_arm_disarm_value_does_not_disarm_in_flight(core: FlightCore) -> None:
+    """PX4 rounds param1 (0.3 disarms); an in-air disarm stops the motors: only 0 does it."""
     with_sample(core)
     service = CommandService(core)
-    assert ack_of(service.handle(command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0.5), None)).result \
+    assert ack_of(service.handle(command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0), None)).result \
         == M.MAV_RESULT_ACCEPTED and core.state.armed
-    effects = service.handle(command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0.49,
+    for stray in (0.3, 0.49, -0.2):
+        effects = service.handle(command(M.MAV_CMD_COMPONENT_ARM_DISARM, stray), None)
+        assert ack_of(effects).result == M.MAV_RESULT_DENIED and core.state.armed
+    # param2 is rounded as PX4's Commander rounds it: 21196.3 forces
+    effects = service.handle(command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0,
                                      FORCE_ARM_DISARM_MAGIC + 0.3), None)
     assert ack_of(effects).result == M.MAV_RESULT_ACCEPTED and not core.state.armed
     assert [e.text for e in effects if isinstance(e, Text)] == ["disarmed (forced)"]

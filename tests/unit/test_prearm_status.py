@@ -92,3 +92,20 @@ def test_vfr_hud_throttle_is_zero_while_disarmed() -> None:
     assert build(core, M.MAVLINK_MSG_ID_VFR_HUD).throttle == 0
     core.state.armed = True
     assert build(core, M.MAVLINK_MSG_ID_VFR_HUD).throttle == 58
+
+
+def test_with_the_simulator_gone_nothing_reads_fresh() -> None:
+    """Lockstep: the clock stops with the simulator, so freshness also needs the connection."""
+    core = make_core()
+    with_sample(core)
+    core.state.baro_time_us = core.now_us
+    core.state.height = HeightEstimate(last_baro_us=core.now_us)
+    m = build(core, M.MAVLINK_MSG_ID_SYS_STATUS)
+    assert m.onboard_control_sensors_health & M.MAV_SYS_STATUS_AHRS and _status(core)[2]
+    assert build(core, M.MAVLINK_MSG_ID_VFR_HUD) is not None
+    core.state.sim_connected = False  # same clock, no simulator
+    m = build(core, M.MAVLINK_MSG_ID_SYS_STATUS)
+    assert not m.onboard_control_sensors_health & M.MAV_SYS_STATUS_AHRS
+    assert _status(core)[1:] == (False, False)  # not armable, barometer not healthy
+    assert build(core, M.MAVLINK_MSG_ID_VFR_HUD) is None
+    assert build(core, M.MAVLINK_MSG_ID_ALTITUDE) is None

@@ -42,12 +42,15 @@ from mavlink_dialect.signing import KeyFile, LinkSigning
 WATCHED = (M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
            M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS, M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS)
 STEPS = 1070  # 14.08 s at 76 Hz
-GOLDEN = "cf5a12cc1b4ab51a8a095c0e0b26b844b16cb844acaaf65e8766940889f9278e"
+GOLDEN = "935f7bd61d4940d36610320f6a1bf48e5a40df1538abb81631082aef560de4ed"
 """SHA-256 of :func:`fly` (see :func:`digest`), recorded with the autopilot before the change.
 
 Recorded again when SYS_STATUS gained its pre-arm and barometer bits and VFR_HUD's throttle
 became 0 while disarmed: against the previous digest's frames only those two messages
-differed (SYS_STATUS 15/71/15 frames of the three links, VFR_HUD one each)."""
+differed (SYS_STATUS 15/71/15 frames of the three links, VFR_HUD one each).  Again when the
+test's autopilot was given ``sim_connected`` as a connection sets it (the AHRS, barometer and
+pre-arm bits now need it): one SYS_STATUS frame per link differed, the pre-arm bit before
+arming."""
 
 
 def reference_send_streams(ground: GroundStations, now_us: int, build: Callable[[int], Any],
@@ -157,6 +160,7 @@ def _fly(log_dir: Path, *, reference: bool) -> dict[str, list[bytes]]:
             table.set_rate_hz(m, math.inf)
         sim = KeptLink("sim")
         ap.sim.link = sim  # type: ignore[assignment]
+        ap.core.state.sim_connected = True  # as the connection's callback sets it
         ap.flight_log.open(log_dir, 1_000_000)
         parser = make_codec(1, 1)
         for k in range(STEPS):
