@@ -248,26 +248,33 @@ async def test_mavsdk_params_offboard_attitude_hold_and_a_second_gcs(
     assert beats and not beats[-1][1] & SAFETY_ARMED, "the GCS still sees the vehicle armed"
 
 
-async def test_mavsdk_is_told_why_a_param_set_is_refused(system: System) -> None:
-    telemetry, param = TelemetryAsync(system), ParamAsync(system)
+@contextlib.asynccontextmanager
+async def status_texts(system: System) -> AsyncIterator[list[str]]:
+    """The STATUSTEXTs MAVSDK hands over (chunks joined) while the block runs."""
     texts: list[str] = []
 
     async def collect() -> None:
-        async for status in telemetry.subscribe_status_text():
+        async for status in TelemetryAsync(system).subscribe_status_text():
             texts.append(status.text)
 
     collector = asyncio.create_task(collect())
     try:
-        await asyncio.sleep(0.3)
+        await asyncio.sleep(0.3)  # subscribed before the block sends anything
+        yield texts
+    finally:
+        collector.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await collector
+
+
+async def test_mavsdk_is_told_why_a_param_set_is_refused(system: System) -> None:
+    param = ParamAsync(system)
+    async with status_texts(system) as texts:
         with pytest.raises(ParamError):
             await param.set_param_float("ATT_GMAX_X", 0.1)  # min(gamma_max)/2 < kappa
         assert await param.get_param_float("ATT_GMAX_X") == f32(0.4)
         await eventually(lambda: asyncio.sleep(0, [t for t in texts if "ATT_GMAX_X" in t]),
                          2.0, "a STATUSTEXT about ATT_GMAX_X")
-    finally:
-        collector.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await collector
     reason = next(t for t in texts if "ATT_GMAX_X" in t)
     assert "Theorem 1" in reason
     # MAVSDK joins STATUSTEXT chunks (id, chunk_seq) as PX4 sends them: the whole reason,
@@ -277,16 +284,7 @@ async def test_mavsdk_is_told_why_a_param_set_is_refused(system: System) -> None
 
 async def test_mavsdk_mission_uploads_fail_at_once_as_unsupported(system: System) -> None:
     """No missions: each upload is answered UNSUPPORTED (not a 2.5 s TIMEOUT), with a text."""
-    telemetry = TelemetryAsync(system)
-    texts: list[str] = []
-
-    async def collect() -> None:
-        async for status in telemetry.subscribe_status_text():
-            texts.append(status.text)
-
-    collector = asyncio.create_task(collect())
-    try:
-        await asyncio.sleep(0.3)
+    async with status_texts(system) as texts:
         item = MissionItem(47.3977, 8.5456, 20.0, 5.0, True, math.nan, math.nan,
                            MissionItem.CameraAction.NONE, math.nan, math.nan, math.nan,
                            math.nan, math.nan, MissionItem.VehicleAction.NONE)
@@ -300,8 +298,4 @@ async def test_mavsdk_mission_uploads_fail_at_once_as_unsupported(system: System
         assert fence.value.result.name == "UNSUPPORTED", fence.value
         await eventually(lambda: asyncio.sleep(0, [t for t in texts if "fence upload" in t]),
                          2.0, "a STATUSTEXT about the fence upload")
-    finally:
-        collector.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await collector
     assert any(t.startswith("mission upload refused: no missions") for t in texts), texts
