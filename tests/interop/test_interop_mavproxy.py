@@ -346,15 +346,14 @@ def test_param_set_of_an_integer_and_a_pymavlink_set_of_the_wrong_type(rig: Rig)
     side.conn.param_set_send("SIM_TWIST_TIME", 100.0)  # INT32, sent as pymavlink's REAL32
     deadline = time.monotonic() + 5.0
     want = "SIM_TWIST_TIME is INT32, not REAL32: refused"
-    while time.monotonic() < deadline:
+    while time.monotonic() < deadline:  # the text and the echo, in either order
         with side._lock:
             got = [text for t, text in side.texts if t >= t0 and "SIM_TWIST_TIME" in text]
-        if got:
+            echoed = [v for t, name, v in side.params if t >= t0 and name == "SIM_TWIST_TIME"]
+        if got and echoed:
             break
         time.sleep(0.05)
     assert got == [want], got
-    with side._lock:
-        echoed = [v for t, name, v in side.params if t >= t0 and name == "SIM_TWIST_TIME"]
     assert echoed and echoed[-1] == 0.0, "the unchanged value (0) must be echoed"
     mark = mp.cmd("param show SIM_TWIST_TIME")
     assert mp.expect(r"SIM_TWIST_TIME\s+(\S+)\s*$", 5.0, mark).group(1) == "0"
