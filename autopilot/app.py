@@ -16,10 +16,12 @@ simulator link is :mod:`autopilot.sim_session`, the ground-station links
 - Time: in lockstep the clock is the samples' time (:class:`~autopilot.clock.SampleClock`);
   otherwise the wall clock.  The same code runs in both.
 - Watchdog: no AHRS sample for 3 periods is a fault: the motors are stopped (commands 0,
-  the safe state of a multirotor that has lost its attitude) and a STATUSTEXT sent; the
-  fault clears, with another STATUSTEXT, when samples return.  In lockstep the clock is the
-  simulator's time, which cannot run ahead of the autopilot while samples come: it trips
-  only when the simulator's ground truth goes on without AHRS samples (a failure injected,
+  the safe state of a multirotor that has lost its attitude) and a STATUSTEXT sent
+  (CRITICAL "motors stopped" when armed; a WARNING when disarmed, where nothing stops: a
+  stall of a busy host must not sound an alarm on the ground); the fault clears, with
+  another STATUSTEXT, when samples return.  In lockstep the clock is the simulator's time,
+  which cannot run ahead of the autopilot while samples come: it trips only when the
+  simulator's ground truth goes on without AHRS samples (a failure injected,
   :mod:`autopilot.services.failure_injection`); the simulator then ignores the zero
   commands as stale, and its ESC timeout (0.5 s) stops the motors.
 - Flight log (:mod:`autopilot.flight_log`, what ``gcs check-replay`` reads): every frame
@@ -192,8 +194,12 @@ class Autopilot:
             if last is not None and now - last > timeout_us and not st.fault_watchdog:
                 st.fault_watchdog = True
                 self.core.timing.watchdog_trips += 1  # the stall's period counts as late
-                self.ground.statustext(_M.MAV_SEVERITY_CRITICAL,
-                                       "AHRS: no sample for 3 periods: motors stopped")
+                if st.armed:
+                    self.ground.statustext(_M.MAV_SEVERITY_CRITICAL,
+                                           "AHRS: no sample for 3 periods: motors stopped")
+                else:  # nothing stopped: no alarm on a ground station (busy host, C's item 9)
+                    self.ground.statustext(_M.MAV_SEVERITY_WARNING,
+                                           "AHRS: no sample for 3 periods (disarmed)")
             if st.fault_watchdog:
                 st.commands = ZERO4
                 self.sim.send_actuators(ZERO4, st.sample.sim_time_us)

@@ -38,6 +38,7 @@ from autopilot.law import BoundedLaw, Gains
 from gcs.client import GcsClient
 from gcs.fly import LOCKSTEP_OFFBOARD_TIMEOUT_S, fly, simulator_args
 from mavlink_dialect import mavlink
+from mavlink_dialect.fields import text_of
 from mavlink_dialect.statustext import StatusTextAssembler
 from mavlink_dialect.tlog import read_tlog
 from sitl.metrics import summarize
@@ -740,6 +741,29 @@ async def test_watchdog_in_real_time_when_the_simulator_stalls() -> None:
         await asyncio.sleep(0.1)
         hb = await request_message(client, _M.MAVLINK_MSG_ID_HEARTBEAT, "HEARTBEAT")
         assert hb.system_status == _M.MAV_STATE_ACTIVE, hb
+
+
+@pytest.mark.timeout(60)
+async def test_watchdog_disarmed_warns_without_an_alarm() -> None:
+    """Disarmed, nothing is stopped: a WARNING, not "motors stopped" (CRITICAL) on a busy host."""
+    async with running_stack(lockstep=False) as (stack, client):
+        severities: list[tuple[int, str]] = []  # one chunk each: under 50 characters
+        client.subscribe("STATUSTEXT",
+                         lambda m: severities.append((m.severity, text_of(m.text))))
+        texts = TextLog(client)
+        await asyncio.sleep(0.3)
+        assert stack.sim is not None
+        pid = stack.sim.process.pid
+        n = len(texts.texts)
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            text = await texts.wait("AHRS: no sample", 10.0, start=n)
+            await asyncio.sleep(0.1)
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        assert text == "AHRS: no sample for 3 periods (disarmed)", text
+        assert (_M.MAV_SEVERITY_WARNING, text) in severities
+        await texts.wait("samples resumed", 5.0, start=n)
 
 
 # ============================================================================ 5. timing
