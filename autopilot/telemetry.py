@@ -101,10 +101,13 @@ def sys_status(*, load: float, ahrs_healthy: bool, logging: bool | None = None,
     enabled, healthy when an arming would be accepted: :mod:`autopilot.prearm`).
     ``baro``: the barometer (MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE): None before its first
     sample (absent), then healthy while the height estimate it feeds is valid.
+    MAV_SYS_STATUS_GEOFENCE is never present (no fence) and always healthy (never breached):
+    MAVProxy's fence module says "fence breach" when that health bit is missing.
     """
     health = SENSORS if ahrs_healthy else SENSORS & ~(_M.MAV_SYS_STATUS_AHRS
                                                       | _M.MAV_SYS_STATUS_SENSOR_3D_GYRO)
     present = SENSORS | _M.MAV_SYS_STATUS_PREARM_CHECK
+    health |= _M.MAV_SYS_STATUS_GEOFENCE
     if prearm_ok:
         health |= _M.MAV_SYS_STATUS_PREARM_CHECK
     if logging is not None:

@@ -284,6 +284,10 @@ def test_mavproxy_connects_and_downloads_every_parameter(rig: Rig) -> None:
     assert lists, "MAVProxy never fell back to PARAM_REQUEST_LIST"
     delay_s = (lists[0].t_us - naks[0].t_us) / 1e6
     assert 0 <= delay_s < 2.5, f"PARAM_REQUEST_LIST {delay_s:.2f} s after the NAK"
+    # SYS_STATUS (1 Hz) has been heard by now: MAVProxy's fence module reads a missing
+    # GEOFENCE health bit as a breach (helper C: "fence breach" on every connection)
+    assert "SYS_STATUS" in {r.msg.get_type() for r in read_tlog(path)}
+    assert "fence breach" not in mp.output(), mp.output()[-2000:]
 
 
 def test_param_show_float_and_integers(rig: Rig) -> None:

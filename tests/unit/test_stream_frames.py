@@ -42,7 +42,7 @@ from mavlink_dialect.signing import KeyFile, LinkSigning
 WATCHED = (M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
            M.MAVLINK_MSG_ID_BA_CONTROLLER_STATUS, M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS)
 STEPS = 1070  # 14.08 s at 76 Hz
-GOLDEN = "935f7bd61d4940d36610320f6a1bf48e5a40df1538abb81631082aef560de4ed"
+GOLDEN = "ba4b45cfad151910d756b77890df2d5cfcdc4b2840eacacd025581799f85bf18"
 """SHA-256 of :func:`fly` (see :func:`digest`), recorded with the autopilot before the change.
 
 Recorded again when SYS_STATUS gained its pre-arm and barometer bits and VFR_HUD's throttle
@@ -50,7 +50,7 @@ became 0 while disarmed: against the previous digest's frames only those two mes
 differed (SYS_STATUS 15/71/15 frames of the three links, VFR_HUD one each).  Again when the
 test's autopilot was given ``sim_connected`` as a connection sets it (the AHRS, barometer and
 pre-arm bits now need it): one SYS_STATUS frame per link differed, the pre-arm bit before
-arming."""
+arming.  Again with SYS_STATUS's GEOFENCE health bit: only the SYS_STATUS frames differed."""
 
 
 def reference_send_streams(ground: GroundStations, now_us: int, build: Callable[[int], Any],
