@@ -20,7 +20,7 @@ from mavlink_dialect.signing import (
     SigningError,
     now_timestamp,
 )
-from mavlink_dialect.udp_link import UdpLink
+from mavlink_dialect.udp_link import GARBAGE_BUDGET_BYTES_PER_S, UdpLink
 
 KEY = bytes(range(32))
 OTHER = bytes(range(1, 33))
@@ -240,6 +240,35 @@ async def test_received_work_is_bounded_per_datagram() -> None:
             await _settle()
         assert link.dropped["oversize"] == 1
         assert len(got) == 128 and link.dropped["too_many"] == 150 - 128
+    finally:
+        link.close()
+
+
+async def test_a_strangers_garbage_is_parsed_up_to_the_budget_then_dropped() -> None:
+    """Non-peers' garbage: GARBAGE_BUDGET_BYTES_PER_S parsed, the rest of the second dropped
+    unparsed (the deterministic half of test_link_flood: what bounds the flood's cost)."""
+    link, got = await _receiver(None)
+    size, count = 4000, 20
+    # the one that crosses it is parsed too, and the count is of the bytes the parser
+    # reports bad (a frame start kept back may move some to the next datagram): + 2
+    parsed_at_most = GARBAGE_BUDGET_BYTES_PER_S // size + 2
+    try:
+        with _udp_to(link) as stranger, _udp_to(link) as peer:
+            for _ in range(count):  # back to back: well within one second
+                stranger.send(os.urandom(size))
+            await _settle()
+            assert link.dropped["throttled"] >= count - parsed_at_most, link.dropped
+            assert all(m.get_type().startswith("UNKNOWN") for m in got)  # random bytes
+            await asyncio.sleep(1.0)  # the budget is the link's, a second at a time: a new
+            # station's HEARTBEAT in the same second would be dropped with the garbage
+            peer.send(encode_frame(make_codec(254, 190), HB))  # a peer: its frames all count
+            await _settle()
+            throttled = link.dropped["throttled"]
+            assert [m.get_type() for m in got if m.get_type() == "HEARTBEAT"] == ["HEARTBEAT"]
+            for _ in range(count):
+                peer.send(os.urandom(size))
+            await _settle()
+            assert link.dropped["throttled"] == throttled  # a peer's bytes are not budgeted
     finally:
         link.close()
 
