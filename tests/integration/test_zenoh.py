@@ -130,6 +130,27 @@ def zenoh_vehicle(ep: str, procs: list[Proc], *autopilot_args: str) -> Proc:
     return ap
 
 
+def wait_recorded(out_dir: Path, sysid: int, command: int, timeout_s: float,
+                  check: Callable[[Any], bool] = lambda m: True) -> bool:
+    """True once ``gcs record --zenoh``'s log of ``sysid`` holds a COMMAND_LONG ``command``.
+
+    The router sends a recorder its samples with the publisher's congestion control (DROP):
+    a recorder that lags on a busy machine can miss one, so a test resends until it is in.
+    """
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for path in out_dir.glob(f"*-sys{sysid}.tlog"):
+            try:
+                records = list(read_tlog(path))
+            except (OSError, ValueError):  # a record being written: read again
+                records = []
+            if any(r.msg.get_type() == "COMMAND_LONG" and r.msg.command == command
+                   and check(r.msg) for r in records):
+                return True
+        time.sleep(0.1)
+    return False
+
+
 def start_router(port: int) -> Proc:
     router = Proc("-m", "gcs", "router", "--listen", f"tcp/127.0.0.1:{port}")
     router.wait_line(r"^router: listening")
@@ -563,6 +584,11 @@ def test_fleet_of_5_behind_the_bridge(fleet5: tuple[str, Proc], tmp_path: Path) 
             if msg is not None and msg.get_srcComponent() == 1:
                 armed[msg.get_srcSystem()] = bool(msg.base_mode & ARMED)
         assert armed == {1: False, 2: False, 3: True, 4: False, 5: False}
+        for attempt in range(5):  # the arm in vehicle 3's log (again if the recorder lagged)
+            if wait_recorded(tmp_path / "rec", 3, M.MAV_CMD_COMPONENT_ARM_DISARM, 2.0):
+                break
+            conn.mav.command_long_send(3, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, attempt,
+                                       1, 0, 0, 0, 0, 0, 0)  # armed already: ACCEPTED again
     finally:
         if conn is not None:
             conn.close()

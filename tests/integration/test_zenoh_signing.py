@@ -21,7 +21,15 @@ from typing import Any
 
 import pytest
 from support import run_module
-from test_zenoh import ARMED, Proc, ZenohGcs, free_tcp_port, start_router, zenoh_vehicle
+from test_zenoh import (
+    ARMED,
+    Proc,
+    ZenohGcs,
+    free_tcp_port,
+    start_router,
+    wait_recorded,
+    zenoh_vehicle,
+)
 
 from mavlink_dialect import mavlink as M
 from mavlink_dialect.frames import SIGNATURE_LEN, frame_header, split_frames
@@ -232,9 +240,13 @@ def test_signing_vehicle_on_zenoh_behind_the_bridge(tmp_path: Path) -> None:
         connect = ["--connect", f"udp:127.0.0.1:{gcs_port}", "--system-id", "2"]
         hb = gcs.wait_type(2, "HEARTBEAT", 5, gcs.mark())
         assert not hb.base_mode & ARMED
-        signed = run_module("gcs", "arm", *connect, "--signing-key", str(tmp_path / "gcs.key"),
-                            "--timeout", "10")
-        assert signed.returncode == 0, signed.stdout + signed.stderr
+        for _ in range(3):  # the signed arm, in the recorder's log too (it may lag: again)
+            signed = run_module("gcs", "arm", *connect, "--signing-key",
+                                str(tmp_path / "gcs.key"), "--timeout", "10")
+            assert signed.returncode == 0, signed.stdout + signed.stderr
+            if wait_recorded(tmp_path / "rec", 2, M.MAV_CMD_COMPONENT_ARM_DISARM, 2.0,
+                             lambda m: signed_with(bytes(m.get_msgbuf()), KEY)):
+                break
         gcs.wait_type(2, "HEARTBEAT", 5, gcs.mark(), lambda m: bool(m.base_mode & ARMED))
         # the vehicle hears the bridge (its subscription matched): an unsigned disarm now
         plain = run_module("gcs", "disarm", *connect, "--timeout", "10")
