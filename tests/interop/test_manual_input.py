@@ -173,13 +173,26 @@ class Gcs:
         return self.wait(t0, "COMMAND_ACK", lambda m: m.command == cmd)
 
     def param_set(self, name: str, value: float) -> None:
-        """PARAM_SET (REAL32) and wait for its PARAM_VALUE echo."""
+        """PARAM_SET (REAL32) and wait for its PARAM_VALUE echo.
+
+        Sent again after 2 s of silence (a set is idempotent), as a ground station does: on
+        a busy machine one UDP datagram can be lost (CI saw no echo at all once).
+        """
         t0 = time.monotonic()
-        self.send(lambda mav: mav.param_set_send(1, 1, name.encode(), value,
-                                                 M.MAV_PARAM_TYPE_REAL32))
-        self.wait(t0, "PARAM_VALUE",
-                  lambda m: m.param_id == name
-                  and abs(m.param_value - value) <= 1e-6 * max(1.0, abs(value)))
+
+        def echoed(m: Any) -> bool:
+            return m.param_id == name and abs(m.param_value - value) <= 1e-6 * max(1.0,
+                                                                                     abs(value))
+
+        for attempt in range(5):
+            self.send(lambda mav: mav.param_set_send(1, 1, name.encode(), value,
+                                                     M.MAV_PARAM_TYPE_REAL32))
+            try:
+                self.wait(t0, "PARAM_VALUE", echoed, 2.0)
+                return
+            except AssertionError:
+                if attempt == 4:
+                    raise
 
     def relax_stick_loss(self) -> None:
         """COM_RC_LOSS_T to :data:`RC_LOSS_S` (see there)."""
